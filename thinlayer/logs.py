@@ -1,0 +1,51 @@
+"""Rank-aware logging, in one place for both models.
+
+``get_logger(__name__)`` logs from MPI rank 0 only (other ranks log warnings
+and errors, prefixed by their rank), to stderr, so that stdout stays free for
+the JSON that the command-line tools print.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+
+
+def _rank() -> int:
+    for var in ("OMPI_COMM_WORLD_RANK", "PMI_RANK", "PMIX_RANK"):
+        if var in os.environ:
+            return int(os.environ[var])
+    if "mpi4py" in sys.modules:
+        from mpi4py import MPI
+
+        return MPI.COMM_WORLD.rank
+    return 0
+
+
+_configured = False
+
+
+def configure(level: int = logging.INFO) -> None:
+    """Set up the 'chuteflow' handlers once; quiet FFCx/cffi compile chatter."""
+    global _configured
+    if _configured:
+        return
+    rank = _rank()
+    handler = logging.StreamHandler(sys.stderr)
+    prefix = "" if rank == 0 else f"[rank {rank}] "
+    handler.setFormatter(logging.Formatter(f"{prefix}%(asctime)s %(name)s: %(message)s", "%H:%M:%S"))
+    for name in ("thinlayer", "fullmodel", "geometry", "benchmarks"):
+        lg = logging.getLogger(name)
+        lg.addHandler(handler)
+        lg.setLevel(level if rank == 0 else logging.WARNING)
+        lg.propagate = False
+    logging.getLogger().setLevel(logging.WARNING)
+    for noisy in ("ffcx", "UFL", "FFC", "cffi", "dolfinx"):
+        logging.getLogger(noisy).setLevel(logging.WARNING)
+    _configured = True
+
+
+def get_logger(name: str) -> logging.Logger:
+    configure()
+    return logging.getLogger(name)
