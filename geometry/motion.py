@@ -1,0 +1,156 @@
+"""Mesh motion of the layered chute: stretch the columns to a new surface.
+
+Each local geometry node keeps its ``(x, y)`` and its layer coordinate ``ζ`` (fixed at
+build time) and moves to
+
+    z = ζ h,
+
+``h`` the new surface height at the node.  Before anything is written the candidate
+mesh is checked (collectively, on every rank):
+
+- ``h > 0`` and finite at every node;
+- every cell keeps the orientation it has in the flat unit slab (not inverted);
+- every cell's quality ``q = (V / V_slab) / h̄`` — its volume relative to the same
+  cell of a flat layer of the cell's mean height ``h̄`` — is at least ``min_quality``
+  (not collapsed; ``q = 1`` for a flat layer).
+
+A refused motion raises :class:`MeshMotionError` naming the worst cell or node and
+leaves the mesh as it was.  For ``h`` given as a function of ``(x, y)`` (constant
+along columns) every cell has a vertical edge and ``q`` is the ratio of that edge's
+column height to ``h̄``, so only ``h ≤ 0`` or a very steep ``h`` is refused; ``h``
+given per node may vary along a column and then invert cells.
+
+The dolfinx 0.5.2–specific calls are confined to :func:`_coordinates` and
+:func:`_cell_nodes` (``msh.geometry.x`` of shape (N, 3), ``msh.geometry.dofmap`` an
+``AdjacencyList``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING
+
+import numpy as np
+from mpi4py import MPI
+
+if TYPE_CHECKING:
+    from geometry.chute import Chute, Surface
+
+
+class MeshMotionError(ValueError):
+    """A mesh motion that would make a degenerate mesh; the mesh is left unchanged."""
+
+
+def _coordinates(msh) -> np.ndarray:
+    """The local geometry nodes' coordinates, a writable (N, 3) view (dolfinx 0.5.2)."""
+    return msh.geometry.x
+
+
+def _cell_nodes(msh) -> np.ndarray:
+    """Geometry nodes of every local cell, shape (num_cells, 4) (dolfinx 0.5.2)."""
+    return msh.geometry.dofmap.array.reshape(-1, 4)
+
+
+def signed_volumes(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Signed volume ``det[x1 - x0, x2 - x0, x3 - x0] / 6`` of every tetrahedron."""
+    x0 = x[cells[:, 0]]
+    e1, e2, e3 = (x[cells[:, k]] - x0 for k in (1, 2, 3))
+    return np.einsum("ij,ij->i", np.cross(e1, e2), e3) / 6.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Quality:
+    """Global quality figures of a (candidate) chute mesh."""
+
+    min_height: float  # smallest h at a node
+    min_quality: float  # smallest q over the cells (negative: inverted)
+    max_quality: float
+    num_inverted: int  # cells with q ≤ 0
+    num_collapsed: int  # cells with 0 < q < min_quality
+    worst_cell_centroid: tuple[float, float, float]
+    lowest_node: tuple[float, float]  # (x, y) of the node with the smallest h
+
+
+def heights_at_nodes(chute: Chute, surface: Surface) -> np.ndarray:
+    """``h`` at every local geometry node from a callable ``h(x, y)``, a number or an array."""
+    n = chute.zeta.shape[0]
+    if callable(surface):
+        x = _coordinates(chute.msh)
+        h = np.asarray(surface(x[:, 0].copy(), x[:, 1].copy()), dtype=np.float64)
+        h = np.broadcast_to(h, (n,)).copy()
+    elif np.ndim(surface) == 0:
+        h = np.full(n, float(surface))
+    else:
+        h = np.array(surface, dtype=np.float64)
+        if h.shape != (n,):
+            raise ValueError(f"surface array must have one value per local geometry node "
+                             f"({n},), got shape {h.shape}")
+    return h
+
+
+def quality(chute: Chute, h: np.ndarray, min_quality: float = 1e-3) -> Quality:
+    """Quality of the chute stretched to heights ``h`` at the nodes (collective)."""
+    comm = chute.comm
+    x = _coordinates(chute.msh).copy()
+    x[:, 2] = chute.zeta * h
+    cells = _cell_nodes(chute.msh)
+    h_mean = h[cells].mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = signed_volumes(x, cells) / chute.slab_volume / h_mean
+    q = np.where(np.isfinite(q) & (h_mean > 0), q, -np.inf)
+
+    inf = np.inf
+    local_min_h = (float(h.min()), tuple(x[h.argmin(), :2])) if h.size else (inf, (0., 0.))
+    if q.size:
+        worst = int(q.argmin())
+        local_q = (float(q[worst]), tuple(x[cells[worst]].mean(axis=0)))
+    else:
+        local_q = (inf, (0.0, 0.0, 0.0))
+    # NaN compares false: a NaN height is reported as the lowest.
+    all_h = comm.allgather(local_min_h if not np.isnan(local_min_h[0]) else (-inf, local_min_h[1]))
+    all_q = comm.allgather(local_q)
+    min_h, lowest = min(all_h, key=lambda t: t[0])
+    min_q, centroid = min(all_q, key=lambda t: t[0])
+    # Ghost cells are counted once per rank that holds them; only owned cells count.
+    owned = np.arange(q.size) < chute.msh.topology.index_map(3).size_local
+    counts = np.array([np.count_nonzero(owned & (q <= 0)),
+                       np.count_nonzero(owned & (q > 0) & (q < min_quality))])
+    counts = comm.allreduce(counts, op=MPI.SUM)
+    max_q = comm.allreduce(float(q[owned].max()) if np.any(owned) else -inf, op=MPI.MAX)
+    return Quality(min_height=min_h, min_quality=min_q, max_quality=max_q,
+                   num_inverted=int(counts[0]), num_collapsed=int(counts[1]),
+                   worst_cell_centroid=tuple(float(c) for c in centroid),
+                   lowest_node=tuple(float(c) for c in lowest))
+
+
+def check_quality(chute: Chute, h: np.ndarray, min_quality: float = 1e-3) -> Quality:
+    """:func:`quality`, raising :class:`MeshMotionError` if the mesh would be degenerate."""
+    report = quality(chute, h, min_quality)
+    if not report.min_height > 0:
+        x, y = report.lowest_node
+        raise MeshMotionError(f"surface height h = {report.min_height:.6g} ≤ 0 (or not finite) "
+                              f"at (x, y) = ({x:.6g}, {y:.6g}); mesh left unchanged")
+    where = "(%.6g, %.6g, %.6g)" % report.worst_cell_centroid
+    if report.num_inverted:
+        raise MeshMotionError(f"{report.num_inverted} inverted cell(s); worst q = "
+                              f"{report.min_quality:.3g} at centroid {where}; mesh left unchanged")
+    if report.num_collapsed:
+        raise MeshMotionError(f"{report.num_collapsed} collapsed cell(s) with quality below "
+                              f"{min_quality:g}; worst q = {report.min_quality:.3g} at centroid "
+                              f"{where}; mesh left unchanged")
+    return report
+
+
+def move_to_surface(chute: Chute, surface: Surface, min_quality: float = 1e-3) -> Quality:
+    """Stretch every column to the surface ``h``: ``z = ζ h`` (collective).
+
+    ``surface`` is a vectorized ``h(x, y)``, a number, or an array of ``h`` at the local
+    geometry nodes (the order of ``msh.geometry.x``).  Edits ``msh.geometry.x[:, 2]`` in
+    place after :func:`check_quality` has passed; raises :class:`MeshMotionError` and
+    changes nothing otherwise.  Returns the quality figures of the new mesh.
+    """
+    h = heights_at_nodes(chute, surface)
+    report = check_quality(chute, h, min_quality)
+    _coordinates(chute.msh)[:, 2] = chute.zeta * h
+    chute.h_nodes = h
+    return report
