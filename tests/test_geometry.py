@@ -1,0 +1,260 @@
+"""The layered chute mesh and its column-stretching motion.
+
+References: the exact volume and boundary areas of ``h = h0 + b x + a cos(2πy/Ly)``
+(the P1 interpolant integrates a linear function exactly, and the trapezoid rule a
+full period of a cosine, so these are exact to rounding); the free-surface area
+``∫∫ √(1 + |∇h|²) dx dy`` by adaptive quadrature, approached at the fitted rate 2.
+"""
+
+import numpy as np
+import pytest
+import ufl
+from dolfinx import cpp, fem
+from mpi4py import MPI
+from scipy import integrate
+
+from geometry import (
+    Chute,
+    MeshMotionError,
+    Tags,
+    build_chute,
+    layer_levels,
+    move_to_surface,
+    quality,
+)
+
+LX, LY = 3.0, 2.0
+H0, A, B = 1.0, 0.3, -0.1
+
+
+def wavy(x, y):
+    return H0 + B * x + A * np.cos(2 * np.pi * y / LY)
+
+
+def flat_wave(x, y):
+    return 0.8 + 0.2 * np.sin(2 * np.pi * x / LX) * np.cos(2 * np.pi * y / LY)
+
+
+def measures(chute: Chute) -> dict[str, float]:
+    """Volume and the six tagged areas, assembled by dolfinx (one compiled form)."""
+    msh = chute.msh
+    names = ["volume", *Tags.FACETS]
+    select = fem.Constant(msh, np.zeros(len(names)))
+    ds = chute.ds()
+    integrand = select[0] * chute.dx()(Tags.VOLUME) + sum(
+        select[k + 1] * ds(tag) for k, tag in enumerate(Tags.FACETS.values()))
+    form = fem.form(integrand)
+    out = {}
+    for k, name in enumerate(names):
+        select.value = np.eye(len(names))[k]
+        out[name] = msh.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
+    return out
+
+
+def exact_measures() -> dict[str, float]:
+    side = LX * (H0 + A) + B * LX**2 / 2
+    return {"volume": LX * LY * (H0 + B * LX / 2), "bottom": LX * LY, "inlet": LY * H0,
+            "outlet": LY * (H0 + B * LX), "side_y0": side, "side_y1": side}
+
+
+def exact_surface_area() -> float:
+    k = 2 * np.pi / LY
+    value, _ = integrate.quad(lambda y: np.sqrt(1 + B**2 + (A * k * np.sin(k * y))**2), 0, LY,
+                              epsabs=1e-13, epsrel=1e-13, limit=200)
+    return LX * value
+
+
+def owned_nodes(chute: Chute) -> np.ndarray:
+    return np.arange(chute.msh.geometry.index_map().size_local)
+
+
+def test_layer_levels_graded():
+    levels = layer_levels(6, grading=4.0)
+    t = np.diff(levels)
+    assert levels[0] == 0.0 and levels[-1] == 1.0
+    assert t[-1] / t[0] == pytest.approx(4.0, rel=1e-13)
+    np.testing.assert_allclose(t[1:] / t[:-1], 4.0 ** (1 / 5), rtol=1e-13)
+    np.testing.assert_array_equal(layer_levels(4), [0, 0.25, 0.5, 0.75, 1])
+    with pytest.raises(ValueError):
+        layer_levels(3, grading=0.0)
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("diagonal", ["alternating", "left", "right"])
+def test_counts_tags_and_columns(comm, diagonal):
+    nx, ny, nz = 5, 3, 4
+    chute = build_chute(LX, LY, wavy, nx, ny, nz, grading=3.0, comm=comm, diagonal=diagonal)
+    msh = chute.msh
+    assert msh.topology.index_map(3).size_local > 0  # every rank holds a part
+    counts = chute.counts()
+    assert counts == {"cells": 6 * nx * ny * nz, "vertices": (nx + 1) * (ny + 1) * (nz + 1),
+                      "facets_bottom": 2 * nx * ny, "facets_surface": 2 * nx * ny,
+                      "facets_inlet": 2 * ny * nz, "facets_outlet": 2 * ny * nz,
+                      "facets_side_y0": 2 * nx * nz, "facets_side_y1": 2 * nx * nz}
+
+    # Conforming: the exterior facets are exactly the tagged ones, each tagged once.
+    # (compared on owned facets: the two lists treat ghost facets differently)
+    msh.topology.create_connectivity(2, 3)
+    n_owned = msh.topology.index_map(2).size_local
+    exterior = cpp.mesh.exterior_facet_indices(msh.topology)
+    exterior = exterior[exterior < n_owned]
+    tagged, multiplicity = np.unique(chute.facet_tags.indices, return_counts=True)
+    assert np.all(multiplicity == 1)
+    np.testing.assert_array_equal(tagged[tagged < n_owned], exterior)
+    assert comm.allreduce(exterior.size) == 4 * (nx * ny + nx * nz + ny * nz)
+    np.testing.assert_array_equal(chute.cell_tags.values, Tags.VOLUME)
+    assert len(set(Tags.FACETS.values()) | {Tags.VOLUME}) == 7 and Chute.Tags is Tags
+
+    # Every tagged facet lies on its plane (z = h(x, y) for the surface).
+    x = msh.geometry.x
+    on_plane = {Tags.BOTTOM: lambda p: p[..., 2],
+                Tags.SURFACE: lambda p: p[..., 2] - wavy(p[..., 0], p[..., 1]),
+                Tags.INLET: lambda p: p[..., 0], Tags.OUTLET: lambda p: p[..., 0] - LX,
+                Tags.SIDE_Y0: lambda p: p[..., 1], Tags.SIDE_Y1: lambda p: p[..., 1] - LY}
+    for tag, distance in on_plane.items():
+        facets = chute.facet_tags.find(tag)
+        nodes = cpp.mesh.entities_to_geometry(msh._mesh, 2, facets, False)
+        assert np.max(np.abs(distance(x[nodes])), initial=0.0) < 1e-14
+
+    # Columns: nodes share (x, y) exactly; z = ζ h; globally one node per (column, layer).
+    i, j = chute.column % (nx + 1), chute.column // (nx + 1)
+    np.testing.assert_array_equal(x[:, 0], LX * i / nx)
+    np.testing.assert_array_equal(x[:, 1], LY * j / ny)
+    np.testing.assert_array_equal(x[:, 2], chute.zeta * wavy(x[:, 0], x[:, 1]))
+    np.testing.assert_array_equal(chute.zeta, layer_levels(nz, 3.0)[chute.layer])
+    owned = owned_nodes(chute)
+    keys = np.concatenate(comm.allgather(chute.column[owned] * (nz + 1) + chute.layer[owned]))
+    np.testing.assert_array_equal(np.sort(keys), np.arange((nx + 1) * (ny + 1) * (nz + 1)))
+
+    # Every tetrahedron has exactly one vertical edge (why column stretching cannot invert).
+    col = chute.column[msh.geometry.dofmap.array.reshape(-1, 4)]
+    same = sum((col[:, a] == col[:, b]).astype(int) for a in range(4) for b in range(a + 1, 4))
+    assert np.all(same == 1)
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("grading", [1.0, 4.0])
+def test_volume_and_areas_exact(comm, grading):
+    chute = build_chute(LX, LY, wavy, 6, 8, 3, grading=grading, comm=comm)
+    got = measures(chute)
+    for name, value in exact_measures().items():
+        assert got[name] == pytest.approx(value, rel=1e-13, abs=1e-13), name
+
+
+@pytest.mark.parallel
+def test_surface_area_converges_at_second_order(comm):
+    exact = exact_surface_area()
+    sizes = np.array([8, 16, 32, 64])
+    errors = np.array([abs(measures(build_chute(LX, LY, wavy, 2, n, 1, comm=comm))["surface"]
+                           - exact) for n in sizes])
+    rates = np.log(errors[1:] / errors[:-1]) / np.log(sizes[:-1] / sizes[1:])
+    fitted = -np.polyfit(np.log(sizes), np.log(errors), 1)[0]
+    assert errors[-1] / exact < 2e-4
+    assert fitted == pytest.approx(2.0, abs=0.05)
+    assert rates[-1] == pytest.approx(2.0, abs=0.02)
+
+
+@pytest.mark.parallel
+def test_motion_round_trip(comm):
+    chute = build_chute(LX, LY, wavy, 6, 4, 5, grading=2.0, comm=comm)
+    x = chute.msh.geometry.x
+    before = x.copy()
+    report = move_to_surface(chute, flat_wave)
+    np.testing.assert_array_equal(x[:, :2], before[:, :2])
+    np.testing.assert_array_equal(x[:, 2], chute.zeta * flat_wave(x[:, 0], x[:, 1]))
+    np.testing.assert_array_equal(chute.surface_height_at_nodes(), flat_wave(x[:, 0], x[:, 1]))
+    assert report.num_inverted == report.num_collapsed == 0
+    grid_x, grid_y = np.meshgrid(LX * np.arange(7) / 6, LY * np.arange(5) / 4)
+    assert report.min_height == pytest.approx(flat_wave(grid_x, grid_y).min(), rel=1e-14)
+    # the flat slab of volume LX LY stretched to a zero-mean wave about 0.8
+    assert measures(chute)["volume"] == pytest.approx(0.8 * LX * LY, rel=1e-13)
+
+    move_to_surface(chute, chute.surface_height_at_nodes() * 0 + 2.5)  # an array per node
+    assert measures(chute)["volume"] == pytest.approx(2.5 * LX * LY, rel=1e-13)
+    move_to_surface(chute, wavy)
+    assert np.max(np.abs(x - before)) <= 1e-14
+
+
+@pytest.mark.parallel
+def test_flat_mesh_has_unit_quality(comm):
+    chute = build_chute(LX, LY, 0.7, 3, 3, 3, grading=2.0, comm=comm)
+    report = quality(chute, chute.surface_height_at_nodes())
+    assert report.min_quality == pytest.approx(1.0, rel=1e-12)
+    assert report.max_quality == pytest.approx(1.0, rel=1e-12)
+
+
+def assert_refused(chute, surface, message):
+    x = chute.msh.geometry.x
+    before, h_before = x.copy(), chute.surface_height_at_nodes()
+    with pytest.raises(MeshMotionError, match=message):
+        move_to_surface(chute, surface)
+    np.testing.assert_array_equal(x, before)
+    np.testing.assert_array_equal(chute.surface_height_at_nodes(), h_before)
+
+
+@pytest.mark.parallel
+def test_refuses_nonpositive_height(comm):
+    chute = build_chute(LX, LY, wavy, 6, 4, 2, comm=comm)
+    # h = 0 only at the single column (x, y) = (2, 1)
+    assert_refused(chute, lambda x, y: np.hypot(x - 2.0, y - 1.0), r"h = 0 ≤ 0 .* \(2, 1\)")
+    assert_refused(chute, lambda x, y: 1 - 2 * (x > 2.9), r"h = -1 ≤ 0")
+    assert_refused(chute, lambda x, y: np.where(y > 1.9, np.nan, 1.0), r"not finite")
+
+
+@pytest.mark.parallel
+def test_refuses_inverted_and_collapsed_cells(comm):
+    nz = 3
+    chute = build_chute(LX, LY, 1.0, 4, 4, nz, comm=comm)
+    below = chute.levels[nz - 1]
+    top = chute.layer == nz
+    # Per-node heights that are not constant along the columns can fold the top layer.
+    assert_refused(chute, np.where(top, 0.5 * below, 1.0), r"\d+ inverted cell")
+    assert_refused(chute, np.where(top, below * (1 + 1e-6), 1.0), r"collapsed cell")
+    # A column-wise surface with one column nearly at zero height collapses its cells.
+    spike = lambda x, y: 1 - (1 - 1e-6) * ((np.abs(x - 1.5) < 0.1) & (np.abs(y - 1.0) < 0.1))
+    assert_refused(chute, spike, r"collapsed cell.* centroid \(1\.\d+, [01]\.")
+    with pytest.raises(ValueError, match="one value per local geometry node"):
+        move_to_surface(chute, np.ones(3))
+
+
+@pytest.mark.parallel
+def test_p1_function_of_the_surface(comm):
+    chute = build_chute(LX, LY, wavy, 4, 3, 2, comm=comm)
+    V = fem.FunctionSpace(chute.msh, ("Lagrange", 1))
+    node = chute.node_of_p1_dof(V)
+    dof_x = V.tabulate_dof_coordinates()
+    np.testing.assert_allclose(chute.msh.geometry.x[node], dof_x, rtol=0, atol=1e-14)
+    h = fem.Function(V)
+    h.x.array[:] = chute.surface_height_at_nodes()[node]
+    np.testing.assert_allclose(h.x.array, wavy(dof_x[:, 0], dof_x[:, 1]), rtol=0, atol=1e-14)
+    # ∫_bottom h ds integrates the interpolant of h: exactly the chute's volume
+    integral = chute.msh.comm.allreduce(
+        fem.assemble_scalar(fem.form(h * chute.ds()(Tags.BOTTOM))), op=MPI.SUM)
+    assert integral == pytest.approx(exact_measures()["volume"], rel=1e-13)
+
+
+@pytest.mark.serial
+def test_gmsh_session_is_left_as_found():
+    import gmsh
+
+    gmsh.initialize()
+    try:
+        gmsh.model.add("mine")
+        gmsh.option.setNumber("General.Terminal", 1)
+        build_chute(LX, LY, 1.0, 2, 2, 2, comm=MPI.COMM_SELF)
+        assert gmsh.model.getCurrent() == "mine"
+        assert "chute" not in gmsh.model.list()
+        assert gmsh.option.getNumber("General.Terminal") == 1
+    finally:
+        gmsh.finalize()
+    # and builds again after the caller has finalized
+    assert build_chute(LX, LY, 1.0, 2, 2, 2, comm=MPI.COMM_SELF).counts()["cells"] == 48
+
+
+def test_rejects_bad_arguments(comm):
+    with pytest.raises(ValueError, match="diagonal"):
+        build_chute(LX, LY, 1.0, 2, 2, 2, comm=comm, diagonal="crossed")
+    with pytest.raises(ValueError, match="nz"):
+        build_chute(LX, LY, 1.0, 2, 2, 0, comm=comm)
+    with pytest.raises(MeshMotionError):
+        build_chute(LX, LY, -1.0, 2, 2, 2, comm=comm)
