@@ -7,7 +7,7 @@ the inlet flux::
     μ h0³ A0 = J0.
 
 Nonzero amplitudes are A±(h) = (2/3)(q ± √(q² + 3Λ(h))).  They exist for Λ ≥ -q²/3,
-i.e. h ≥ h_fold = π / (2 √(δ - 1 + q²/3)) (needs δ - 1 + q²/3 > 0, δ ≳ 0.47), and meet at
+i.e. h ≥ h_fold = π / (2 √(δ - 1 + q²/3)) (needs δ - 1 + q²/3 > 0, δ > 0.331), and meet at
 the saddle-node (fold) A = 2q/3.  In the amplitude equation A+ is stable (∂F/∂A =
 A(q - 3A/2) < 0) and A- unstable.  μ h³ A+(h) increases with h, so the stable branch
 carries J0 iff J0 > J_fold = μ h_fold³ (2q/3): the existence boundary of the phase
@@ -176,7 +176,7 @@ def stable_uniform_state(p: ThinLayerParams) -> UniformState:
     fd = fold(p.delta0, p.flux_coeff)
     if fd is None:
         raise ValueError(f"no fluidized uniform state exists at delta0={p.delta0}: "
-                         "δ - 1 + q²/3 ≤ 0 (needs delta0 ≳ 0.47)")
+                         "δ - 1 + q²/3 ≤ 0 (needs delta0 > 0.331)")
     raise ValueError(f"no stable uniform state carries J0={p.J0} at delta0={p.delta0}, "
                      f"flux_coeff={p.flux_coeff}: the stable branch needs J0 ≥ J_fold = "
                      f"{fd.J0:.6g} (fold at h={fd.h:.6g}, A={fd.A:.6g})")
