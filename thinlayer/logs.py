@@ -40,7 +40,14 @@ def configure(level: int = logging.INFO) -> None:
         lg.addHandler(handler)
         lg.setLevel(level if rank == 0 else logging.WARNING)
         lg.propagate = False
-    logging.getLogger().setLevel(logging.WARNING)
+    # FFCx calls logging.basicConfig() and setuptools raises the root level to INFO
+    # on every JIT compile; the level of the root handler is what holds.
+    root = logging.getLogger()
+    if not root.handlers:
+        logging.basicConfig()
+    for h in root.handlers:
+        h.setLevel(logging.WARNING)
+    root.setLevel(logging.WARNING)
     for noisy in ("ffcx", "UFL", "FFC", "cffi", "dolfinx"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
     _configured = True

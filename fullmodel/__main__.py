@@ -1,0 +1,5 @@
+import sys
+
+from fullmodel.cli import main
+
+sys.exit(main())

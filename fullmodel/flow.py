@@ -1,0 +1,93 @@
+"""Stokes flow on a chute for a given order parameter (the frozen-ρ mode).
+
+``FlowProblem`` binds the physics of :mod:`fullmodel.stokes` to a chute mesh,
+its boundary conditions and a :class:`fullmodel.solvers.StokesSolver`.  ρ may
+be any UFL expression (of ``ufl.SpatialCoordinate``), a dolfinx Function, or
+a vectorized callable ``rho(x) -> array`` (interpolated into P2), so tests and
+users can isolate the flow problem from the order-parameter equation.
+
+Boundary conditions: v = 0 on the bottom; ``walls`` names the boundaries that
+are smooth walls (zero normal velocity, zero tangential traction):
+``"sides"`` (y = 0, Ly: vy = 0) and ``"ends"`` (x = 0, Lx: vx = 0).  Every
+other boundary carries the natural condition of the closure.
+"""
+
+from __future__ import annotations
+
+import ufl
+from dolfinx import fem
+from petsc4py import PETSc
+
+from geometry import Chute, Tags
+
+from .params import Physics
+from .solvers.stokes_solver import StokesSolver
+from .stokes import StokesConstants, stokes_forms, taylor_hood_spaces
+
+WALLS = ("sides", "ends")
+SOLVERS = {"iterative": "gmres", "direct": "mumps", "gmres": "gmres", "minres": "minres",
+           "mumps": "mumps"}
+
+
+def _as_ufl(msh, field, V):
+    if callable(field) and not isinstance(field, (ufl.core.expr.Expr, fem.Function)):
+        f = fem.Function(V)
+        f.interpolate(field)
+        return f
+    return field
+
+
+class FlowProblem:
+    """Stokes flow driven by (1 - ρ) S on a chute; ``solve()`` returns (u, p, record)."""
+
+    def __init__(self, chute: Chute, rho, h, physics: Physics, *, walls=("sides",),
+                 solver: str = "iterative", rtol: float = 1e-10, options=None,
+                 prefix: str = "flow_"):
+        unknown = set(walls) - set(WALLS)
+        if unknown:
+            raise ValueError(f"unknown wall(s) {sorted(unknown)}; choose from {WALLS}")
+        if solver not in SOLVERS:
+            raise ValueError(f"unknown solver {solver!r}; choose from {sorted(SOLVERS)}")
+        msh = chute.msh
+        self.chute = chute
+        self.V, self.Q = taylor_hood_spaces(msh)
+        Vs = fem.FunctionSpace(msh, ("Lagrange", 2))
+        self.rho = _as_ufl(msh, rho, Vs)
+        self.h = h
+        self.constants = StokesConstants(msh, physics)
+        fdim = msh.topology.dim - 1
+        tags = chute.facet_tags
+
+        def facets(*tag_values):
+            import numpy as np
+
+            return np.concatenate([tags.indices[tags.values == t] for t in tag_values])
+
+        zero3 = fem.Constant(msh, PETSc.ScalarType((0.0, 0.0, 0.0)))
+        bcs = [fem.dirichletbc(zero3, fem.locate_dofs_topological(self.V, fdim,
+                                                                    facets(Tags.BOTTOM)), self.V)]
+        for wall, tag_pair, component in (("sides", (Tags.SIDE_Y0, Tags.SIDE_Y1), 1),
+                                          ("ends", (Tags.INLET, Tags.OUTLET), 0)):
+            if wall in walls:
+                Vc = self.V.sub(component)
+                dofs = fem.locate_dofs_topological(Vc, fdim, facets(*tag_pair))
+                bcs.append(fem.dirichletbc(PETSc.ScalarType(0), dofs, Vc))
+        self.bcs = bcs
+        a, L = stokes_forms(self.V, self.Q, self.rho, h, self.constants,
+                            chute.ds()(Tags.SURFACE))
+        method = SOLVERS[solver]
+        opts = {"ksp_rtol": rtol} if method != "mumps" else {}
+        self.solver = StokesSolver(self.V, self.Q, a, L, bcs, self.constants.eta, method=method,
+                                   options=opts | dict(options or {}), prefix=prefix)
+        self.u = fem.Function(self.V, name="velocity")
+        self.p = fem.Function(self.Q, name="pressure")
+
+    def solve(self):
+        record = self.solver.solve(self.u, self.p)
+        return self.u, self.p, record
+
+    def integrate(self, expr) -> float:
+        """∫ expr dx over the chute (global)."""
+        msh = self.chute.msh
+        local = fem.assemble_scalar(fem.form(expr * ufl.dx(domain=msh)))
+        return msh.comm.allreduce(local)

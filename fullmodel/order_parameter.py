@@ -1,0 +1,98 @@
+r"""The order-parameter equation (paper eq. 4, MODEL.md).
+
+    ∂t ρ + (v - w)·∇ρ = ∇²ρ + ρ (1 - ρ)(ρ - δ),   δ = δ0 - β ∂x h,
+
+ρ = 1 on the bottom (solid at the rough plane), ∂n ρ = 0 on the free surface
+(natural), w the mesh velocity.  ∂x h is the surface slope, constant along
+each column when h is.
+
+Weak residuals (test function φ):
+
+    steady:     F(ρ; φ) = ∫ (v - w)·∇ρ φ + ∇ρ·∇φ - R(ρ, δ) φ dx
+    transient:  ∫ (ρ - ρⁿ)/Δt φ dx + θ F(ρ; φ) + (1 - θ) F(ρⁿ; φ)
+
+θ = 1 (backward Euler) is implicit in diffusion and reaction; θ = 1/2 is
+Crank–Nicolson.  The same residual works on a 1D column (``fullmodel.column``)
+with no velocity.
+
+Stabilization: optional SUPG with the classical
+τ = (h_K / 2|u|)(coth Pe - 1/Pe), Pe = |u| h_K / 2.  In the thin-layer regime
+the cell Péclet number |u| h_K / 2 is O(μ h² A h_K) ≪ 1, so the default is off;
+``cell_peclet`` reports the largest value for a run to check.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+from petsc4py import PETSc
+
+
+def reaction(rho, delta):
+    """R(ρ, δ) = ρ (1 - ρ)(ρ - δ)."""
+    return rho * (1 - rho) * (rho - delta)
+
+
+def control_parameter(delta0, beta, h=None):
+    """δ = δ0 - β ∂x h (eq. 12); δ0 for a flat layer or when ``h`` is None."""
+    if h is None:
+        return delta0
+    return delta0 - beta * h.dx(0)
+
+
+def steady_residual(rho, phi, delta, velocity=None):
+    """∫ u·∇ρ φ + ∇ρ·∇φ - R(ρ, δ) φ dx, u = v - w the advecting velocity."""
+    F = ufl.inner(ufl.grad(rho), ufl.grad(phi)) * ufl.dx - reaction(rho, delta) * phi * ufl.dx
+    if velocity is not None:
+        F += ufl.dot(velocity, ufl.grad(rho)) * phi * ufl.dx
+    return F
+
+
+def supg_term(rho, rho_old, phi, delta, velocity, dt=None, theta=1.0):
+    """SUPG: τ (u·∇φ) × strong residual, added to the residual when requested."""
+    msh = phi.ufl_function_space().mesh
+    hK = ufl.CellDiameter(msh)
+    speed = ufl.sqrt(ufl.dot(velocity, velocity) + 1e-30)
+    Pe = speed * hK / 2
+    # coth(Pe) - 1/Pe, written with exp to stay in UFL
+    xi = (ufl.exp(2 * Pe) + 1) / (ufl.exp(2 * Pe) - 1) - 1 / Pe
+    tau = hK / (2 * speed) * xi
+
+    def strong(r):  # P1/P2: the second derivatives of P1 vanish cellwise
+        return ufl.dot(velocity, ufl.grad(r)) - ufl.div(ufl.grad(r)) - reaction(r, delta)
+
+    res = theta * strong(rho)
+    if dt is not None:
+        res = (rho - rho_old) / dt + res + (1 - theta) * strong(rho_old)
+    return tau * ufl.dot(velocity, ufl.grad(phi)) * res * ufl.dx
+
+
+def transient_residual(rho, rho_old, phi, dt, delta, velocity=None, theta=1.0):
+    """θ-scheme residual of one step Δt from ρⁿ = ``rho_old``."""
+    F = (rho - rho_old) / dt * phi * ufl.dx
+    F += theta * steady_residual(rho, phi, delta, velocity)
+    if theta != 1.0:
+        F += (1 - theta) * steady_residual(rho_old, phi, delta, velocity)
+    return F
+
+
+def solid_bottom_bc(V, bottom_facets):
+    """ρ = 1 on the bottom facets."""
+    msh = V.mesh
+    dofs = fem.locate_dofs_topological(V, msh.topology.dim - 1, bottom_facets)
+    return fem.dirichletbc(PETSc.ScalarType(1), dofs, V)
+
+
+def cell_peclet(velocity_function) -> float:
+    """Largest |u| h_K / 2 over the mesh (global), the check for SUPG."""
+    msh = velocity_function.function_space.mesh
+    DG0 = fem.FunctionSpace(msh, ("DG", 0))
+    pe = fem.Function(DG0)
+    hK = ufl.CellDiameter(msh)
+    expr = fem.Expression(ufl.sqrt(ufl.dot(velocity_function, velocity_function)) * hK / 2,
+                          DG0.element.interpolation_points())
+    pe.interpolate(expr)
+    local = float(np.max(pe.x.array)) if pe.x.array.size else 0.0
+    return msh.comm.allreduce(local, op=MPI.MAX)

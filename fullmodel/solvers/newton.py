@@ -1,0 +1,106 @@
+"""Newton's method (PETSc SNES) for the nonlinear scalar problems F(u; φ) = 0.
+
+Used by the order-parameter equation, steady and per time step.  The linear
+solves are direct (MUMPS): the scalar problems are small next to Stokes, and
+their Jacobians (reaction with either sign) are indefinite near folds, where
+AMG is not safe.  Every solve returns a :class:`SolveRecord` and raises
+:class:`SolverError` when SNES did not converge.
+"""
+
+from __future__ import annotations
+
+import time
+
+import ufl
+from dolfinx import fem
+from petsc4py import PETSc
+
+from .records import SolveRecord, SolverError, snes_reason_name
+
+_DEFAULTS = {
+    "snes_type": "newtonls",
+    "snes_linesearch_type": "bt",
+    "ksp_type": "preonly",
+    "pc_type": "lu",
+    "pc_factor_mat_solver_type": "mumps",
+}
+
+_counter = 0
+
+
+class NewtonSolver:
+    """Solve ``F(u; φ) = 0`` for the dolfinx Function ``u`` (its value is the initial guess)."""
+
+    def __init__(self, F, u, bcs, *, rtol=1e-10, atol=1e-12, max_it=50, options=None,
+                 prefix=None):
+        global _counter
+        _counter += 1
+        self.prefix = prefix or f"newton{_counter}_"
+        V = u.function_space
+        self.u, self.bcs = u, list(bcs)
+        self._F = fem.form(F)
+        self._J = fem.form(ufl.derivative(F, u, ufl.TrialFunction(V)))
+        self._b = fem.petsc.create_vector(self._F)
+        self._A = fem.petsc.create_matrix(self._J)
+        self._x = u.vector.duplicate()
+        snes = PETSc.SNES().create(V.mesh.comm)
+        snes.setOptionsPrefix(self.prefix)
+        snes.setFunction(self._residual, self._b)
+        snes.setJacobian(self._jacobian, self._A)
+        snes.setTolerances(rtol=rtol, atol=atol, max_it=max_it)
+        opts = PETSc.Options()
+        merged = _DEFAULTS | dict(options or {})
+        for key, value in merged.items():
+            opts[f"{self.prefix}{key}"] = value
+        snes.setFromOptions()
+        for key in merged:  # leave nothing behind in PETSc's global options database
+            opts.delValue(f"{self.prefix}{key}")
+        self.snes = snes
+
+    def _residual(self, snes, x, b):
+        x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        x.copy(self.u.vector)
+        self.u.x.scatter_forward()
+        with b.localForm() as b_local:
+            b_local.set(0.0)
+        fem.petsc.assemble_vector(b, self._F)
+        fem.petsc.apply_lifting(b, [self._J], bcs=[self.bcs], x0=[x], scale=-1.0)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fem.petsc.set_bc(b, self.bcs, x, -1.0)
+
+    def _jacobian(self, snes, x, J, P):
+        J.zeroEntries()
+        fem.petsc.assemble_matrix(J, self._J, bcs=self.bcs)
+        J.assemble()
+
+    def solve(self) -> SolveRecord:
+        """Run Newton from the current value of ``u``; raise SolverError on failure."""
+        t0 = time.perf_counter()
+        self.u.vector.copy(self._x)
+        # Dirichlet values in the initial guess, so every update keeps them.
+        fem.petsc.set_bc(self._x, self.bcs)
+        self.snes.solve(None, self._x)
+        self._x.copy(self.u.vector)
+        self.u.x.scatter_forward()
+        reason = int(self.snes.getConvergedReason())
+        record = SolveRecord(
+            solver="newton",
+            converged=reason > 0,
+            reason=reason,
+            reason_name=snes_reason_name(reason),
+            iterations=int(self.snes.getIterationNumber()),
+            residual_norm=float(self.snes.getFunctionNorm()),
+            rtol=float(self.snes.getTolerances()[0]),
+            setup_time=0.0,
+            solve_time=time.perf_counter() - t0,
+            dofs=int(self.u.function_space.dofmap.index_map.size_global
+                     * self.u.function_space.dofmap.index_map_bs),
+            info={"linear_iterations": int(self.snes.getLinearSolveIterations())},
+        )
+        if not record.converged:
+            raise SolverError(record)
+        return record
+
+    def destroy(self):
+        for obj in (self.snes, self._A, self._b, self._x):
+            obj.destroy()
