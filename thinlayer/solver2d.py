@@ -519,8 +519,18 @@ class ChuteSolver:
         self.NA, self.Nh, self.R_out = self._explicit_hat(self.A, self.h, self.t)
         self.record.wall_explicit += (_time.perf_counter() - t_e) + (t_s - t0)
         self.record.steps += 1
-        if check and not (np.all(np.isfinite(self.h)) and np.all(np.isfinite(self.A))):
+        if check:
+            self.check_fields()
+
+    def check_fields(self):
+        """Raise if the fields are not finite or the layer has emptied somewhere (h ≤ 0)."""
+        if not (np.all(np.isfinite(self.h)) and np.all(np.isfinite(self.A))):
             raise RuntimeError(f"non-finite fields at t = {self.t:.6g}")
+        hmin = float(self.h.min())
+        if hmin <= 0.0:
+            i, j = np.unravel_index(np.argmin(self.h), self.h.shape)
+            raise RuntimeError(f"the layer emptied at t = {self.t:.6g}: h = {hmin:.3g} at "
+                               f"x = {self.grid.x[i]:.4g}, y = {self.grid.y[j]:.4g}")
 
     def advance(self, t_end, callback=None, every=None, log_interval=10.0, check_every=50):
         """Step to t_end (the last step lands on it within dt/1e6); ``callback(self)``
