@@ -149,7 +149,7 @@ def test_transverse_band():
     edge = brentq(lambda k: stability.growth_rates(BAND, s, 0.0, k)[0].real, kmax, 2 * band,
                   xtol=1e-14)
     assert band == pytest.approx(edge, rel=1e-10)
-    assert np.iscomplexobj(g) is False and np.all(stability.growth_rates(BAND, s, 0.0, ky).imag == 0)
+    assert np.all(stability.growth_rates(BAND, s, 0.0, ky).imag == 0)  # aperiodic at kx = 0
     # outside the band: none
     sc = _state(CAPTION)
     assert stability.ky_band(CAPTION, sc) is None

@@ -156,7 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("stability", help="linear stability of the stable uniform state")
     _add_params(sp)
     sp.add_argument("--k0", type=_finite_float, nargs="+",
-                    help="transverse wavenumbers of the inlet forcing (default: 10 up to the band edge)")
+                    help="transverse wavenumbers of the inlet forcing "
+                         "(default: 10 up to the band edge)")
     sp = sub.add_parser("phase", help="phase diagram in the δ-J0 plane (JSON + PNG)")
     _add_params(sp)
     sp.add_argument("--out", required=True, help="output directory")

@@ -151,7 +151,8 @@ def plot(data: dict, path) -> None:
     ax.set_xlabel("δ0")
     ax.set_ylabel("J0")
     ax.set_ylim(min(g["J0"]), max(g["J0"]))
-    ax.set_title(f"flux_coeff={pr['flux_coeff']}, β={pr['beta']}, αy/η={pr['alpha_y'] / pr['eta']:g}")
+    ay = pr["alpha_y"] / pr["eta"]
+    ax.set_title(f"flux_coeff={pr['flux_coeff']}, β={pr['beta']}, αy/η={ay:g}")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -28,6 +28,19 @@ Against the paper (eq. 17): its λ = +i kx μ h0² A0 has the wrong sign (with e
 wave travelling downhill at speed c has λ = -i c kx) and the wrong size (the kinematic
 speed has 3h0²A0 plus the dA0/dh part); its B has the bracket reversed: with
 [16(2-δ)/3π - 3A0]⁻¹, B would be negative on the whole stable branch (3A0 > 2q there).
+Near the fold (σ → 0) C > 0: the layer is then unstable to purely longitudinal long waves
+as well, which the paper does not mention (see ``thinlayer.phase``).
+
+Convective analysis.  A stationary forcing exp(i k0 y) at x = 0 excites the roots kx of
+D(kx) = det(M(kx, k0) - λ I) = 0 at λ = 0 (a cubic in kx).  Which roots belong to the
+response downstream follows from causality (Briggs-Bers): for a source switched on at
+t = 0 the Laplace variable λ = γ starts above every temporal growth rate, where roots
+with Im kx > 0 (k⁺) make the response for x > 0; lowering γ to 0 continuously, a k⁺ root
+that has crossed into Im kx < 0 grows downstream with spatial rate -Im kx.  For long
+waves that root is kx* ≈ -i B k0²/c (the paper writes -i B k0²/(μ h0² A0), the right sign
+but its own wrong speed).  The construction holds while no k⁺ root pinches a k⁻ root for
+Re λ ≥ 0: the saddle points ∂D/∂kx = 0 that are such pinches give the absolute growth rate
+(``absolute_growth``); Re λ < 0 there with growth_max > 0 means convective instability.
 """
 
 from __future__ import annotations

@@ -72,7 +72,8 @@ class UniformState:
     ``branch`` is "upper" (A+) or "lower" (A-); ``stable`` is stability in the amplitude
     equation (σ = ∂F/∂A < 0).  ``longwave_stable`` says whether the full 2x2 linear problem
     is stable as k → 0: σ < 0 and both long-wave coefficients (B of ky², Re C of kx²)
-    negative (see ``thinlayer.stability.longwave``).
+    negative (see ``thinlayer.stability.longwave``).  On the lower branch (σ > 0) B and C
+    are those of the formal slow-mode expansion; the state is unstable anyway.
     """
 
     h0: float
@@ -160,6 +161,11 @@ def uniform_states(p: ThinLayerParams) -> list[UniformState]:
     coeffs = ModelCoefficients.from_params(p)
     for h, A, branch in states:
         σ = amplitude_rate(h, A, δ)
+        if σ == 0.0:  # exactly at the fold: the long-wave expansion does not exist
+            out.append(UniformState(h0=float(h), A0=A, branch=branch, stable=False, sigma=σ,
+                                    longwave_stable=False, B=math.inf,
+                                    kx2_coeff_real=math.inf))
+            continue
         lw = longwave(p, h, A, coeffs)
         out.append(UniformState(h0=float(h), A0=A, branch=branch, stable=bool(σ < 0), sigma=σ,
                                 longwave_stable=bool(σ < 0 and lw["B"] < 0
