@@ -1,9 +1,10 @@
 """The layered chute mesh of the full model.
 
 The domain is the chute ``0 < x < Lx, 0 < y < Ly, 0 < z < h(x, y)``.  It is built as
-a flat unit slab ``0 < ζ < 1`` in gmsh — a structured (transfinite) triangulation of
-the rectangle, extruded in ``nz`` layers, each prism split into three tetrahedra —
-and then stretched column by column,
+a flat unit slab ``0 < ζ < 1`` — a structured triangulation of the rectangle, extruded
+in ``nz`` layers, each prism split into three tetrahedra — loaded into gmsh as discrete
+entities with physical groups, converted by dolfinx, and then stretched column by
+column,
 
     z = ζ h(x, y),   0 ≤ ζ ≤ 1,
 
@@ -14,14 +15,20 @@ whose top-to-bottom ratio is ``grading``.
 
 Every tetrahedron of a split prism has one vertical edge, so its volume is
 ``(ζ_{k+1} - ζ_k) h(column of that edge) × (its triangle's area) / 3``: for a
-column-wise surface ``h > 0`` no cell can invert or collapse, and the mesh volume is
+column-wise surface ``h > 0`` no cell can invert, and the mesh volume is
 exactly the integral of the piecewise-linear interpolant of ``h`` over the
 triangulation.
 
+The slab is not meshed by gmsh's own extrusion: gmsh 4.8 splits the extruded prisms
+conformingly but cuts the faces on ``y = 0`` and ``y = Ly`` along different diagonals
+(and those on ``x = 0`` and ``x = Lx``), so opposite sides would not match, as periodic
+conditions on P2 need.  Here the split follows the column numbering (see
+:func:`_structured_slab`) and opposite sides are translates of each other.
+
 The mesh is built on rank 0 of ``comm`` and distributed by dolfinx.  The dolfinx
 0.5.2–specific calls of the package are ``dolfinx.io.gmshio.model_to_mesh(model, comm,
-rank, gdim)`` (here) and the geometry accessors in :mod:`geometry.motion`
-(``_coordinates``, ``_cell_nodes``).
+rank, gdim)`` and ``msh.geometry.input_global_indices`` (here), and the geometry
+accessors ``_coordinates`` and ``_cell_nodes`` in :mod:`geometry.motion`.
 """
 
 from __future__ import annotations
@@ -44,8 +51,7 @@ log = get_logger(__name__)
 
 Surface = Callable[[np.ndarray, np.ndarray], np.ndarray] | float | np.ndarray
 
-_DIAGONALS = {"left": "Left", "right": "Right", "alternating": "AlternateRight",
-              "alternating-left": "AlternateLeft"}
+_DIAGONALS = ("alternating", "alternating-left", "left", "right")
 
 
 class Tags:
@@ -197,50 +203,75 @@ def _gmsh_session():
             gmsh.finalize()
 
 
-def _gmsh_slab(gmsh, Lx, Ly, nx, ny, levels, arrangement):
-    """Mesh the unit slab [0, Lx] × [0, Ly] × [0, 1] in the current gmsh model."""
-    geo = gmsh.model.geo
-    corners = [geo.addPoint(0, 0, 0), geo.addPoint(Lx, 0, 0), geo.addPoint(Lx, Ly, 0),
-               geo.addPoint(0, Ly, 0)]
-    lines = [geo.addLine(corners[k], corners[(k + 1) % 4]) for k in range(4)]
-    base = geo.addPlaneSurface([geo.addCurveLoop(lines)])
-    for line, n in zip(lines, (nx, ny, nx, ny), strict=True):
-        geo.mesh.setTransfiniteCurve(line, n + 1)
-    geo.mesh.setTransfiniteSurface(base, arrangement)
+def _structured_slab(Lx, Ly, nx, ny, levels, diagonal):
+    """Nodes, tetrahedra and tagged boundary triangles of the unit slab (numpy, 0-based).
+
+    Node ``(nz + 1) column + k``, column ``i + (nx+1) j``, sits at
+    ``(Lx i/nx, Ly j/ny, ζ_k)``.  Each prism over a base triangle with columns
+    ``p < q < r`` is split into ``(p_k, q_k, r_k, r_k+1)``, ``(p_k, q_k, q_k+1, r_k+1)``,
+    ``(p_k, p_k+1, q_k+1, r_k+1)``: the vertical face over columns ``s < t`` is cut along
+    ``s_k - t_k+1`` from either side (conforming), and the same way on ``y = 0`` and
+    ``y = Ly`` (and on ``x = 0`` and ``x = Lx``), so opposite sides match for periodicity.
+    """
+    from geometry.motion import signed_volumes
+
     nz = len(levels) - 1
-    out = geo.extrude([(2, base)], 0, 0, 1, numElements=[1] * nz,
-                      heights=[float(z) for z in levels[1:]], recombine=False)
-    geo.synchronize()
-    top, volume = out[0][1], out[1][1]
-    assert out[1][0] == 3
+    ncol = (nx + 1) * (ny + 1)
+    i, j = (a.ravel() for a in np.meshgrid(np.arange(nx + 1), np.arange(ny + 1), indexing="xy"))
+    points = np.column_stack([np.repeat(Lx * i / nx, nz + 1), np.repeat(Ly * j / ny, nz + 1),
+                              np.tile(levels, ncol)])
+
+    # Base triangulation: each rectangle cut along its rising or its falling diagonal.
+    ii, jj = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy"))
+    c00, c10 = ii + (nx + 1) * jj, ii + 1 + (nx + 1) * jj
+    c01, c11 = c00 + nx + 1, c10 + nx + 1
+    rising = {"right": np.ones(ii.size, bool), "left": np.zeros(ii.size, bool),
+              "alternating": (ii + jj) % 2 == 0,
+              "alternating-left": (ii + jj) % 2 == 1}[diagonal][:, None]
+    tri = np.stack([
+        np.where(rising, np.column_stack([c00, c10, c11]), np.column_stack([c00, c10, c01])),
+        np.where(rising, np.column_stack([c00, c11, c01]), np.column_stack([c10, c11, c01]))],
+        axis=1).reshape(-1, 3)
+    p, q, r = ((nz + 1) * a[:, None] for a in np.sort(tri, axis=1).T)
+    below = np.arange(nz)[None, :]
+    above = below + 1
+    tets = np.stack([  # ordered prism by prism, column of prisms by column
+        np.stack([p + below, q + below, r + below, r + above], axis=-1),
+        np.stack([p + below, q + below, q + above, r + above], axis=-1),
+        np.stack([p + below, p + above, q + above, r + above], axis=-1)], axis=2).reshape(-1, 4)
+    negative = signed_volumes(points, tets) < 0  # orient every cell positively
+    tets[negative, 2], tets[negative, 3] = tets[negative, 3], tets[negative, 2].copy()
+
+    def lateral(s, t):
+        """Triangles of the vertical faces over the boundary edges ``s < t``."""
+        s, t = ((nz + 1) * a[:, None] for a in (np.minimum(s, t), np.maximum(s, t)))
+        return np.stack([np.stack([s + below, t + below, t + above], axis=-1),
+                         np.stack([s + below, t + above, s + above], axis=-1)],
+                        axis=2).reshape(-1, 3)
+
+    col = np.arange(ncol).reshape(ny + 1, nx + 1)  # col[j, i]
+    facets = {Tags.BOTTOM: (nz + 1) * tri, Tags.SURFACE: (nz + 1) * tri + nz,
+              Tags.INLET: lateral(col[:-1, 0], col[1:, 0]),
+              Tags.OUTLET: lateral(col[:-1, nx], col[1:, nx]),
+              Tags.SIDE_Y0: lateral(col[0, :-1], col[0, 1:]),
+              Tags.SIDE_Y1: lateral(col[ny, :-1], col[ny, 1:])}
+    return points, tets, facets
+
+
+def _gmsh_model(gmsh, points, tets, facets):
+    """Load the slab into the current gmsh model as discrete entities with physical groups."""
     model = gmsh.model
-    model.addPhysicalGroup(3, [volume], Tags.VOLUME)
-    model.addPhysicalGroup(2, [base], Tags.BOTTOM)
-    model.addPhysicalGroup(2, [top], Tags.SURFACE)
-    # Identify the lateral faces by their bounding boxes, not by extrude's output order.
-    tol = 1e-9 * max(Lx, Ly)
-    lateral: dict[int, list[int]] = {}
-    for dim, tag in out[2:]:
-        x0, y0, _, x1, y1, _ = model.getBoundingBox(dim, tag)
-        if abs(x1 - x0) < tol:
-            side = Tags.INLET if abs(x0) < tol else Tags.OUTLET
-        elif abs(y1 - y0) < tol:
-            side = Tags.SIDE_Y0 if abs(y0) < tol else Tags.SIDE_Y1
-        else:
-            raise RuntimeError(f"lateral surface {tag} is not a chute side")
-        lateral.setdefault(side, []).append(tag)
-    for side in (Tags.INLET, Tags.OUTLET, Tags.SIDE_Y0, Tags.SIDE_Y1):
-        model.addPhysicalGroup(2, lateral[side], side)
-    model.mesh.generate(3)
-
-
-def _snap(values: np.ndarray, length: float, n: int, what: str) -> tuple[np.ndarray, np.ndarray]:
-    """Snap coordinates to the grid ``length * i / n`` (gmsh's are off by rounding)."""
-    index = np.rint(values * (n / length)).astype(np.int64)
-    snapped = length * index / n
-    if values.size and np.max(np.abs(values - snapped)) > 1e-8 * length:
-        raise RuntimeError(f"mesh nodes are not on the {what} grid")
-    return snapped, index
+    model.addDiscreteEntity(3, 1)
+    model.mesh.addNodes(3, 1, np.arange(1, len(points) + 1), points.ravel())
+    model.mesh.addElementsByType(1, 4, np.arange(1, len(tets) + 1), tets.ravel() + 1)
+    model.addPhysicalGroup(3, [1], Tags.VOLUME)
+    first = len(tets) + 1
+    for tag, triangles in facets.items():
+        model.addDiscreteEntity(2, tag)
+        model.mesh.addElementsByType(tag, 2, np.arange(first, first + len(triangles)),
+                                     triangles.ravel() + 1)
+        model.addPhysicalGroup(2, [tag], tag)
+        first += len(triangles)
 
 
 def build_chute(Lx: float, Ly: float, surface: Surface, nx: int, ny: int, nz: int,
@@ -270,12 +301,13 @@ def build_chute(Lx: float, Ly: float, surface: Surface, nx: int, ny: int, nz: in
 
     t0 = time.perf_counter()
     if comm.rank == 0:
+        points, tets, facets = _structured_slab(Lx, Ly, nx, ny, levels, diagonal)
         with _gmsh_session() as gmsh:
             previous = gmsh.model.getCurrent() if gmsh.model.list() else None
             gmsh.model.add("chute")
             gmsh.model.setCurrent("chute")
             try:
-                _gmsh_slab(gmsh, Lx, Ly, nx, ny, levels, _DIAGONALS[diagonal])
+                _gmsh_model(gmsh, points, tets, facets)
                 t_gmsh = time.perf_counter() - t0
                 msh, cell_tags, facet_tags = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=3)
             finally:
@@ -287,22 +319,22 @@ def build_chute(Lx: float, Ly: float, surface: Surface, nx: int, ny: int, nz: in
         msh, cell_tags, facet_tags = gmshio.model_to_mesh(None, comm, 0, gdim=3)
     t_dolfinx = time.perf_counter() - t0 - t_gmsh
 
-    # Exact column coordinates and layer levels: snap gmsh's rounded ones.
-    x = _coordinates(msh)
-    x[:, 0], i = _snap(x[:, 0], Lx, nx, "x")
-    x[:, 1], j = _snap(x[:, 1], Ly, ny, "y")
-    layer = np.abs(x[:, 2][:, None] - levels[None, :]).argmin(axis=1)
-    if x.shape[0] and np.max(np.abs(x[:, 2] - levels[layer])) > 1e-8:
-        raise RuntimeError("mesh nodes are not on the layer interfaces")
+    # Column and layer of every local node from its input (gmsh) index.
+    node = np.asarray(msh.geometry.input_global_indices, dtype=np.int64)
+    column, layer = node // (nz + 1), node % (nz + 1)
+    i, j = column % (nx + 1), column // (nx + 1)
     zeta = levels[layer]
-    x[:, 2] = zeta
+    x = _coordinates(msh)
+    if not (np.array_equal(x[:, 0], Lx * i / nx) and np.array_equal(x[:, 1], Ly * j / ny)
+            and np.array_equal(x[:, 2], zeta)):
+        raise RuntimeError("dolfinx geometry nodes do not match their input indices")
     slab_volume = signed_volumes(x, _cell_nodes(msh))
     if slab_volume.size and np.min(np.abs(slab_volume)) <= 0.0:
         raise RuntimeError("the flat slab has degenerate cells")
 
     chute = Chute(msh=msh, cell_tags=cell_tags, facet_tags=facet_tags, Lx=Lx, Ly=Ly, nx=nx,
                   ny=ny, nz=nz, grading=float(grading), diagonal=diagonal, levels=levels,
-                  layer=layer, column=i + (nx + 1) * j, zeta=zeta, slab_volume=slab_volume,
+                  layer=layer, column=column, zeta=zeta, slab_volume=slab_volume,
                   h_nodes=np.ones_like(zeta))
     move_to_surface(chute, surface)
     log.info("chute %g×%g, %d×%d×%d (grading %g): %d cells; gmsh %.2fs, dolfinx %.2fs",

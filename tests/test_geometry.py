@@ -132,6 +132,31 @@ def test_counts_tags_and_columns(comm, diagonal):
     assert np.all(same == 1)
 
 
+def facet_keys(chute: Chute, tag: int, shift) -> set:
+    """Global set of the tagged facets' vertex triples, translated by ``-shift``."""
+    msh = chute.msh
+    facets = chute.facet_tags.find(tag)
+    facets = facets[facets < msh.topology.index_map(2).size_local]
+    points = msh.geometry.x[cpp.mesh.entities_to_geometry(msh._mesh, 2, facets, False)]
+    local = {tuple(sorted(map(tuple, np.round(p - shift, 12)))) for p in points}
+    return set().union(*msh.comm.allgather(local))
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("diagonal", ["alternating", "left", "right"])
+def test_opposite_sides_match_for_periodicity(comm, diagonal):
+    # With a surface periodic in x and y, the facets on y = Ly (x = Lx) are the
+    # translates of those on y = 0 (x = 0): periodic P2 conditions need matching edges.
+    chute = build_chute(LX, LY, flat_wave, 6, 4, 3, grading=2.0, comm=comm, diagonal=diagonal)
+    y0 = facet_keys(chute, Tags.SIDE_Y0, np.zeros(3))
+    assert len(y0) == 2 * 6 * 3
+    assert facet_keys(chute, Tags.SIDE_Y1, np.array([0.0, LY, 0.0])) == y0
+    inlet = facet_keys(chute, Tags.INLET, np.zeros(3))
+    assert len(inlet) == 2 * 4 * 3
+    assert facet_keys(chute, Tags.OUTLET, np.array([LX, 0.0, 0.0])) == inlet
+    assert np.all(chute.slab_volume > 0)  # cells are positively oriented
+
+
 @pytest.mark.parallel
 @pytest.mark.parametrize("grading", [1.0, 4.0])
 def test_volume_and_areas_exact(comm, grading):
