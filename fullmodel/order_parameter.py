@@ -42,11 +42,16 @@ def control_parameter(delta0, beta, h=None):
     return delta0 - beta * h.dx(0)
 
 
-def steady_residual(rho, phi, delta, velocity=None):
-    """∫ u·∇ρ φ + ∇ρ·∇φ - R(ρ, δ) φ dx, u = v - w the advecting velocity."""
+def steady_residual(rho, phi, delta, velocity=None, source=None):
+    """∫ u·∇ρ φ + ∇ρ·∇φ - R(ρ, δ) φ - f φ dx, u = v - w the advecting velocity.
+
+    ``source`` f is zero in the model; manufactured-solution tests set it.
+    """
     F = ufl.inner(ufl.grad(rho), ufl.grad(phi)) * ufl.dx - reaction(rho, delta) * phi * ufl.dx
     if velocity is not None:
         F += ufl.dot(velocity, ufl.grad(rho)) * phi * ufl.dx
+    if source is not None:
+        F -= source * phi * ufl.dx
     return F
 
 
@@ -69,12 +74,13 @@ def supg_term(rho, rho_old, phi, delta, velocity, dt=None, theta=1.0):
     return tau * ufl.dot(velocity, ufl.grad(phi)) * res * ufl.dx
 
 
-def transient_residual(rho, rho_old, phi, dt, delta, velocity=None, theta=1.0):
-    """θ-scheme residual of one step Δt from ρⁿ = ``rho_old``."""
+def transient_residual(rho, rho_old, phi, dt, delta, velocity=None, theta=1.0,
+                       source=None, source_old=None):
+    """θ-scheme residual of one step Δt from ρⁿ = ``rho_old`` (sources at tⁿ⁺¹ and tⁿ)."""
     F = (rho - rho_old) / dt * phi * ufl.dx
-    F += theta * steady_residual(rho, phi, delta, velocity)
+    F += theta * steady_residual(rho, phi, delta, velocity, source)
     if theta != 1.0:
-        F += (1 - theta) * steady_residual(rho_old, phi, delta, velocity)
+        F += (1 - theta) * steady_residual(rho_old, phi, delta, velocity, source_old)
     return F
 
 
@@ -96,3 +102,61 @@ def cell_peclet(velocity_function) -> float:
     pe.interpolate(expr)
     local = float(np.max(pe.x.array)) if pe.x.array.size else 0.0
     return msh.comm.allreduce(local, op=MPI.MAX)
+
+
+class OrderParameterProblem:
+    """ρ on a chute: the steady problem and θ-scheme time steps, each a Newton solve.
+
+    ``h`` is the surface height (UFL expression or Function, constant along
+    columns), ``velocity`` the advecting velocity v - w (or None).  Physical
+    constants are ``fem.Constant`` (``delta0``, ``beta``, ``dt``), so changing
+    them compiles nothing.  Every solve returns its :class:`SolveRecord`; a
+    failed time step restores ρ to its value before the step and raises.
+    """
+
+    def __init__(self, chute, physics, h, velocity=None, *, degree=2, theta=1.0, supg=False,
+                 source=None, source_old=None, rtol=1e-10, max_it=50, prefix="rho_"):
+        from geometry import Tags
+
+        from .solvers.newton import NewtonSolver
+
+        msh = chute.msh
+        self.V = fem.FunctionSpace(msh, ("Lagrange", degree))
+        self.rho = fem.Function(self.V, name="rho")
+        self.rho_old = fem.Function(self.V, name="rho_old")
+        self.rho.x.array[:] = 1.0
+        c = lambda value: fem.Constant(msh, PETSc.ScalarType(value))  # noqa: E731
+        self.delta0, self.beta, self.dt = c(physics.delta0), c(physics.beta), c(1.0)
+        delta = control_parameter(self.delta0, self.beta, h)
+        bottom = chute.facet_tags.indices[chute.facet_tags.values == Tags.BOTTOM]
+        self.bcs = [solid_bottom_bc(self.V, bottom)]
+        phi = ufl.TestFunction(self.V)
+        F_steady = steady_residual(self.rho, phi, delta, velocity, source)
+        F_step = transient_residual(self.rho, self.rho_old, phi, self.dt, delta, velocity,
+                                    theta, source, source_old)
+        if supg:
+            if velocity is None:
+                raise ValueError("SUPG needs a velocity")
+            F_steady += supg_term(self.rho, None, phi, delta, velocity)
+            F_step += supg_term(self.rho, self.rho_old, phi, delta, velocity, self.dt, theta)
+        kw = dict(rtol=rtol, atol=1e-13, max_it=max_it)
+        self._steady = NewtonSolver(F_steady, self.rho, self.bcs, prefix=prefix + "steady_", **kw)
+        self._step = NewtonSolver(F_step, self.rho, self.bcs, prefix=prefix + "step_", **kw)
+
+    def set(self, values) -> None:
+        """Set ρ from a callable ``f(x) -> array`` or a Function/Expression."""
+        self.rho.interpolate(values)
+        self.rho.x.scatter_forward()
+
+    def solve_steady(self):
+        return self._steady.solve()
+
+    def step(self, dt: float):
+        """One θ-step of length ``dt`` from the current ρ."""
+        self.rho_old.x.array[:] = self.rho.x.array
+        self.dt.value = dt
+        try:
+            return self._step.solve()
+        except Exception:
+            self.rho.x.array[:] = self.rho_old.x.array
+            raise

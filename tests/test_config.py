@@ -1,0 +1,37 @@
+"""Parameter records: unknown keys and inadmissible values are refused, all at once."""
+
+import pytest
+
+from fullmodel.params import Params
+from thinlayer.config import ConfigError
+from thinlayer.params import ThinLayerParams
+
+
+def test_unknown_and_out_of_range_keys_are_reported_together():
+    with pytest.raises(ConfigError) as info:
+        Params.from_dict({"physics": {"etaa": 1.0, "delta0": 3.0, "closure": "free"},
+                          "mesh": {"nx": 0}})
+    text = str(info.value)
+    for fragment in ("etaa", "delta0", "closure", "mesh.nx"):
+        assert fragment in text
+
+
+def test_types_are_checked_and_round_trip_is_exact():
+    with pytest.raises(ConfigError, match="expected a number"):
+        ThinLayerParams.from_dict({"beta": "3.14"})
+    with pytest.raises(ConfigError, match="expected an integer"):
+        Params.from_dict({"mesh": {"nz": 2.5}})
+    p = Params.from_dict({"physics": {"alpha_y": 0.04, "closure": "traction_free"}})
+    assert Params.from_dict(p.to_dict()) == p
+    assert p.flat()["physics.closure"] == "traction_free"
+    assert "| `physics.eta` |" in Params.describe()
+
+
+def test_toml_files_are_read_and_checked(tmp_path):
+    good = tmp_path / "good.toml"
+    good.write_text("delta0 = 1.2\nJ0 = 2.0\n")
+    assert ThinLayerParams.from_toml(good).J0 == 2.0
+    bad = tmp_path / "bad.toml"
+    bad.write_text("delta0 = [1\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        ThinLayerParams.from_toml(bad)
