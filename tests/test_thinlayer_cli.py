@@ -42,6 +42,9 @@ def test_stability_json():
     assert [g for _, g in data["spatial_growth"]] == pytest.approx(
         list(stability.spatial_growth(p, s, k0s)), rel=1e-9, abs=1e-14)
     assert data["convective"] is True and data["absolute_growth"] < 0
+    k_best, g_best = data["spatial_growth_max"]
+    assert g_best >= max(g for _, g in data["spatial_growth"])
+    assert g_best == pytest.approx(stability.spatial_growth(p, s, [k_best])[0], rel=1e-12)
 
 
 def test_stability_outside_band_and_explicit_k0():

@@ -183,6 +183,16 @@ def test_spatial_growth_longwave_limit():
     assert _slope(k0, abs(ratio - 1)) == pytest.approx(2.0, abs=0.05)
 
 
+def test_spatial_growth_max_against_a_scan():
+    s = _state(BAND)
+    k_best, g_best = stability.spatial_growth_max(BAND, s)
+    k = np.linspace(0.6, 0.8, 201)
+    g = stability.spatial_growth(BAND, s, k)
+    assert g_best == pytest.approx(g.max(), rel=1e-6)
+    assert k_best == pytest.approx(k[np.argmax(g)], abs=2e-3)
+    assert stability.spatial_growth_max(CAPTION, _state(CAPTION)) is None
+
+
 def _forced_column(p, s, k0, L=300.0, dx=0.5):
     """Finite differences in x for one transverse mode exp(i k0 y): the steady response to
     a = 1, ξ = 0 at the inlet x = 0 with an outflow end (∂x a = 0, upwinded h), and the

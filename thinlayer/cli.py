@@ -123,8 +123,10 @@ def _cmd_stability(args) -> dict:
         top = band if band is not None else 1.0
         k0s = [float(k) for k in np.linspace(top / 10, top, 10)]
     spatial = [[k, float(g)] for k, g in zip(k0s, stability.spatial_growth(p, s, k0s))]
-    k_abs = kmax if kmax > 0 else k0s[0]
-    absolute = stability.absolute_growth(p, s, k_abs)
+    # absolute growth rate: the largest over the forcing wavenumbers and ky_max
+    k_abs = sorted(set(k0s + ([kmax] if kmax > 0 else [])))
+    abs_rates = [stability.absolute_growth(p, s, k) for k in k_abs]
+    i_abs = int(np.argmax(abs_rates))
     return {
         "parameters": p.to_dict(),
         "h0": s.h0, "A0": s.A0, "sigma": lw["sigma"],
@@ -132,8 +134,9 @@ def _cmd_stability(args) -> dict:
         "paper_B": lw["paper_B"], "paper_speed": lw["paper_speed"],
         "growth_max": gmax, "ky_max": kmax, "ky_band": band,
         "spatial_growth": spatial,
-        "absolute_growth": absolute, "absolute_growth_k0": k_abs,
-        "convective": bool(gmax > 0 and absolute < 0),
+        "spatial_growth_max": stability.spatial_growth_max(p, s),
+        "absolute_growth": abs_rates[i_abs], "absolute_growth_k0": k_abs[i_abs],
+        "convective": bool(gmax > 0 and abs_rates[i_abs] < 0),
         "other_states": [o.to_dict() for o in steady.uniform_states(p) if o.h0 != s.h0],
     }
 

@@ -359,3 +359,20 @@ def absolute_growth(p: ThinLayerParams, state, k0: float) -> float:
     """
     pins = [s["lam"].real for s in saddle_points(p, state, k0) if s["pinch"]]
     return max(pins) if pins else -np.inf
+
+
+def spatial_growth_max(p: ThinLayerParams, state) -> tuple[float, float] | None:
+    """(k0, -Im kx*) of the fastest downstream-growing stationary inlet forcing, searched in
+    the transverse band (0, ky_band); None if there is no band."""
+    from scipy.optimize import minimize_scalar
+
+    band = ky_band(p, state)
+    if band is None or not np.isfinite(band):
+        return None
+    k = np.linspace(band / 40, band, 40)
+    g = spatial_growth(p, state, k)
+    i = int(np.argmax(g))
+    lo, hi = k[max(i - 1, 0)], k[min(i + 1, len(k) - 1)]
+    res = minimize_scalar(lambda k0: -spatial_growth(p, state, [k0])[0], bounds=(lo, hi),
+                          method="bounded", options={"xatol": 1e-8})
+    return (float(res.x), float(-res.fun)) if -res.fun >= g[i] else (float(k[i]), float(g[i]))
