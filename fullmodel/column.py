@@ -30,6 +30,8 @@ from dolfinx import fem, mesh
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from thinlayer.steady import amplitude_roots
+
 from .order_parameter import steady_residual
 from .solvers.newton import NewtonSolver
 from .solvers.records import SolveRecord
@@ -86,20 +88,16 @@ def column_mesh(h: float, n: int, grading: float = 1.0):
 
 
 def reduced_amplitude_guess(h: float, delta: float, branch: str = "upper") -> float:
-    """A root of the reduced cubic Λ + (8(2-δ)/3π) A - (3/4) A² = 0 as Newton's guess.
+    """The reduced model's amplitude (a root of its cubic) as Newton's guess.
 
-    ``upper``: the larger root (the stable branch of the amplitude equation);
-    ``lower``: the smaller positive root (unstable, A → 0 as Λ → 0⁻).  Falls
+    ``upper``: the largest root (the stable branch of the amplitude equation);
+    ``lower``: the smallest positive root (unstable, A → 0 as Λ → 0⁻).  Falls
     back to 0.5 (upper) or 0.05 (lower) where the cubic has no such root.
     """
-    lam = delta - 1 - math.pi**2 / (4 * h**2)
-    c2 = 8 * (2 - delta) / (3 * math.pi)
-    disc = c2**2 + 3 * lam
-    if disc < 0:
+    positive = [A for A in amplitude_roots(h, delta) if A > 0]
+    if not positive or (branch == "lower" and len(positive) < 2):
         return 0.5 if branch == "upper" else 0.05
-    roots = [(c2 + math.sqrt(disc)) / 1.5, (c2 - math.sqrt(disc)) / 1.5]
-    root = roots[0] if branch == "upper" else roots[1]
-    return root if root > 0 else (0.5 if branch == "upper" else 0.05)
+    return positive[-1] if branch == "upper" else positive[0]
 
 
 def _direct_solve(a, L, bcs, V):
