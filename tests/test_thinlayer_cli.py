@@ -108,6 +108,10 @@ def test_bad_phase_input_writes_nothing(tmp_path):
     assert rc == 2 and stdout == "" and not out.exists()
     rc, stdout, err = _run("phase", "--out", str(out), "--n-J", "1")
     assert rc == 2 and not out.exists()
+    afile = tmp_path / "a_file"
+    afile.write_text("x")
+    rc, stdout, err = _run("phase", "--out", str(afile), "--n-delta", "2", "--n-J", "2")
+    assert rc == 2 and afile.read_text() == "x" and err.startswith("error:")
 
 
 def test_run_dispatches_to_runcase(monkeypatch):

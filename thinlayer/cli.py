@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import pathlib
 import sys
 
 import numpy as np
@@ -147,6 +148,9 @@ def _cmd_phase(args) -> dict:
     p = _params(args)
     if args.n_delta < 2 or args.n_J < 2:
         raise UsageError("--n-delta and --n-J must be ≥ 2")
+    out = pathlib.Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {args.out}: exists and is not a directory")
     return phase.write(p, args.out, n_delta=args.n_delta, n_J=args.n_J)
 
 
@@ -178,8 +182,13 @@ _COMMANDS = {"coefficients": _cmd_coefficients, "steady": _cmd_steady,
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "run":
-        from . import runcase  # written by the solver side; imported only when needed
-
+        try:
+            from . import runcase  # the time-dependent side; imported only when needed
+        except ModuleNotFoundError as exc:
+            if exc.name != "thinlayer.runcase":
+                raise
+            print("error: thinlayer.runcase is not available", file=sys.stderr)
+            return 2
         return runcase.main(argv[1:]) or 0
     try:
         args = build_parser().parse_args(argv)
