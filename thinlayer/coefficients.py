@@ -29,8 +29,9 @@ the ansatz.  With ζ = z/h, s(ζ) = sin(πζ/2) and 1 - ρ = A s:
                    F(ζ) = ∫_0^ζ f
       mubar = mubar_horizontal - mubar_vertical = (3π² - 16)/(3π³)
 
-  (the vertical velocity points into the bed where the layer thickens downstream and so
-  reduces the net advection of the fluidized profile by 18%).
+  (where the fluidization grows downhill, ∂x A > 0, the flow accelerates and the vertical
+  velocity points into the bed, against ∂z(1-ρ) > 0: it reduces the net advection of the
+  fluidized profile by 18%).
 
 The integrals are evaluated by nested adaptive quadrature (``scipy.integrate.quad``);
 ``closed_forms()`` gives the printed formulas for comparison.

@@ -28,6 +28,12 @@ Against the paper (eq. 17): its λ = +i kx μ h0² A0 has the wrong sign (with e
 wave travelling downhill at speed c has λ = -i c kx) and the wrong size (the kinematic
 speed has 3h0²A0 plus the dA0/dh part); its B has the bracket reversed: with
 [16(2-δ)/3π - 3A0]⁻¹, B would be negative on the whole stable branch (3A0 > 2q there).
+Silent in the paper: the ansatz depends on h, so projecting ∂t ρ also gives a term
+(A/2h) ∂t h on the right of eq. 14 (⟨ζ s'(ζ)⟩ = 1/2), as large as the μ̄ term (it adds μ/2
+to μ̄); advection of the h-dependent profile gives A² ∂x h terms too.  Eq. 14 as printed
+(what MODEL.md prescribes) is what is linearised here.  The extra time-derivative term
+leaves c and B unchanged (it enters M at O(k²) next to O(1) entries) and changes C: -0.560
+→ -0.620 at J0 = 0.2 and -0.544 → -0.806 at the caption point (δ0 = 1.5, μ = 0.025).
 Near the fold (σ → 0) C > 0: the layer is then unstable to purely longitudinal long waves
 as well, which the paper does not mention (see ``thinlayer.phase``).
 
@@ -138,6 +144,11 @@ def longwave(p: ThinLayerParams, h0: float, A0: float,
     return {"sigma": float(σ), "advection_speed": float(c), "B": float(B),
             "kx2_coeff": complex(C), "paper_B": float(paper_B),
             "paper_speed": float(-L.mu * h**2 * A)}
+
+
+def longwave_coefficients(p: ThinLayerParams, state) -> dict:
+    """``longwave`` for a state object (anything with h0 and A0)."""
+    return longwave(p, *_state(state))
 
 
 # --- transverse (kx = 0) band -----------------------------------------------------------
