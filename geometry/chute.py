@@ -36,6 +36,8 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable
 from typing import ClassVar
@@ -143,6 +145,8 @@ class Chute:
         """
         from geometry.motion import _cell_nodes
 
+        if V.mesh is not self.msh or V.dofmap.dof_layout.num_dofs != 4 or V.dofmap.bs != 1:
+            raise ValueError("node_of_p1_dof needs a scalar P1 space on the chute's mesh")
         cell_dofs = V.dofmap.list.array.reshape(-1, 4)
         cells = _cell_nodes(self.msh)
         n_dofs = V.dofmap.index_map.size_local + V.dofmap.index_map.num_ghosts
@@ -170,6 +174,20 @@ class Chute:
             local = int(np.count_nonzero(self.facet_tags.values[owned] == tag))
             out[f"facets_{name}"] = self.comm.allreduce(local, op=MPI.SUM)
         return out
+
+
+def _import_gmshio():
+    """``dolfinx.io.gmshio``, keeping Python's Ctrl-C handler.
+
+    Importing gmsh 4.8's Python module sets SIGINT to SIG_DFL (Ctrl-C kills without a
+    KeyboardInterrupt), and gmshio imports it on every rank.
+    """
+    handler = signal.getsignal(signal.SIGINT)
+    from dolfinx.io import gmshio
+
+    if handler is not None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, handler)
+    return gmshio
 
 
 @contextlib.contextmanager
@@ -297,8 +315,7 @@ def build_chute(Lx: float, Ly: float, surface: Surface, nx: int, ny: int, nz: in
     Lx, Ly, nx, ny, nz = float(Lx), float(Ly), int(nx), int(ny), int(nz)
     levels = layer_levels(nz, grading)
 
-    from dolfinx.io import gmshio
-
+    gmshio = _import_gmshio()
     t0 = time.perf_counter()
     if comm.rank == 0:
         points, tets, facets = _structured_slab(Lx, Ly, nx, ny, levels, diagonal)

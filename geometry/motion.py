@@ -88,30 +88,36 @@ def heights_at_nodes(chute: Chute, surface: Surface) -> np.ndarray:
     return h
 
 
-def quality(chute: Chute, h: np.ndarray, min_quality: float = 1e-3) -> Quality:
-    """Quality of the chute stretched to heights ``h`` at the nodes (collective)."""
+def quality(chute: Chute, h: np.ndarray | None = None, min_quality: float = 1e-3) -> Quality:
+    """Quality of the chute stretched to heights ``h`` at the nodes (collective).
+
+    ``h`` defaults to the current surface, :meth:`Chute.surface_height_at_nodes`.
+    """
     comm = chute.comm
+    h = chute.h_nodes if h is None else h
     x = _coordinates(chute.msh).copy()
-    x[:, 2] = chute.zeta * h
     cells = _cell_nodes(chute.msh)
-    h_mean = h[cells].mean(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # inf h: 0 · inf
+        x[:, 2] = chute.zeta * h
+        h_mean = h[cells].mean(axis=1)
         q = signed_volumes(x, cells) / chute.slab_volume / h_mean
     q = np.where(np.isfinite(q) & (h_mean > 0), q, -np.inf)
 
     inf = np.inf
-    local_min_h = (float(h.min()), tuple(x[h.argmin(), :2])) if h.size else (inf, (0., 0.))
+    if h.size:  # a non-finite height ranks below every finite one
+        lowest = int(np.where(np.isfinite(h), h, -inf).argmin())
+        local_h = (float(np.where(np.isfinite(h[lowest]), h[lowest], -inf)), float(h[lowest]),
+                   tuple(x[lowest, :2]))
+    else:
+        local_h = (inf, inf, (0.0, 0.0))
     if q.size:
         worst = int(q.argmin())
         local_q = (float(q[worst]), tuple(x[cells[worst]].mean(axis=0)))
     else:
         local_q = (inf, (0.0, 0.0, 0.0))
-    # NaN compares false: a NaN height is reported as the lowest.
-    all_h = comm.allgather(local_min_h if not np.isnan(local_min_h[0]) else (-inf, local_min_h[1]))
-    all_q = comm.allgather(local_q)
-    min_h, lowest = min(all_h, key=lambda t: t[0])
-    min_q, centroid = min(all_q, key=lambda t: t[0])
-    # Ghost cells are counted once per rank that holds them; only owned cells count.
+    _, min_h, lowest_xy = min(comm.allgather(local_h), key=lambda t: t[0])
+    min_q, centroid = min(comm.allgather(local_q), key=lambda t: t[0])
+    # Ghost cells are held by more than one rank; count owned cells only.
     owned = np.arange(q.size) < chute.msh.topology.index_map(3).size_local
     counts = np.array([np.count_nonzero(owned & (q <= 0)),
                        np.count_nonzero(owned & (q > 0) & (q < min_quality))])
@@ -120,16 +126,18 @@ def quality(chute: Chute, h: np.ndarray, min_quality: float = 1e-3) -> Quality:
     return Quality(min_height=min_h, min_quality=min_q, max_quality=max_q,
                    num_inverted=int(counts[0]), num_collapsed=int(counts[1]),
                    worst_cell_centroid=tuple(float(c) for c in centroid),
-                   lowest_node=tuple(float(c) for c in lowest))
+                   lowest_node=tuple(float(c) for c in lowest_xy))
 
 
-def check_quality(chute: Chute, h: np.ndarray, min_quality: float = 1e-3) -> Quality:
+def check_quality(chute: Chute, h: np.ndarray | None = None,
+                  min_quality: float = 1e-3) -> Quality:
     """:func:`quality`, raising :class:`MeshMotionError` if the mesh would be degenerate."""
     report = quality(chute, h, min_quality)
-    if not report.min_height > 0:
+    if not (np.isfinite(report.min_height) and report.min_height > 0):
         x, y = report.lowest_node
-        raise MeshMotionError(f"surface height h = {report.min_height:.6g} ≤ 0 (or not finite) "
-                              f"at (x, y) = ({x:.6g}, {y:.6g}); mesh left unchanged")
+        raise MeshMotionError(f"surface height h = {report.min_height:.6g} at (x, y) = "
+                              f"({x:.6g}, {y:.6g}): h must be positive and finite; "
+                              f"mesh left unchanged")
     where = "(%.6g, %.6g, %.6g)" % report.worst_cell_centroid
     if report.num_inverted:
         raise MeshMotionError(f"{report.num_inverted} inverted cell(s); worst q = "

@@ -221,9 +221,10 @@ def assert_refused(chute, surface, message):
 def test_refuses_nonpositive_height(comm):
     chute = build_chute(LX, LY, wavy, 6, 4, 2, comm=comm)
     # h = 0 only at the single column (x, y) = (2, 1)
-    assert_refused(chute, lambda x, y: np.hypot(x - 2.0, y - 1.0), r"h = 0 ≤ 0 .* \(2, 1\)")
-    assert_refused(chute, lambda x, y: 1 - 2 * (x > 2.9), r"h = -1 ≤ 0")
-    assert_refused(chute, lambda x, y: np.where(y > 1.9, np.nan, 1.0), r"not finite")
+    assert_refused(chute, lambda x, y: np.hypot(x - 2.0, y - 1.0), r"h = 0 at \(x, y\) = \(2, 1\)")
+    assert_refused(chute, lambda x, y: 1 - 2 * (x > 2.9), r"h = -1 at \(x, y\) = \(3, ")
+    assert_refused(chute, lambda x, y: np.where(y > 1.9, np.nan, 1.0), r"h = nan at .*, 2\)")
+    assert_refused(chute, lambda x, y: np.where(x < 0.1, np.inf, 1.0), r"h = inf at .* \(0,")
 
 
 @pytest.mark.parallel
@@ -252,6 +253,8 @@ def test_p1_function_of_the_surface(comm):
     h = fem.Function(V)
     h.x.array[:] = chute.surface_height_at_nodes()[node]
     np.testing.assert_allclose(h.x.array, wavy(dof_x[:, 0], dof_x[:, 1]), rtol=0, atol=1e-14)
+    with pytest.raises(ValueError, match="scalar P1"):
+        chute.node_of_p1_dof(fem.FunctionSpace(chute.msh, ("Lagrange", 2)))
     # ∫_bottom h ds integrates the interpolant of h: exactly the chute's volume
     integral = chute.msh.comm.allreduce(
         fem.assemble_scalar(fem.form(h * chute.ds()(Tags.BOTTOM))), op=MPI.SUM)
@@ -260,8 +263,11 @@ def test_p1_function_of_the_surface(comm):
 
 @pytest.mark.serial
 def test_gmsh_session_is_left_as_found():
+    import signal
+
     import gmsh
 
+    ctrl_c = signal.getsignal(signal.SIGINT)
     gmsh.initialize()
     try:
         gmsh.model.add("mine")
@@ -274,6 +280,9 @@ def test_gmsh_session_is_left_as_found():
         gmsh.finalize()
     # and builds again after the caller has finalized
     assert build_chute(LX, LY, 1.0, 2, 2, 2, comm=MPI.COMM_SELF).counts()["cells"] == 48
+    signal.signal(signal.SIGINT, ctrl_c)  # importing gmsh reset it; build_chute must not
+    build_chute(LX, LY, 1.0, 2, 2, 2, comm=MPI.COMM_SELF)
+    assert signal.getsignal(signal.SIGINT) is ctrl_c
 
 
 def test_rejects_bad_arguments(comm):
