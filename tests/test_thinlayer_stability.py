@@ -288,3 +288,30 @@ def test_saddle_point_against_min_max(p):
 
 def _near(values, target):
     return values[np.argmin(abs(values - target))]
+
+
+# --- phase diagram lines ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("δ", [0.8, 1.5, 1.9])
+def test_phase_lines(δ):
+    from thinlayer import phase
+
+    b = phase.boundaries(CAPTION, δ)
+    assert b["J_fold"] == pytest.approx(steady.fold(δ, CAPTION.flux_coeff).J0, rel=1e-14)
+    for key, rel in (("J_B", 1e-6), ("J_C", 1e-6)):
+        below = CAPTION.replace(delta0=δ, J0=b[key] * (1 - rel))
+        above = CAPTION.replace(delta0=δ, J0=b[key] * (1 + rel))
+        s_lo, s_hi = _state(below), _state(above)
+        lw_lo = stability.longwave(below, s_lo.h0, s_lo.A0)
+        lw_hi = stability.longwave(above, s_hi.h0, s_hi.A0)
+        name = "B" if key == "J_B" else "kx2_coeff"
+        assert np.real(lw_lo[name]) > 0 > np.real(lw_hi[name])
+    assert stability.ky_band(CAPTION.replace(delta0=δ, J0=b["J_B"] * 0.99),
+                             _state(CAPTION.replace(delta0=δ, J0=b["J_B"] * 0.99))) is not None
+    assert stability.ky_band(CAPTION.replace(delta0=δ, J0=b["J_B"] * 1.01),
+                             _state(CAPTION.replace(delta0=δ, J0=b["J_B"] * 1.01))) is None
+    # J0 enters only as J0/μ, and αy/η only scales B: the band edge ∝ μ, independent of αy/η
+    other = phase.boundaries(CAPTION.replace(flux_coeff=0.05, alpha_y=0.3, eta=2.0), δ)
+    assert other["J_B"] == pytest.approx(2 * b["J_B"], rel=1e-9)
+    assert other["J_fold"] == pytest.approx(2 * b["J_fold"], rel=1e-12)
