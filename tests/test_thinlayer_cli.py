@@ -42,6 +42,7 @@ def test_stability_json():
     assert [g for _, g in data["spatial_growth"]] == pytest.approx(
         list(stability.spatial_growth(p, s, k0s)), rel=1e-9, abs=1e-14)
     assert data["convective"] is True and data["absolute_growth"] < 0
+    assert data["regime"] == "convectively unstable"
     k_best, g_best = data["spatial_growth_max"]
     assert g_best >= max(g for _, g in data["spatial_growth"])
     assert g_best == pytest.approx(stability.spatial_growth(p, s, [k_best])[0], rel=1e-12)
@@ -51,7 +52,7 @@ def test_stability_outside_band_and_explicit_k0():
     rc, out, err = _run("stability", "--k0", "0.1", "0.5")
     assert rc == 0, err
     data = json.loads(out)
-    assert data["ky_band"] is None and data["B"] < 0
+    assert data["ky_band"] is None and data["B"] < 0 and data["regime"] == "stable"
     assert [k for k, _ in data["spatial_growth"]] == [0.1, 0.5]
     assert all(g < 0 for _, g in data["spatial_growth"])
 

@@ -138,6 +138,8 @@ def _cmd_stability(args) -> dict:
         "spatial_growth_max": stability.spatial_growth_max(p, s),
         "absolute_growth": abs_rates[i_abs], "absolute_growth_k0": k_abs[i_abs],
         "convective": bool(gmax > 0 and abs_rates[i_abs] < 0),
+        "regime": ("stable" if gmax <= 0 else
+                   "convectively unstable" if abs_rates[i_abs] < 0 else "absolutely unstable"),
         "other_states": [o.to_dict() for o in steady.uniform_states(p) if o.h0 != s.h0],
     }
 
