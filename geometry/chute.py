@@ -27,8 +27,9 @@ conditions on P2 need.  Here the split follows the column numbering (see
 
 The mesh is built on rank 0 of ``comm`` and distributed by dolfinx.  The dolfinx
 0.5.2–specific calls of the package are ``dolfinx.io.gmshio.model_to_mesh(model, comm,
-rank, gdim)`` and ``msh.geometry.input_global_indices`` (here), and the geometry
-accessors ``_coordinates`` and ``_cell_nodes`` in :mod:`geometry.motion`.
+rank, gdim)``, ``msh.geometry.input_global_indices`` and ``V.dofmap.list.array``
+(here), and the geometry accessors ``_coordinates`` and ``_cell_nodes`` in
+:mod:`geometry.motion`.
 """
 
 from __future__ import annotations

@@ -239,6 +239,11 @@ def test_refuses_inverted_and_collapsed_cells(comm):
     # A column-wise surface with one column nearly at zero height collapses its cells.
     spike = lambda x, y: 1 - (1 - 1e-6) * ((np.abs(x - 1.5) < 0.1) & (np.abs(y - 1.0) < 0.1))
     assert_refused(chute, spike, r"collapsed cell.* centroid \(1\.\d+, [01]\.")
+    # Any positive height that is constant along columns inverts nothing, however rough:
+    # every cell has a vertical edge (q is that column's height over the cell's mean).
+    rough = np.exp(np.random.default_rng(7).uniform(-7, 7, 25))[chute.column]
+    report = quality(chute, rough)
+    assert report.num_inverted == 0 and report.min_quality > 0
     with pytest.raises(ValueError, match="one value per local geometry node"):
         move_to_surface(chute, np.ones(3))
 
