@@ -8,7 +8,6 @@ full period of a cosine, so these are exact to rounding); the free-surface area
 
 import numpy as np
 import pytest
-import ufl
 from dolfinx import cpp, fem
 from mpi4py import MPI
 from scipy import integrate
@@ -237,7 +236,9 @@ def test_refuses_inverted_and_collapsed_cells(comm):
     assert_refused(chute, np.where(top, 0.5 * below, 1.0), r"\d+ inverted cell")
     assert_refused(chute, np.where(top, below * (1 + 1e-6), 1.0), r"collapsed cell")
     # A column-wise surface with one column nearly at zero height collapses its cells.
-    spike = lambda x, y: 1 - (1 - 1e-6) * ((np.abs(x - 1.5) < 0.1) & (np.abs(y - 1.0) < 0.1))
+    def spike(x, y):
+        return 1 - (1 - 1e-6) * ((np.abs(x - 1.5) < 0.1) & (np.abs(y - 1.0) < 0.1))
+
     assert_refused(chute, spike, r"collapsed cell.* centroid \(1\.\d+, [01]\.")
     # Any positive height that is constant along columns inverts nothing, however rough:
     # every cell has a vertical edge (q is that column's height over the cell's mean).
