@@ -153,7 +153,7 @@ def plot(data: dict, path) -> None:
     ax.set_ylim(min(g["J0"]), max(g["J0"]))
     ay = pr["alpha_y"] / pr["eta"]
     ax.set_title(f"flux_coeff={pr['flux_coeff']}, β={pr['beta']}, αy/η={ay:g}")
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
