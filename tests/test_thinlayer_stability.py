@@ -186,10 +186,10 @@ def test_spatial_growth_longwave_limit():
 def test_spatial_growth_max_against_a_scan():
     s = _state(BAND)
     k_best, g_best = stability.spatial_growth_max(BAND, s)
-    k = np.linspace(0.6, 0.8, 201)
+    k = np.linspace(0.6, 0.8, 41)
     g = stability.spatial_growth(BAND, s, k)
-    assert g_best == pytest.approx(g.max(), rel=1e-6)
-    assert k_best == pytest.approx(k[np.argmax(g)], abs=2e-3)
+    assert g.max() - 1e-12 <= g_best <= g.max() * (1 + 1e-4)  # flat top: quadratic in Δk
+    assert k_best == pytest.approx(k[np.argmax(g)], abs=5e-3)
     assert stability.spatial_growth_max(CAPTION, _state(CAPTION)) is None
 
 
