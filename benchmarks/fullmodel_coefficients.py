@@ -45,7 +45,7 @@ def markdown(result) -> str:
               "|---|---|---|---|---|---|---|"]
     for r in result["columns"]["rows"]:
         if "error" in r:
-            lines.append(f"| {r['delta']} | {r['h']:.3f} | {r['branch']} | — | — | "
+            lines.append(f"| {r['delta']} | {r['h_over_hc']} | {r['branch']} | — | — | "
                          f"no fluidized column | |")
             continue
         red = "—" if r["A_reduced"] is None else f"{r['A_reduced']:.4f}"

@@ -84,7 +84,8 @@ def column_sweep(deltas=(1.2, 1.5, 1.8), h_factors=(1.05, 1.2, 1.5, 2.0, 3.0),
                 try:
                     c = solve_column(h, delta, n=n, branch=branch)
                 except ColumnError as exc:
-                    rows.append({"delta": delta, "h": h, "branch": branch, "error": str(exc)})
+                    rows.append({"delta": delta, "h": h, "h_over_hc": f, "branch": branch,
+                                 "error": str(exc)})
                     continue
                 reduced = (roots[-1] if branch == "upper" else roots[0]) if roots else None
                 if branch == "lower" and len(roots) < 2:
