@@ -1,0 +1,257 @@
+"""Benchmark: the paper-size thin-layer chute (2000 x 200), thinlayer.solver2d vs py-pde.
+
+    flock /tmp/heavy.lock python benchmarks/thinlayer_chute.py [--out FILE]
+    python benchmarks/thinlayer_chute.py --short          # seconds, for CI (no py-pde)
+
+What it measures (results as JSON, default benchmarks/results/thinlayer_chute.json):
+
+1. ``full_run``: the paper's Fig. 3 case (``thinlayer/cases/paper_fig3.toml``: 2000 x 200
+   cells, dt = 0.5, t_end = 2000) with noise at the inlet: wall time of the whole run,
+   time per step (after the first two steps, which factorize), the time in the explicit
+   part, the implicit solves and the factorizations, peak memory (getrusage).
+2. ``accuracy``: a short window (t = 0 … T_w) from a smooth bump on the uniform state,
+   clean inlet, on the same grid.  Reference: ``solver2d`` on 4x the cells in x (Fourier
+   in y is already exact for the bump) with dt = 0.05.  Error = relative L2 distance
+   to the reference of the perturbation (h - h0, A - A0), the larger of the two.
+   ``solver2d`` runs with dt in ``--dts``; py-pde (0.52, expression PDE, numba backend,
+   second-order central differences, adaptive Runge-Kutta) with tolerances
+   ``--tolerances`` on the same grid and the same physics and inlet/outlet conditions.
+3. ``comparison``: equal accuracy = py-pde at the loosest tolerance whose error is within
+   10 % of its error floor on this grid (its spatial error); solver2d at the largest dt
+   whose error is not larger than that.  The speed ratio is py-pde's wall time over
+   solver2d's for the same window, and per simulated time unit for the whole run.
+   py-pde's numba compilation (about a minute per tolerance) is excluded (warm-up).
+
+``--short``: 200 x 32 cells, 100 steps of the full run, a 5-unit window, py-pde skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import platform
+import resource
+import sys
+import time
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from thinlayer.coefficients import ModelCoefficients  # noqa: E402
+from thinlayer.logs import get_logger  # noqa: E402
+from thinlayer.runcase import load_case  # noqa: E402
+from thinlayer.solver2d import ChuteSolver, Domain, Inlet  # noqa: E402
+from thinlayer.steady import stable_uniform_state  # noqa: E402
+
+log = get_logger("benchmarks.thinlayer_chute")
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def full_run(case, n_steps=None) -> dict:
+    """The case's whole run (or its first n_steps), timed by region."""
+    solver = ChuteSolver(case.physics, case.domain, case.inlet, dt=case.time.dt)
+    t0 = time.perf_counter()
+    solver.step(check=True)
+    solver.step(check=True)
+    warm = time.perf_counter() - t0
+    steps = (round(case.time.t_end / case.time.dt) if n_steps is None else n_steps) - 2
+    rec0 = dict(solver.record.to_dict())
+    t1 = time.perf_counter()
+    solver.advance(solver.t + steps * case.time.dt, log_interval=30.0)
+    loop = time.perf_counter() - t1
+    rec = solver.record.to_dict()
+    return {
+        "grid": [case.domain.nx, case.domain.ny], "dt": case.time.dt,
+        "t_end": solver.t, "steps": rec["steps"],
+        "wall_s_total": warm + loop, "wall_s_first_two_steps_with_factorization": warm,
+        "s_per_step": loop / steps,
+        "s_per_step_explicit": (rec["wall_explicit"] - rec0["wall_explicit"]) / steps,
+        "s_per_step_implicit_solves": (rec["wall_solve"] - rec0["wall_solve"]) / steps,
+        "s_factorizations": rec["wall_factorize"],
+        "max_linear_solve_residual": rec["max_solve_residual"],
+        "mass_defect_relative": solver.mass_defect() / solver.mass0,
+        "max_abs_h_minus_h0": float(np.max(np.abs(solver.h - solver.h0))),
+        "peak_rss_MB": peak_rss_mb(),
+    }
+
+
+def bump(x, y, Lx, Ly, h0, A0):
+    """Smooth initial perturbation of the uniform state (width Lx/20, two waves across)."""
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    g = np.exp(-((X - 0.5 * Lx) / (0.05 * Lx)) ** 2)
+    k = 4 * np.pi / Ly
+    return A0 * (1 + 0.05 * g * np.sin(k * Y)), h0 * (1 + 0.05 * g * (1 + np.cos(k * Y)))
+
+
+def mine_window(p, dom, dt, T):
+    s = ChuteSolver(p, dom, Inlet(eps=0.0), dt=dt)
+    s.set_fields(*bump(s.grid.x, s.grid.y, dom.Lx, dom.Ly, s.h0, s.A0))
+    t0 = time.perf_counter()
+    s.advance(T, log_interval=1e9)
+    return s.A.copy(), s.h.copy(), time.perf_counter() - t0, s
+
+
+def restrict_x(f, r):
+    """Fine cells → coarse centres (the fine face between cells r/2 - 1 and r/2)."""
+    return 0.5 * (f[r // 2 - 1::r] + f[r // 2::r])
+
+
+def shift_y(f, ny, frac):
+    """Fourier interpolation to y + frac·dy (py-pde's cells are centred at (j + 1/2) dy)."""
+    fh = np.fft.rfft(f, axis=-1)
+    k = np.fft.rfftfreq(ny) * 2 * np.pi  # per grid step
+    return np.fft.irfft(fh * np.exp(1j * k * frac), n=ny, axis=-1)
+
+
+def rel_error(A, h, Aref, href, h0, A0):
+    eh = np.linalg.norm(h - href) / np.linalg.norm(href - h0)
+    eA = np.linalg.norm(A - Aref) / np.linalg.norm(Aref - A0)
+    return float(max(eh, eA)), float(eh), float(eA)
+
+
+def pypde_setup(p, state, dom):
+    """The same equations and end conditions in py-pde (expression PDE, numba)."""
+    import pde
+
+    c = ModelCoefficients.from_params(p)
+    grid = pde.CartesianGrid([[0, dom.Lx], [0, dom.Ly]], [dom.nx, dom.ny],
+                             periodic=[False, True])
+    consts = dict(d0=p.delta0, beta=p.beta, cl=c.linear, cq=c.quadratic, c3=c.cubic,
+                  mub=c.mubar, mu=c.mu, a1=c.alpha1, a2=c.alpha2)
+    rhs = {"A": "(d0 - beta*d_dx(h) - 1 - cl/h**2)*A + laplace(A)"
+                " + cq*(2 - d0 + beta*d_dx(h))*A**2 - c3*A**3 - mub*h**2*A*d_dx(A)",
+           "h": "-d_dx(mu*h**3*A) - d_dy(a2*h**3*d_dy(A) - a1*h**2*A*d_dy(h))"}
+    # Inlet: A = A0 and the flux μh³A = J0 (the ghost values); outlet: zero gradient.
+    bc_ops = {"A:laplace": {"x-": {"value": state.A0}, "x+": {"derivative": 0},
+                            "y": "periodic"},
+              "A:d_dx": {"x": {"derivative": 0}, "y": "periodic"},
+              "h:d_dx": {"x-": {"value": c.mu * state.h0**3 * state.A0},
+                         "x+": {"derivative": 0}, "y": "periodic"}}
+    eq = pde.PDE(rhs, bc={"x": {"derivative": 0}, "y": "periodic"}, bc_ops=bc_ops,
+                 consts=consts)
+    x, y = grid.axes_coords
+    A, h = bump(x, y, dom.Lx, dom.Ly, state.h0, state.A0)
+    fields = pde.FieldCollection([pde.ScalarField(grid, A, label="A"),
+                                  pde.ScalarField(grid, h, label="h")])
+    return eq, fields
+
+
+def pypde_window(eq, fields, T, tol):
+    import pde
+
+    solver = pde.RungeKuttaSolver(eq, backend="numba", adaptive=True, tolerance=tol)
+    t0 = time.perf_counter()
+    stepper = solver.make_stepper(fields, dt=0.05)
+    warm = fields.copy()
+    stepper(warm, 0.0, 0.05)  # numba compilation happens here (excluded)
+    compile_s = time.perf_counter() - t0
+    state = fields.copy()
+    t1 = time.perf_counter()
+    stepper(state, 0.0, T)
+    wall = time.perf_counter() - t1
+    return (state.data[0].copy(), state.data[1].copy(), wall, compile_s,
+            dict(solver.info.get("dt_statistics", {}) or {}), int(solver.info.get("steps", 0)))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--short", action="store_true", help="small grid, seconds, no py-pde")
+    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/thinlayer_chute.json"))
+    ap.add_argument("--case", default=str(ROOT / "thinlayer/cases/paper_fig3.toml"))
+    ap.add_argument("--window", type=float, default=10.0, help="accuracy window T_w")
+    ap.add_argument("--dts", type=float, nargs="+", default=[2.0, 1.0, 0.5, 0.25])
+    ap.add_argument("--tolerances", type=float, nargs="+", default=[1e-3, 1e-4, 1e-5])
+    ap.add_argument("--skip-full", action="store_true", help="skip the whole paper run")
+    ap.add_argument("--skip-pypde", action="store_true")
+    args = ap.parse_args(argv)
+
+    case = load_case(args.case)
+    if args.short:
+        case = case.shortened()
+        args.window, args.dts, args.skip_pypde = 5.0, [1.0, 0.5], True
+    p, dom = case.physics, case.domain
+    state = stable_uniform_state(p)
+    result = {"benchmark": "thinlayer_chute", "short": args.short,
+              "machine": {"python": platform.python_version(), "cores_used": 1,
+                          "node": platform.node()},
+              "case": case.to_dict(), "uniform_state": {"h0": state.h0, "A0": state.A0}}
+
+    if not args.skip_full:
+        log.info("full run %d x %d, dt = %g, t_end = %g", dom.nx, dom.ny, case.time.dt,
+                 case.time.t_end)
+        result["full_run"] = full_run(case, n_steps=100 if args.short else None)
+        log.info("full run: %.1f s, %.4f s/step", result["full_run"]["wall_s_total"],
+                 result["full_run"]["s_per_step"])
+
+    # Accuracy window.
+    T = args.window
+    ref_dom = Domain.from_dict({**dom.to_dict(), "nx": 4 * dom.nx})
+    log.info("reference: %d x %d, dt = 0.05, T = %g", ref_dom.nx, ref_dom.ny, T)
+    Aref_f, href_f, wall_ref, _ = mine_window(p, ref_dom, 0.05, T)
+    Aref, href = restrict_x(Aref_f, 4), restrict_x(href_f, 4)
+    mine = []
+    for dt in args.dts:
+        A, h, wall, _ = mine_window(p, dom, dt, T)
+        err, eh, eA = rel_error(A, h, Aref, href, state.h0, state.A0)
+        mine.append({"dt": dt, "error": err, "error_h": eh, "error_A": eA, "wall_s": wall})
+        log.info("solver2d dt = %g: error %.3e, %.2f s", dt, err, wall)
+    acc = {"window": T, "grid": [dom.nx, dom.ny],
+           "reference": {"grid": [ref_dom.nx, ref_dom.ny], "dt": 0.05, "wall_s": wall_ref},
+           "error_definition": "max over h, A of ||f - f_ref||_2 / ||f_ref - f0||_2",
+           "solver2d": mine}
+    if not args.skip_pypde:
+        eq, fields = pypde_setup(p, state, dom)
+        # py-pde's cells sit at y = (j + 1/2) dy: the reference interpolated there.
+        Aref_p, href_p = shift_y(Aref, dom.ny, 0.5), shift_y(href, dom.ny, 0.5)
+        runs = []
+        for tol in args.tolerances:
+            A, h, wall, comp, dts, steps = pypde_window(eq, fields, T, tol)
+            err, eh, eA = rel_error(A, h, Aref_p, href_p, state.h0, state.A0)
+            runs.append({"tolerance": tol, "error": err, "error_h": eh, "error_A": eA,
+                         "wall_s": wall, "compile_s_excluded": comp, "steps": steps,
+                         "dt_statistics": dts})
+            log.info("py-pde tol = %g: error %.3e, %.2f s (+ %.0f s compile)", tol, err, wall,
+                     comp)
+        acc["pypde"] = runs
+        floor = min(r["error"] for r in runs)
+        chosen = next(r for r in runs if r["error"] <= 1.1 * floor)
+        ok = [m for m in mine if m["error"] <= chosen["error"]]
+        mine_choice = max(ok, key=lambda m: m["dt"]) if ok else min(mine, key=lambda m: m["error"])
+        ratio = chosen["wall_s"] / mine_choice["wall_s"]
+        comp = {
+            "pypde_choice": chosen, "solver2d_choice": mine_choice,
+            "equal_accuracy_reached": bool(ok),
+            "speed_ratio_window": ratio,
+            "rule": "py-pde: loosest tolerance within 10% of its error floor; solver2d: "
+                    "largest dt with error <= py-pde's",
+        }
+        if "full_run" in result:
+            fr = result["full_run"]
+            per_unit_mine = fr["s_per_step"] / fr["dt"] * (case.time.dt / mine_choice["dt"])
+            per_unit_pde = chosen["wall_s"] / T
+            comp["pypde_estimated_full_run_s"] = per_unit_pde * case.time.t_end
+            comp["solver2d_full_run_s_at_chosen_dt"] = per_unit_mine * case.time.t_end
+            comp["speed_ratio_full_run_estimate"] = per_unit_pde / per_unit_mine
+        acc["comparison"] = comp
+    else:
+        acc["pypde"] = None
+        acc["comparison"] = {"skipped": "py-pde not run (--short or --skip-pypde): its numba "
+                                        "compilation alone takes about a minute per tolerance"}
+    result["accuracy"] = acc
+    result["peak_rss_MB"] = peak_rss_mb()
+    out = pathlib.Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1))
+    print(json.dumps({k: result[k] for k in ("full_run", "accuracy") if k in result},
+                     indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,148 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+# ---
+
+# %% [markdown]
+# # The thin-layer model of Aranson & Tsimring: coefficients, phase diagram, dispersion
+# relation against the solver, and the pattern run
+#
+# The reduced model (paper eqs. 12, 14-16):
+#
+# $$\partial_t A = \Lambda A + \nabla^2 A + \tfrac{8(2-\delta)}{3\pi} A^2 - \tfrac34 A^3
+#   - \bar\mu h^2 A\,\partial_x A,\qquad \Lambda = \delta - 1 - \frac{\pi^2}{4h^2},\quad
+#   \delta = \delta_0 - \beta\,\partial_x h,$$
+# $$\partial_t h = -\partial_x(\mu h^3 A)
+#   - \partial_y\!\left(-\alpha_1 h^2 A\,\partial_y h + \alpha_2 h^3 \partial_y A\right).$$
+#
+# Run as a script (`python notebooks/thinlayer_model.py`) or open with jupytext.
+# `CHUTEFLOW_SHORT=1` makes every section small (seconds).
+
+# %%
+import os
+import pathlib
+import sys
+import tempfile
+
+# The repository on the import path (a notebook runs from notebooks/).  This file is
+# not called thinlayer.py: in notebooks/ that name would shadow the package for every
+# script there.
+sys.path.insert(0, str(pathlib.Path(globals().get("__file__", "x")).resolve().parents[1]))
+
+import matplotlib
+
+matplotlib.use(os.environ.get("MPLBACKEND", "Agg"))
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from thinlayer import coefficients, phase, runcase, stability  # noqa: E402
+from thinlayer.params import ThinLayerParams  # noqa: E402
+from thinlayer.solver2d import ChuteSolver, Domain  # noqa: E402
+from thinlayer.steady import stable_uniform_state  # noqa: E402
+
+SHORT = os.environ.get("CHUTEFLOW_SHORT") == "1"
+OUT = pathlib.Path(tempfile.mkdtemp(prefix="thinlayer-notebook-"))
+print("short mode:", SHORT, "; figures in", OUT)
+
+# %% [markdown]
+# ## 1. Coefficients: each one a definite integral of the ansatz ρ = 1 - A sin(πz/2h)
+# Quadrature of the defining integrals against the printed closed forms.
+
+# %%
+table = coefficients.comparison()
+print(f"{'coefficient':18s} {'quadrature':>18s} {'closed form':>18s} {'|diff|':>9s}")
+for name, row in table.items():
+    print(f"{name:18s} {row['quadrature']:18.14f} {row['closed_form']:18.14f} "
+          f"{row['abs_diff']:9.1e}")
+assert max(row["abs_diff"] for row in table.values()) < 1e-10
+
+# %% [markdown]
+# ## 2. Phase diagram in the δ0-J0 plane
+# The transverse instability lives between the fold of the uniform states (existence) and
+# B = 0.  The paper's caption point (δ0 = 1.5, J0 = 1.75, star) lies above the band.
+
+# %%
+paper = ThinLayerParams()  # the caption: δ0 = 1.5, μ = 0.025, β = 3.14, J0 = 1.75, αy = 0.04
+n = 9 if SHORT else 31
+diagram = phase.phase_diagram(paper, n_delta=n, n_J=n)
+phase.plot(diagram, OUT / "phase.png")
+b = phase.boundaries(paper, 1.5)
+print(f"δ0 = 1.5: band {b['J_fold']:.4g} < J0 < {b['J_B']:.4g}; caption J0 = {paper.J0}")
+caption_state = stable_uniform_state(paper)
+print("caption point: h0 =", round(caption_state.h0, 4), "(paper: 4.45), B =",
+      round(stability.longwave(paper, caption_state.h0, caption_state.A0)["B"], 4),
+      "(< 0: transversely stable)")
+
+# %% [markdown]
+# ## 3. Dispersion relation against the solver
+# Periodic box, x-uniform layer, one transverse mode seeded: the measured growth rate of
+# the solver (SBDF2, Fourier in y) against Re λ(kx = 0, ky) from `stability.growth_rates`.
+
+# %%
+band = ThinLayerParams(**phase.RECOMMENDED)
+state = stable_uniform_state(band)
+edge = stability.ky_band(band, state)
+ky_all = np.linspace(0.0, 1.5 * edge, 200)
+theory = stability.growth_rates(band, state, 0.0, ky_all)[:, 0].real
+ky_meas = np.linspace(0.15, 1.35, 4 if SHORT else 10) * edge
+T = 150.0 if SHORT else 400.0
+measured = []
+for ky in ky_meas:
+    s = ChuteSolver(band, Domain(Lx=8, Ly=2 * np.pi / ky, nx=4, ny=8, x_boundary="periodic"),
+                    dt=0.5, state=state)
+    _, Y = np.meshgrid(s.grid.x, s.grid.y, indexing="ij")
+    s.set_fields(np.full(s.A.shape, s.A0), s.h0 + 1e-7 * np.cos(ky * Y))
+    amp = []
+    s.advance(T, callback=lambda sv: amp.append((sv.t, abs(sv.grid.rfft(sv.h)[0, 1]))),
+              every=10.0)
+    t, a = np.array(amp).T
+    measured.append(np.polyfit(t[t >= 60], np.log(a[t >= 60]), 1)[0])
+measured = np.array(measured)
+expected = stability.growth_rates(band, state, 0.0, ky_meas)[:, 0].real
+print("max |measured - theory| =", float(np.max(np.abs(measured - expected))))
+assert np.max(np.abs(measured - expected)) < 1e-4
+fig, ax = plt.subplots(figsize=(6, 3.5), constrained_layout=True)
+ax.plot(ky_all, theory, label="growth_rates (analytic 2x2)")
+ax.plot(ky_meas, measured, "o", label="solver2d, measured")
+ax.axhline(0, color="k", lw=0.5)
+ax.set_xlabel("ky")
+ax.set_ylabel("Re λ at kx = 0")
+ax.set_title(f"J0 = {band.J0}, δ0 = {band.delta0}")
+ax.legend()
+fig.savefig(OUT / "dispersion.png", dpi=110)
+plt.close(fig)
+
+# %% [markdown]
+# Downstream (convective) amplification: the spatial growth rate -Im kx* of the response
+# to a stationary forcing cos(k0 y) at the inlet.
+
+# %%
+k0 = np.linspace(0.05, 0.98, 12) * edge
+sg = stability.spatial_growth(band, state, k0)
+print("max spatial growth rate", float(sg.max()), "at k0 =", float(k0[np.argmax(sg)]))
+
+# %% [markdown]
+# ## 4. The pattern run
+# `thinlayer/cases/default.toml` (a 300 x 40 chute in the band; `--short` version in short
+# mode).  The full paper-size runs are `paper_fig3.toml` (the caption, which stays uniform)
+# and `stripes.toml` (inside the band).
+
+# %%
+case = runcase.load_case(pathlib.Path(runcase.__file__).parent / "cases" / "default.toml")
+if SHORT:  # half the chute, 16 modes across, long enough for the noise to cross it
+    d = case.to_dict()
+    d["domain"].update(Lx=150.0, nx=150, Ly=20.0, ny=16)
+    d["time"].update(t_end=450.0)
+    case = runcase.Case.from_dict(d)
+summary = runcase.run(case, OUT / "default")
+far = summary["far_end"]
+print("completed:", summary["completed"], "t =", summary["t_reached"])
+print("rms of h - <h>_y at the far end:", far["rms_h_far_end"])
+print("crest correlation corr(h, A) at the far end:", far["crest_correlation_h_A_far_end"])
+print("mass defect (relative):",
+      summary["mass"]["defect_vs_boundary_fluxes"] / summary["mass"]["initial"])
+print("figures:", sorted(str(OUT / "default" / f) for f in summary["files"]))

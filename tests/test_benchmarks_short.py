@@ -1,0 +1,32 @@
+"""Benchmarks run in their short mode (seconds) and write JSON with their keys.  A
+benchmark records numbers; nothing here asserts a timing."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.serial
+def test_thinlayer_benchmark_short(tmp_path):
+    out = tmp_path / "thinlayer_chute.json"
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks/thinlayer_chute.py"),
+                          "--short", "--out", str(out)], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    data = json.loads(out.read_text())
+    for key in ("benchmark", "case", "uniform_state", "full_run", "accuracy", "peak_rss_MB"):
+        assert key in data
+    fr = data["full_run"]
+    for key in ("grid", "steps", "wall_s_total", "s_per_step", "s_per_step_explicit",
+                "s_per_step_implicit_solves", "peak_rss_MB", "mass_defect_relative"):
+        assert key in fr
+    assert fr["steps"] == 100 and abs(fr["mass_defect_relative"]) < 1e-12
+    acc = data["accuracy"]
+    for key in ("window", "reference", "solver2d", "pypde", "comparison"):
+        assert key in acc
+    assert all(0 < m["error"] < 1 for m in acc["solver2d"])
