@@ -82,10 +82,11 @@ def full_run(case, n_steps=None) -> dict:
 
 
 def bump(x, y, Lx, Ly, h0, A0):
-    """Smooth initial perturbation of the uniform state (width Lx/20, two waves across)."""
+    """Smooth initial perturbation of the uniform state: width Lx/20 downhill, waves of
+    length ≈ 25 across (the scale of the stripes, 2π/ky_max ≈ 13-26 in the band)."""
     X, Y = np.meshgrid(x, y, indexing="ij")
     g = np.exp(-((X - 0.5 * Lx) / (0.05 * Lx)) ** 2)
-    k = 4 * np.pi / Ly
+    k = 2 * np.pi * max(round(Ly / 25.0), 1) / Ly
     return A0 * (1 + 0.05 * g * np.sin(k * Y)), h0 * (1 + 0.05 * g * (1 + np.cos(k * Y)))
 
 

@@ -172,11 +172,17 @@ def _far_end_statistics(solver, snaps) -> dict:
         "h_range": [float(h.min()), float(h.max())],
         "A_range": [float(A.min()), float(A.max())],
     }
+    def corr(a, b):  # None while the far end is still round-off clean
+        tiny = 1e-9 * solver.h0
+        return crest_correlation(a, b) if min(np.std(a), np.std(b)) > tiny * 1e-3 \
+            and np.std(a) > tiny else None
+
+    stats["crest_correlation_h_A_far_end"] = corr(h[-1], A[-1])
     if len(snaps) >= 2:
         a, b = snaps[-2][1][-1], snaps[-1][1][-1]
-        stats["far_end_profile_correlation_last_two_snapshots"] = crest_correlation(a, b)
+        stats["far_end_profile_correlation_last_two_snapshots"] = corr(a, b)
         stats["crest_correlation_far_end_over_snapshots"] = [
-            crest_correlation(s[1][-1], s[2][-1]) for s in snaps]
+            corr(s[1][-1], s[2][-1]) for s in snaps]
     return stats, rms
 
 
