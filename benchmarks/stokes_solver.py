@@ -1,0 +1,267 @@
+r"""Benchmark of the Stokes linear solvers of the full model (``fullmodel.solvers``).
+
+The problem: Taylor–Hood P2–P1 Stokes on the layered chute mesh
+(:func:`geometry.build_chute`, a flat layer ``Lx × Ly × h``, cells ``aspect`` times
+wider than high), ``v = 0`` on the bottom, ``v_y = 0`` on the side walls, traction-free
+elsewhere, a smooth body force:
+
+.. math:: \int 2\eta D(v):D(w) - p\nabla\cdot w - q\nabla\cdot v \,dx = \int f\cdot w\,dx .
+
+For every size (``--sizes``: numbers of layers ``nz``; ``nx = Lx nz / (aspect h)``,
+``ny = Ly nz / (aspect h)``, about ``200 nz³`` DOFs with the defaults) and method
+(``--methods``: ``gmres``, ``minres``, ``mumps``) it records, in named timer regions,
+``mesh``, ``assemble`` (matrices), ``setup`` (preconditioner or factorization) and
+``solve`` (the best of ``--repeats`` solves with the set-up reused), plus the
+iterations, the cost of the solve in units of one product with the full block
+operator, DOF/s, DOFs per rank and the peak resident memory per rank
+(``resource.getrusage``; the peak is reset before each case through
+``/proc/self/clear_refs``).  A warm-up of every method on a tiny mesh comes first
+and is not recorded.  MUMPS is skipped above ``--mumps-max-dofs`` (memory: 5.8 GB
+at 2.3e5 DOFs on this 24 GB machine), and the reason is recorded.
+
+Run (rank 0 writes the JSON; takes minutes at the default sizes)::
+
+    flock /tmp/heavy.lock python benchmarks/stokes_solver.py
+    flock /tmp/heavy.lock mpirun -n 2 python benchmarks/stokes_solver.py
+    python benchmarks/stokes_solver.py --short --out /tmp/s.json   # CI: seconds
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime
+import json
+import pathlib
+import platform
+import resource
+import sys
+import time
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from dolfinx import mesh as dmesh
+from mpi4py import MPI
+from petsc4py import PETSc
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from fullmodel.solvers import StokesSolver, default_options, stokes_block_forms  # noqa: E402
+from thinlayer.logs import get_logger  # noqa: E402
+
+log = get_logger("benchmarks.stokes_solver")
+
+SCHEMA = "stokes_solver/1"
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _reset_peak_rss() -> bool:
+    """Reset the kernel's high-water mark of this process (Linux); False if impossible."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _current_rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * resource.getpagesize() / 2**20
+
+
+class Regions:
+    """Named timer regions (wall seconds, ranks synchronized), also PETSc log stages."""
+
+    def __init__(self, comm):
+        self.comm = comm
+        self.times: dict[str, float] = {}
+        self._stages: dict[str, PETSc.Log.Stage] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, name: str):
+        stage = self._stages.setdefault(name, PETSc.Log.Stage(name))
+        self.comm.Barrier()
+        stage.push()
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.comm.Barrier()
+            self.times[name] = time.perf_counter() - t0
+            stage.pop()
+
+
+def chute_problem(comm, nz: int, Lx: float, Ly: float, h: float, aspect: float, mesh_kind: str):
+    """Mesh, spaces, block forms and conditions of the benchmark problem."""
+    nx = max(1, round(Lx * nz / (aspect * h)))
+    ny = max(1, round(Ly * nz / (aspect * h)))
+    if mesh_kind == "chute":
+        from geometry import Tags, build_chute
+
+        chute = build_chute(Lx, Ly, h, nx, ny, nz, comm=comm)
+        msh, facet_tags = chute.msh, chute.facet_tags
+        bottom = facet_tags.indices[facet_tags.values == Tags.BOTTOM]
+        sides = facet_tags.indices[np.isin(facet_tags.values, (Tags.SIDE_Y0, Tags.SIDE_Y1))]
+    else:
+        msh = dmesh.create_box(comm, [np.zeros(3), np.array([Lx, Ly, h])], [nx, ny, nz],
+                               dmesh.CellType.tetrahedron)
+        fdim = 2
+        bottom = dmesh.locate_entities_boundary(msh, fdim, lambda x: np.isclose(x[2], 0.0))
+        sides = dmesh.locate_entities_boundary(
+            msh, fdim, lambda x: np.isclose(x[1], 0.0) | np.isclose(x[1], Ly))
+    V = fem.FunctionSpace(msh, ufl.VectorElement("Lagrange", msh.ufl_cell(), 2))
+    Q = fem.FunctionSpace(msh, ufl.FiniteElement("Lagrange", msh.ufl_cell(), 1))
+    eta = fem.Constant(msh, PETSc.ScalarType(1.0))
+    x = ufl.SpatialCoordinate(msh)
+    f = ufl.as_vector((0.5 + 0.3 * ufl.sin(np.pi * x[0] / Lx) * ufl.cos(np.pi * x[1] / Ly),
+                       0.2 * ufl.sin(2 * np.pi * x[1] / Ly), -1.0))
+    a, L = stokes_block_forms(V, Q, eta, lambda w: ufl.inner(f, w) * ufl.dx)
+    fdim = msh.topology.dim - 1
+    zero = np.zeros(3, dtype=PETSc.ScalarType)
+    bcs = [
+        fem.dirichletbc(zero, fem.locate_dofs_topological(V, fdim, bottom), V),
+        fem.dirichletbc(PETSc.ScalarType(0), fem.locate_dofs_topological(V.sub(1), fdim, sides),
+                        V.sub(1)),
+    ]
+    return msh, V, Q, a, L, bcs, eta, (nx, ny, nz)
+
+
+def run_case(comm, V, Q, a, L, bcs, eta, method: str, repeats: int, regions: Regions) -> dict:
+    rss_before = comm.allreduce(_current_rss_mb(), op=MPI.MAX)
+    reset = _reset_peak_rss()
+    solver = StokesSolver(V, Q, a, L, bcs, eta, method=method, prefix=f"bench_{method}_")
+    with regions("setup_total"):
+        solver.assemble_operator()
+    u, p = fem.Function(V), fem.Function(Q)
+    records = []
+    for _ in range(repeats):
+        with regions("solve"):
+            records.append(solver.solve(u, p))
+        records[-1] = (records[-1], regions.times["solve"])
+    record, solve_time = min(records, key=lambda r: r[1])
+    matvec = min(solver.matvec_time(10) for _ in range(3))
+    peak = comm.allreduce(_peak_rss_mb(), op=MPI.MAX)
+    n_local = (V.dofmap.index_map.size_local * V.dofmap.index_map_bs
+               + Q.dofmap.index_map.size_local)
+    per_rank = comm.allgather(n_local)
+    assemble = comm.allreduce(solver.timings["assemble"], op=MPI.MAX)
+    setup = comm.allreduce(solver.timings["setup"], op=MPI.MAX)
+    result = {
+        "method": method,
+        "dofs": solver.dofs,
+        "dofs_per_rank": per_rank,
+        "converged": record.converged,
+        "reason": record.reason_name,
+        "iterations": record.iterations,
+        "true_relative_residual": record.info["true_relative_residual"],
+        "rtol": record.rtol,
+        "time_assemble": assemble,
+        "time_setup": setup,
+        "time_solve": solve_time,
+        "time_solve_all": [t for _, t in records],
+        "time_total": assemble + setup + solve_time,
+        "time_matvec": matvec,
+        "solve_matvec_units": solve_time / matvec,
+        "dofs_per_second_solve": solver.dofs / solve_time,
+        "dofs_per_second_setup_and_solve": solver.dofs / (setup + solve_time),
+        "peak_rss_mb_per_rank": peak,
+        "rss_before_mb_per_rank": rss_before,
+        "peak_reset": reset,
+        "kb_per_dof_total": peak * comm.size * 1024 / solver.dofs,
+        "kb_per_dof_solver": (peak - rss_before) * comm.size * 1024 / solver.dofs,
+        "u_norm": float(u.vector.norm()),
+        "p_norm": float(p.vector.norm()),
+        "options": {k: str(v) for k, v in default_options(method).items()},
+    }
+    solver._destroy()
+    del solver
+    return result
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[6, 10, 14],
+                    help="numbers of layers nz (about 200 nz^3 DOFs with the defaults)")
+    ap.add_argument("--methods", nargs="+", default=["gmres", "minres", "mumps"],
+                    choices=["gmres", "minres", "mumps"])
+    ap.add_argument("--out", type=pathlib.Path, default=None,
+                    help="JSON output (default benchmarks/results/stokes_solver_np{ranks}.json)")
+    ap.add_argument("--short", action="store_true", help="tiny sizes, one repeat (CI)")
+    ap.add_argument("--repeats", type=int, default=2, help="timed solves per case (best kept)")
+    ap.add_argument("--mumps-max-dofs", type=float, default=2.5e5)
+    ap.add_argument("--Lx", type=float, default=8.0)
+    ap.add_argument("--Ly", type=float, default=4.0)
+    ap.add_argument("--h", type=float, default=1.0)
+    ap.add_argument("--aspect", type=float, default=2.0, help="cell width / cell height")
+    ap.add_argument("--mesh", choices=["chute", "box"], default="chute")
+    args = ap.parse_args(argv)
+    comm = MPI.COMM_WORLD
+    if args.short:
+        args.sizes, args.repeats = [2, 3], 1
+    out = args.out or ROOT / "benchmarks" / "results" / f"stokes_solver_np{comm.size}.json"
+
+    # Warm-up (JIT, libraries, first touch): every method on a tiny mesh, not recorded.
+    warm = chute_problem(comm, 2, args.Lx, args.Ly, args.h, args.aspect, args.mesh)
+    for method in args.methods:
+        run_case(comm, *warm[1:7], method, 1, Regions(comm))
+    del warm
+
+    cases = []
+    for nz in args.sizes:
+        regions = Regions(comm)
+        with regions("mesh"):
+            msh, V, Q, a, L, bcs, eta, cells = chute_problem(
+                comm, nz, args.Lx, args.Ly, args.h, args.aspect, args.mesh)
+        with regions("forms"):
+            a = [[fem.form(b) if b is not None else None for b in row] for row in a]
+            L = [fem.form(b) for b in L]
+        dofs = (V.dofmap.index_map.size_global * V.dofmap.index_map_bs
+                + Q.dofmap.index_map.size_global)
+        for method in args.methods:
+            base = {"nz": nz, "cells": list(cells), "ranks": comm.size,
+                    "time_mesh": regions.times["mesh"]}
+            if method == "mumps" and dofs > args.mumps_max_dofs:
+                reason = (f"skipped: {dofs} DOFs > {args.mumps_max_dofs:.3g} "
+                          "(MUMPS needed 5.8 GB at 2.3e5 DOFs; fill grows ~N^(4/3) in 3D)")
+                cases.append(base | {"method": method, "dofs": dofs, "skipped": reason})
+                log.info("nz=%d %s: %s", nz, method, reason)
+                continue
+            result = base | run_case(comm, V, Q, a, L, bcs, eta, method, args.repeats, regions)
+            cases.append(result)
+            log.info("nz=%d %-6s %8d DOFs: %3d its, assemble %.2f s, setup %.2f s, solve %.2f s "
+                     "(%.0f mat-vecs), %.0f DOF/s, peak %.0f MB/rank",
+                     nz, method, result["dofs"], result["iterations"], result["time_assemble"],
+                     result["time_setup"], result["time_solve"], result["solve_matvec_units"],
+                     result["dofs_per_second_solve"], result["peak_rss_mb_per_rank"])
+        del msh, V, Q, a, L, bcs, eta
+
+    if comm.rank == 0:
+        doc = {
+            "schema": SCHEMA,
+            "benchmark": "stokes_solver",
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "host": platform.node(),
+            "ranks": comm.size,
+            "short": args.short,
+            "mesh": args.mesh,
+            "domain": {"Lx": args.Lx, "Ly": args.Ly, "h": args.h, "aspect": args.aspect},
+            "petsc": ".".join(map(str, PETSc.Sys.getVersion())),
+            "cases": cases,
+        }
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(doc, indent=1) + "\n")
+        log.info("wrote %s", out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

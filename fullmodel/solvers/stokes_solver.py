@@ -1,0 +1,481 @@
+r"""Linear solvers for the Taylor–Hood (P2–P1) Stokes problem.
+
+Find :math:`(v, p) \in V \times Q`, :math:`v = 0` on the Dirichlet part of the
+boundary, such that for all :math:`(w, q)`
+
+.. math::
+
+    \int_\Omega 2\eta\, D(v):D(w) - p\, \nabla\cdot w - q\, \nabla\cdot v \,dx = L(w),
+
+with natural (traction) conditions elsewhere, so that the pressure has no null
+space.  In block form
+
+.. math::
+
+    \begin{pmatrix} A & B^T \\ B & 0 \end{pmatrix}
+    \begin{pmatrix} v \\ p \end{pmatrix} = \begin{pmatrix} f \\ g \end{pmatrix},
+    \qquad S = -B A^{-1} B^T \simeq -\tfrac{1}{\eta} M_p ,
+
+where :math:`M_p` is the P1 pressure mass matrix (spectrally equivalent to the
+Schur complement, uniformly in the mesh size).
+
+Methods (``method=``):
+
+``"gmres"`` (default)
+    GMRES, right-preconditioned (so ``rtol`` applies to the true residual
+    :math:`\|b - Ax\|/\|b\|`), with the block upper-triangular preconditioner
+    :math:`\begin{pmatrix} \hat A & B^T \\ 0 & -\eta^{-1}\hat M_p\end{pmatrix}^{-1}`
+    (PETSc ``fieldsplit`` of Schur type, ``fact_type=upper``): one BoomerAMG
+    V-cycle on the velocity block (nodal coarsening on the 3 components, hybrid
+    Gauss–Seidel smoothing) and four Chebyshev–Jacobi iterations with the
+    pressure mass matrix (fixed eigenvalue bounds, so a fixed linear operator).
+    The fastest configuration measured (see ``benchmarks/stokes_solver.py``).
+``"minres"``
+    MINRES with the symmetric positive block-diagonal preconditioner
+    :math:`\mathrm{diag}(\hat A, \eta^{-1}\hat M_p)^{-1}` (additive fieldsplit,
+    symmetric smoothing).  Its norm is the preconditioned residual; it needs
+    about 1.3× the iterations of ``"gmres"`` at a similar cost per iteration.
+``"mumps"``
+    A direct LU factorization with MUMPS of the monolithic (block-assembled)
+    matrix.
+
+The operator and the preconditioner are assembled and set up once by
+:meth:`StokesSolver.assemble_operator` and reused by every :meth:`StokesSolver.solve`
+(which reassembles only the right-hand side); call ``assemble_operator()``
+again after the mesh moves or a coefficient of the bilinear form changes.
+
+PETSc options are a plain dict merged over the method's defaults
+(``defaults | options``), set under ``prefix`` for the set-up and removed from
+the global options database right after it.  Option names are relative to the
+prefix; the velocity and pressure splits are ``fieldsplit_u_`` and
+``fieldsplit_p_``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from dolfinx.fem import petsc as fem_petsc
+from petsc4py import PETSc
+
+from fullmodel.solvers.records import SolveRecord, check, record_from_ksp
+
+__all__ = [
+    "METHODS",
+    "StokesSolver",
+    "default_options",
+    "rigid_body_modes",
+    "stokes_block_forms",
+]
+
+METHODS = ("gmres", "minres", "mumps")
+
+# One BoomerAMG V-cycle on the vector P2 velocity block: nodal ("systems")
+# coarsening on the 3 components of each node, HMIS coarsening with ext+i
+# interpolation truncated to 4 entries, strong threshold 0.5 (best of 0.25-0.7
+# on the thin box), one hybrid Gauss-Seidel sweep down (forward) and up
+# (backward).  Measured on the 8 x 4 x 1 box (see benchmarks/stokes_solver.py).
+_BOOMERAMG = {
+    "pc_type": "hypre",
+    "pc_hypre_type": "boomeramg",
+    "pc_hypre_boomeramg_max_iter": 1,
+    "pc_hypre_boomeramg_tol": 0.0,
+    "pc_hypre_boomeramg_coarsen_type": "HMIS",
+    "pc_hypre_boomeramg_interp_type": "ext+i",
+    "pc_hypre_boomeramg_P_max": 4,
+    "pc_hypre_boomeramg_agg_nl": 0,
+    "pc_hypre_boomeramg_strong_threshold": 0.5,
+    "pc_hypre_boomeramg_nodal_coarsen": 4,
+    "pc_hypre_boomeramg_relax_type_down": "SOR/Jacobi",
+    "pc_hypre_boomeramg_relax_type_up": "backward-SOR/Jacobi",
+    "pc_hypre_boomeramg_relax_type_coarse": "Gaussian-elimination",
+}
+# MINRES needs a symmetric positive preconditioner: symmetric smoothing.
+_BOOMERAMG_SYMMETRIC = _BOOMERAMG | {
+    "pc_hypre_boomeramg_relax_type_down": "symmetric-SOR/Jacobi",
+    "pc_hypre_boomeramg_relax_type_up": "symmetric-SOR/Jacobi",
+}
+
+# The pressure mass matrix: four Chebyshev-Jacobi iterations inside a PCKSP (its
+# inner solver works on the mass matrix, not on the Schur complement).  The
+# eigenvalues of diag(M)^-1 M for P1 tetrahedra lie in [1/2, 5/2] on any mesh
+# (Wathen 1987), so the bounds are fixed: no estimate, a fixed linear operator.
+_PRESSURE_MASS = {
+    "fieldsplit_p_ksp_type": "preonly",
+    "fieldsplit_p_pc_type": "ksp",
+    "fieldsplit_p_ksp_ksp_type": "chebyshev",
+    "fieldsplit_p_ksp_ksp_max_it": 4,
+    "fieldsplit_p_ksp_ksp_norm_type": "none",
+    "fieldsplit_p_ksp_ksp_chebyshev_eigenvalues": "0.5,2.5",
+    "fieldsplit_p_ksp_pc_type": "jacobi",
+}
+
+_DEFAULTS: dict[str, dict[str, Any]] = {
+    "gmres": {
+        # Right preconditioning: rtol applies to the true residual.  The
+        # preconditioner is a fixed linear operator, so plain (not flexible) GMRES.
+        "ksp_type": "gmres",
+        "ksp_pc_side": "right",
+        "ksp_gmres_restart": 100,
+        "ksp_rtol": 1e-8,
+        "ksp_atol": 1e-50,
+        "ksp_max_it": 500,
+        "pc_type": "fieldsplit",
+        "pc_fieldsplit_type": "schur",
+        "pc_fieldsplit_schur_fact_type": "upper",
+        "fieldsplit_u_ksp_type": "preonly",
+        **{f"fieldsplit_u_{k}": v for k, v in _BOOMERAMG.items()},
+        **_PRESSURE_MASS,
+    },
+    "minres": {
+        "ksp_type": "minres",
+        "ksp_rtol": 1e-8,
+        "ksp_atol": 1e-50,
+        "ksp_max_it": 500,
+        "pc_type": "fieldsplit",
+        "pc_fieldsplit_type": "additive",
+        "fieldsplit_u_ksp_type": "preonly",
+        **{f"fieldsplit_u_{k}": v for k, v in _BOOMERAMG_SYMMETRIC.items()},
+        **_PRESSURE_MASS,
+    },
+    "mumps": {
+        "ksp_type": "preonly",
+        "pc_type": "lu",
+        "pc_factor_mat_solver_type": "mumps",
+        # Working-space increase (percent) for the delayed pivots of a saddle point.
+        "mat_mumps_icntl_14": 80,
+    },
+}
+
+
+def default_options(method: str) -> dict[str, Any]:
+    """A copy of the default PETSc options (relative to the prefix) of ``method``."""
+    if method not in _DEFAULTS:
+        raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
+    return dict(_DEFAULTS[method])
+
+
+def stokes_block_forms(
+    V: fem.FunctionSpace,
+    Q: fem.FunctionSpace,
+    eta,
+    rhs_form_u: Callable[[ufl.Argument], ufl.Form] | None = None,
+):
+    r"""The block forms of the Stokes problem with constant (or field) viscosity ``eta``.
+
+    ``a = [[∫ 2η D(v):D(w) dx, -∫ p ∇·w dx], [-∫ q ∇·v dx, None]]`` and
+    ``L = [rhs_form_u(w), ∫ 0 q dx]``; ``rhs_form_u`` maps the velocity test
+    function ``w`` to the linear form (body force and tractions), ``None`` for 0.
+    """
+    v, p = ufl.TrialFunction(V), ufl.TrialFunction(Q)
+    w, q = ufl.TestFunction(V), ufl.TestFunction(Q)
+    D = ufl.sym
+    a = [
+        [2 * eta * ufl.inner(D(ufl.grad(v)), D(ufl.grad(w))) * ufl.dx, -p * ufl.div(w) * ufl.dx],
+        [-q * ufl.div(v) * ufl.dx, None],
+    ]
+    zero_q = fem.Constant(Q.mesh, PETSc.ScalarType(0))
+    zero_v = fem.Constant(V.mesh, np.zeros(V.mesh.geometry.dim, dtype=PETSc.ScalarType))
+    L0 = rhs_form_u(w) if rhs_form_u is not None else ufl.inner(zero_v, w) * ufl.dx
+    L = [L0, zero_q * q * ufl.dx]
+    return a, L
+
+
+def rigid_body_modes(V: fem.FunctionSpace) -> PETSc.NullSpace:
+    """The six rigid-body modes of a 3D vector space, orthonormalized (near null space for AMG)."""
+    index_map = V.dofmap.index_map
+    bs = V.dofmap.index_map_bs
+    n_local = index_map.size_local
+    x = V.tabulate_dof_coordinates()[:n_local]
+    basis = [np.zeros(n_local * bs, dtype=PETSc.ScalarType) for _ in range(6)]
+    for i in range(3):
+        basis[i][i::bs] = 1.0
+    basis[3][0::bs], basis[3][1::bs] = -x[:, 1], x[:, 0]
+    basis[4][0::bs], basis[4][2::bs] = x[:, 2], -x[:, 0]
+    basis[5][2::bs], basis[5][1::bs] = x[:, 1], -x[:, 2]
+    vecs = []
+    for b in basis:
+        vec = PETSc.Vec().createMPI((n_local * bs, None), bsize=bs, comm=V.mesh.comm)
+        vec.array[:] = b
+        vecs.append(vec)
+    # Orthonormalize (Gram-Schmidt, twice for safety).
+    for _ in range(2):
+        for i, vi in enumerate(vecs):
+            for vj in vecs[:i]:
+                vi.axpy(-vi.dot(vj), vj)
+            vi.normalize()
+    return PETSc.NullSpace().create(vectors=vecs, comm=V.mesh.comm)
+
+
+def _as_form(form):
+    if form is None or isinstance(form, fem.FormMetaClass):
+        return form
+    return fem.form(form)
+
+
+def _as_forms(forms):
+    if isinstance(forms, (list, tuple)):
+        return [_as_forms(f) for f in forms]
+    return _as_form(forms)
+
+
+class StokesSolver:
+    """Solve the P2–P1 Stokes system assembled from UFL block forms.
+
+    Parameters
+    ----------
+    V, Q:
+        Velocity (vector P2) and pressure (P1) spaces.
+    a:
+        ``[[a00, a01], [a10, None]]`` UFL (or compiled) bilinear forms.
+    L:
+        ``[L0, L1]`` UFL (or compiled) linear forms, reassembled at every solve.
+    bcs:
+        Dirichlet conditions on ``V`` (or a sub-space of it).
+    eta:
+        The viscosity (a ``fem.Constant`` or any positive UFL expression): it
+        scales the pressure mass matrix that stands in for the Schur complement.
+    method:
+        ``"gmres"`` (block-triangular FGMRES), ``"minres"`` (block-diagonal) or
+        ``"mumps"`` (direct).
+    options:
+        PETSc options (names relative to ``prefix``) merged over the defaults.
+    prefix:
+        The PETSc options prefix of this problem.
+    velocity_pc:
+        The matrix the velocity preconditioner is built from: ``"operator"``
+        (the strain-rate block ``a00`` itself) or ``"vector_laplacian"``
+        (``∫ η ∇v:∇w dx`` with the same Dirichlet conditions, which decouples
+        the components).
+    near_nullspace:
+        Attach the rigid-body modes to the velocity preconditioning matrix
+        (used by GAMG, ignored by BoomerAMG).
+    """
+
+    def __init__(
+        self,
+        V: fem.FunctionSpace,
+        Q: fem.FunctionSpace,
+        a: Sequence[Sequence[Any]],
+        L: Sequence[Any],
+        bcs: Sequence[fem.DirichletBCMetaClass],
+        eta,
+        method: str = "gmres",
+        options: Mapping[str, Any] | None = None,
+        prefix: str = "stokes_",
+        velocity_pc: str = "operator",
+        near_nullspace: bool = True,
+    ):
+        if method not in METHODS:
+            raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
+        if velocity_pc not in ("operator", "vector_laplacian"):
+            raise ValueError(
+                f"velocity_pc must be 'operator' or 'vector_laplacian', got {velocity_pc!r}"
+            )
+        self.V, self.Q = V, Q
+        self.comm = V.mesh.comm
+        self.method = method
+        self.prefix = prefix
+        self.options = default_options(method) | dict(options or {})
+        self.bcs = list(bcs)
+        self.velocity_pc = velocity_pc
+        self.near_nullspace = near_nullspace
+        self.a = _as_forms(a)
+        self.L = _as_forms(L)
+        p, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
+        # Sign of the Schur complement approximation: negative for the
+        # triangular preconditioner (S = -B A^-1 B^T), positive (SPD) for MINRES.
+        sign = -1.0 if method == "gmres" else 1.0
+        self._a_mass = fem.form(sign / eta * p * q * ufl.dx)
+        self._a_velocity_pc = None
+        if velocity_pc == "vector_laplacian":
+            v, w = ufl.TrialFunction(V), ufl.TestFunction(V)
+            self._a_velocity_pc = fem.form(eta * ufl.inner(ufl.grad(v), ufl.grad(w)) * ufl.dx)
+        V_map, Q_map = V.dofmap.index_map, Q.dofmap.index_map
+        self._n_u_local = V_map.size_local * V.dofmap.index_map_bs
+        self._n_p_local = Q_map.size_local
+        self.dofs = V_map.size_global * V.dofmap.index_map_bs + Q_map.size_global
+        self.ksp: PETSc.KSP | None = None
+        self.A = self.P = None
+        self.setup_time = 0.0
+        self._setup_pending = 0.0
+        self.timings = {"assemble": 0.0, "setup": 0.0}
+        self._b = self._x = None
+
+    # -- operator -------------------------------------------------------------------------
+    def assemble_operator(self) -> float:
+        """Assemble the matrices and set up the preconditioner; returns the seconds taken.
+
+        ``self.timings`` keeps the split: ``assemble`` (matrices) and ``setup``
+        (KSP and preconditioner: AMG hierarchy, or the MUMPS factorization).
+        """
+        t0 = time.perf_counter()
+        self._destroy()
+        if self.method == "mumps":
+            self.A = fem_petsc.assemble_matrix_block(self.a, bcs=self.bcs)
+            self.A.assemble()
+            self.P = self.A
+        else:
+            self.A = fem_petsc.assemble_matrix_nest(self.a, bcs=self.bcs)
+            self.A.assemble()
+            A00 = self.A.getNestSubMatrix(0, 0)
+            if self._a_velocity_pc is not None:
+                P00 = fem_petsc.assemble_matrix(self._a_velocity_pc, bcs=self.bcs)
+                P00.assemble()
+            else:
+                P00 = A00
+            if self.near_nullspace:
+                P00.setNearNullSpace(rigid_body_modes(self.V))
+            M = fem_petsc.assemble_matrix(self._a_mass)
+            M.assemble()
+            self.P = PETSc.Mat().createNest([[P00, None], [None, M]], comm=self.comm)
+            self.P.assemble()
+            self._pc_blocks = (P00, M)
+        t1 = time.perf_counter()
+        self._make_ksp()
+        t2 = time.perf_counter()
+        self.timings = {"assemble": t1 - t0, "setup": t2 - t1}
+        self.setup_time = t2 - t0
+        self._setup_pending = self.setup_time
+        return self.setup_time
+
+    def _make_ksp(self) -> None:
+        ksp = PETSc.KSP().create(self.comm)
+        ksp.setOptionsPrefix(self.prefix)
+        ksp.setOperators(self.A, self.P)
+        pc = ksp.getPC()
+        opts = PETSc.Options()
+        keys = [self.prefix + k for k in self.options]
+        for k, v in self.options.items():
+            opts[self.prefix + k] = v
+        try:
+            ksp.setFromOptions()
+            if self.method != "mumps":
+                nested_is = self.P.getNestISs()
+                pc.setType("fieldsplit")
+                pc.setFieldSplitIS(("u", nested_is[0][0]), ("p", nested_is[0][1]))
+                if self.method == "gmres":
+                    # The Schur split is preconditioned by the (scaled) mass matrix.
+                    pc.setFieldSplitSchurPreType(PETSc.PC.SchurPreType.USER, self._pc_blocks[1])
+                ksp.setFromOptions()
+            # Set the preconditioner up now (sub-solvers read their options here).
+            pc.setUp()
+            if self.method != "mumps":
+                for sub in pc.getFieldSplitSubKSP():
+                    sub.setFromOptions()
+                    sub.setUp()
+        finally:
+            for k in keys:
+                opts.delValue(k)
+        self.ksp = ksp
+
+    # -- solve ------------------------------------------------------------------------------
+    def _assemble_rhs(self) -> PETSc.Vec:
+        if self.method == "mumps":
+            if self._b is None:
+                self._b = fem_petsc.create_vector_block(self.L)
+            with self._b.localForm() as b_local:
+                b_local.set(0.0)
+            fem_petsc.assemble_vector_block(self._b, self.L, self.a, bcs=self.bcs)
+            return self._b
+        if self._b is None:
+            self._b = fem_petsc.create_vector_nest(self.L)
+        for b_sub in self._b.getNestSubVecs():
+            with b_sub.localForm() as b_local:
+                b_local.set(0.0)
+        fem_petsc.assemble_vector_nest(self._b, self.L)
+        fem_petsc.apply_lifting_nest(self._b, self.a, bcs=self.bcs)
+        for b_sub in self._b.getNestSubVecs():
+            b_sub.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        bcs0 = fem.bcs_by_block(fem.extract_function_spaces(self.L), self.bcs)
+        fem_petsc.set_bc_nest(self._b, bcs0)
+        return self._b
+
+    def solve(self, u: fem.Function, p: fem.Function) -> SolveRecord:
+        """Solve for the current right-hand side; write the solution into ``u`` and ``p``.
+
+        Returns the :class:`SolveRecord`; raises :class:`SolverError` if the
+        solve did not converge.  The current values of ``u`` and ``p`` are the
+        initial guess only if ``ksp_initial_guess_nonzero`` is set.
+        """
+        if self.ksp is None:
+            self.assemble_operator()
+        b = self._assemble_rhs()
+        if self.method == "mumps":
+            x = self.A.createVecRight() if self._x is None else self._x
+            self._x = x
+            if self.ksp.getInitialGuessNonzero():
+                x.array[: self._n_u_local] = u.x.array[: self._n_u_local]
+                x.array[self._n_u_local :] = p.x.array[: self._n_p_local]
+        else:
+            x = PETSc.Vec().createNest([u.vector, p.vector], comm=self.comm)
+        t0 = time.perf_counter()
+        self.ksp.solve(b, x)
+        solve_time = time.perf_counter() - t0
+        if self.method == "mumps":
+            u.x.array[: self._n_u_local] = x.array_r[: self._n_u_local]
+            p.x.array[: self._n_p_local] = x.array_r[self._n_u_local :]
+        u.x.scatter_forward()
+        p.x.scatter_forward()
+        true_residual = self._true_residual(b, x)
+        b_norm = b.norm()
+        residual = None if self.method != "mumps" else true_residual
+        record = record_from_ksp(
+            self.ksp,
+            f"stokes-{self.method}",
+            setup_time=self._setup_pending,
+            solve_time=solve_time,
+            dofs=self.dofs,
+            residual_norm=residual,
+            info={
+                "ksp_type": self.ksp.getType(),
+                "pc_type": self.ksp.getPC().getType(),
+                "true_residual_norm": true_residual,
+                "rhs_norm": b_norm,
+                "true_relative_residual": true_residual / b_norm if b_norm > 0 else 0.0,
+            },
+        )
+        self._setup_pending = 0.0
+        if self.method != "mumps":
+            x.destroy()
+        return check(self.ksp, record)
+
+    def _true_residual(self, b: PETSc.Vec, x: PETSc.Vec) -> float:
+        r = b.duplicate()
+        self.A.mult(x, r)
+        r.aypx(-1.0, b)
+        norm = r.norm()
+        r.destroy()
+        return float(norm)
+
+    def matvec_time(self, repeats: int = 10) -> float:
+        """Seconds of one product with the full block operator (the cost unit of a solve)."""
+        x = self.A.createVecRight()
+        y = self.A.createVecLeft()
+        x.set(1.0)
+        self.A.mult(x, y)  # warm-up
+        self.comm.Barrier()
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            self.A.mult(x, y)
+        self.comm.Barrier()
+        elapsed = (time.perf_counter() - t0) / repeats
+        x.destroy()
+        y.destroy()
+        return elapsed
+
+    def _destroy(self) -> None:
+        if self.ksp is not None:
+            self.ksp.destroy()
+            self.ksp = None
+        if self.P is not None and self.P is not self.A:
+            self.P.destroy()
+        if self.A is not None:
+            self.A.destroy()
+        self.A = self.P = None
+        self._b = self._x = None

@@ -1,0 +1,48 @@
+"""The Stokes solver benchmark runs in short mode and writes the JSON it documents."""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+CASE_KEYS = {
+    "nz", "cells", "ranks", "method", "dofs", "dofs_per_rank", "converged", "reason",
+    "iterations", "true_relative_residual", "rtol", "time_mesh", "time_assemble", "time_setup",
+    "time_solve", "time_total", "time_matvec", "solve_matvec_units", "dofs_per_second_solve",
+    "dofs_per_second_setup_and_solve", "peak_rss_mb_per_rank", "kb_per_dof_total", "u_norm",
+    "p_norm", "options",
+}
+
+
+@pytest.mark.serial
+def test_stokes_benchmark_short(tmp_path):
+    out = tmp_path / "stokes.json"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_COMM_WORLD", "PMIX"))}
+    subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "stokes_solver.py"), "--short",
+         "--out", str(out)],
+        check=True, cwd=ROOT, env=env, timeout=300, capture_output=True,
+    )
+    doc = json.loads(out.read_text())
+    assert doc["schema"] == "stokes_solver/1" and doc["short"] is True and doc["ranks"] == 1
+    cases = doc["cases"]
+    assert {c["method"] for c in cases} == {"gmres", "minres", "mumps"}
+    assert len({c["nz"] for c in cases}) == 2
+    for case in cases:
+        assert CASE_KEYS <= case.keys(), CASE_KEYS - case.keys()
+        assert case["converged"] and case["true_relative_residual"] < 1e-7
+        assert case["dofs"] == sum(case["dofs_per_rank"])
+        assert case["time_solve"] > 0 and case["solve_matvec_units"] > 0
+    # All methods solve the same problem: the same solution norms.
+    for nz in {c["nz"] for c in cases}:
+        norms = [(c["u_norm"], c["p_norm"]) for c in cases if c["nz"] == nz]
+        for u_norm, p_norm in norms[1:]:
+            assert abs(u_norm - norms[0][0]) < 1e-6 * norms[0][0]
+            assert abs(p_norm - norms[0][1]) < 1e-6 * norms[0][1]

@@ -1,0 +1,281 @@
+r"""Tests of the Stokes linear-solver layer (``fullmodel.solvers``).
+
+The problem: find :math:`(v, p)`, :math:`v = 0` on the bottom :math:`z = 0`,
+natural (traction) conditions elsewhere, with
+:math:`-\nabla\cdot\sigma = f`, :math:`\nabla\cdot v = 0`,
+:math:`\sigma = -pI + 2\eta D(v)`, so
+
+.. math:: \int 2\eta D(v):D(w) - p\nabla\cdot w - q\nabla\cdot v\,dx
+          = \int f\cdot w\,dx + \int_{\Gamma_N} (\sigma n)\cdot w\,ds .
+
+Manufactured solutions are written once in UFL (``f`` and the traction
+``σ n`` follow from them symbolically).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import ufl
+from dolfinx import fem, mesh
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from fullmodel.solvers import (
+    SolveRecord,
+    SolverError,
+    StokesSolver,
+    default_options,
+    stokes_block_forms,
+)
+
+BOTTOM, SIDES = 1, 2
+
+
+def _box(comm, lengths, cells):
+    return mesh.create_box(
+        comm, [np.zeros(3), np.array(lengths, dtype=float)], list(cells), mesh.CellType.tetrahedron
+    )
+
+
+def _spaces(msh):
+    V = fem.FunctionSpace(msh, ufl.VectorElement("Lagrange", msh.ufl_cell(), 2))
+    Q = fem.FunctionSpace(msh, ufl.FiniteElement("Lagrange", msh.ufl_cell(), 1))
+    return V, Q
+
+
+def _bcs(V, Ly=None):
+    """v = 0 on z = 0; with ``Ly``, also v_y = 0 on the side walls y = 0 and y = Ly."""
+    msh = V.mesh
+    fdim = msh.topology.dim - 1
+    bottom = mesh.locate_entities_boundary(msh, fdim, lambda x: np.isclose(x[2], 0.0))
+    zero = np.zeros(3, dtype=PETSc.ScalarType)
+    bcs = [fem.dirichletbc(zero, fem.locate_dofs_topological(V, fdim, bottom), V)]
+    if Ly is not None:
+        sides = mesh.locate_entities_boundary(
+            msh, fdim, lambda x: np.isclose(x[1], 0.0) | np.isclose(x[1], Ly)
+        )
+        dofs = fem.locate_dofs_topological(V.sub(1), fdim, sides)
+        bcs.append(fem.dirichletbc(PETSc.ScalarType(0), dofs, V.sub(1)))
+    return bcs
+
+
+def _manufactured_problem(V, Q, eta, v_exact, p_exact):
+    """Block forms whose solution is (v_exact, p_exact) (UFL expressions of x)."""
+    msh = V.mesh
+    σ = -p_exact * ufl.Identity(3) + 2 * eta * ufl.sym(ufl.grad(v_exact))
+    f = -ufl.div(σ)
+    n = ufl.FacetNormal(msh)
+    # Traction on every facet; on the Dirichlet parts the test function vanishes.
+    return stokes_block_forms(
+        V, Q, eta, lambda w: ufl.inner(f, w) * ufl.dx + ufl.inner(σ * n, w) * ufl.ds
+    )
+
+
+def _l2_error(uh, u_exact, degree_raise=3):
+    """‖uh − u_exact‖_L2, both interpolated into a space of degree + degree_raise."""
+    msh = uh.function_space.mesh
+    element = uh.function_space.ufl_element()
+    shape = uh.ufl_shape
+    family, degree = element.family(), element.degree()
+    if shape:
+        W = fem.FunctionSpace(msh, ufl.VectorElement(family, msh.ufl_cell(), degree + degree_raise))
+    else:
+        W = fem.FunctionSpace(msh, ufl.FiniteElement(family, msh.ufl_cell(), degree + degree_raise))
+    u_W = fem.Function(W)
+    u_W.interpolate(fem.Expression(u_exact, W.element.interpolation_points()))
+    uh_W = fem.Function(W)
+    uh_W.interpolate(uh)
+    e = uh_W - u_W
+    local = fem.assemble_scalar(fem.form(ufl.inner(e, e) * ufl.dx))
+    ref = fem.assemble_scalar(fem.form(ufl.inner(u_W, u_W) * ufl.dx))
+    err, nrm = msh.comm.allreduce(np.array([local, ref]), op=MPI.SUM)
+    return float(np.sqrt(err)), float(np.sqrt(nrm))
+
+
+def _quadratic_solution(msh):
+    """A quadratic, divergence-free velocity vanishing on z = 0, and a linear pressure."""
+    x, y, z = ufl.SpatialCoordinate(msh)
+    v = ufl.as_vector(
+        (z * (z + 0.5 * x + 0.3 * y), z * (0.4 * z - 0.2 * x + 0.6 * y), -(0.5 + 0.6) * z**2 / 2)
+    )
+    p = 1.0 + 0.3 * x - 0.2 * y + 0.5 * z
+    return v, p
+
+
+def _smooth_solution(msh, Ly):
+    """v = curl ψ (divergence free), v = 0 on z = 0 and v_y = 0 on y = 0, Ly."""
+    x, y, z = ufl.SpatialCoordinate(msh)
+    s = ufl.sin(np.pi * y / Ly)
+    ψ1 = z**2 * s * ufl.cos(x)  # ψ = (ψ1, 0, ψ3)
+    ψ3 = z**2 * s * ufl.sin(0.8 * x + 0.5)
+    v = ufl.as_vector((ψ3.dx(1), ψ1.dx(2) - ψ3.dx(0), -ψ1.dx(1)))
+    p = 10 * ufl.cos(2.1 * x) * ufl.sin(1.7 * y + 0.2) * (1 + z)
+    return v, p
+
+
+def _solve_quadratic(comm, method, cells=(4, 2, 2), lengths=(2.0, 1.0, 0.5), rtol=1e-12):
+    msh = _box(comm, lengths, cells)
+    V, Q = _spaces(msh)
+    eta = fem.Constant(msh, PETSc.ScalarType(1.0))
+    v_ex, p_ex = _quadratic_solution(msh)
+    a, L = _manufactured_problem(V, Q, eta, v_ex, p_ex)
+    options = {} if method == "mumps" else {"ksp_rtol": rtol}
+    solver = StokesSolver(
+        V, Q, a, L, _bcs(V), eta, method=method, options=options, prefix=f"t_{method}_"
+    )
+    u, p = fem.Function(V), fem.Function(Q)
+    record = solver.solve(u, p)
+    return msh, solver, eta, (v_ex, p_ex), (u, p), record
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("method", ["gmres", "minres", "mumps"])
+def test_quadratic_solution_reproduced(comm, method):
+    """The discrete spaces hold a quadratic velocity and a linear pressure: exact up to rtol."""
+    msh, solver, eta, (v_ex, p_ex), (u, p), record = _solve_quadratic(comm, method)
+    assert isinstance(record, SolveRecord) and record.converged
+    assert record.dofs == solver.dofs > 0
+    err_u, nrm_u = _l2_error(u, v_ex)
+    err_p, nrm_p = _l2_error(p, p_ex)
+    assert err_u / nrm_u < 1e-8, (err_u, nrm_u)
+    assert err_p / nrm_p < 1e-8, (err_p, nrm_p)
+    # The true residual meets the tolerance (iterative) or round-off (direct).
+    limit = 1e-11 if method == "gmres" else 1e-9
+    assert record.info["true_relative_residual"] < limit
+
+
+@pytest.mark.parallel
+def test_reassemble_after_mesh_motion_and_new_viscosity(comm):
+    """assemble_operator() after a vertical stretch of the mesh and a new η: still exact."""
+    msh, solver, eta, (v_ex, p_ex), (u, p), _ = _solve_quadratic(comm, "gmres")
+    msh.geometry.x[:, 2] *= 1.7  # z = 0 stays put, so the bottom condition holds
+    eta.value = 3.5
+    solver.assemble_operator()
+    record = solver.solve(u, p)
+    assert record.setup_time > 0
+    err_u, nrm_u = _l2_error(u, v_ex)
+    err_p, nrm_p = _l2_error(p, p_ex)
+    assert err_u / nrm_u < 1e-8 and err_p / nrm_p < 1e-8, (err_u / nrm_u, err_p / nrm_p)
+    # A second solve reuses the preconditioner: no set-up charged.
+    assert solver.solve(u, p).setup_time == 0.0
+
+
+def test_manufactured_convergence_rates(comm):
+    """Smooth solution, side-wall condition v_y = 0: L2 rates ≈ 3 (velocity) and 2 (pressure)."""
+    lengths = (2.0, 1.0, 0.5)
+    errors_u, errors_p, hs = [], [], []
+    for k in (2, 3, 4):
+        cells = (4 * k, 2 * k, 1 * k)
+        msh = _box(comm, lengths, cells)
+        V, Q = _spaces(msh)
+        eta = fem.Constant(msh, PETSc.ScalarType(0.7))
+        v_ex, p_ex = _smooth_solution(msh, lengths[1])
+        a, L = _manufactured_problem(V, Q, eta, v_ex, p_ex)
+        solver = StokesSolver(V, Q, a, L, _bcs(V, Ly=lengths[1]), eta, options={"ksp_rtol": 1e-11})
+        u, p = fem.Function(V), fem.Function(Q)
+        solver.solve(u, p)
+        errors_u.append(_l2_error(u, v_ex)[0])
+        errors_p.append(_l2_error(p, p_ex)[0])
+        hs.append(lengths[0] / cells[0])
+    rate_u = np.polyfit(np.log(hs), np.log(errors_u), 1)[0]
+    rate_p = np.polyfit(np.log(hs), np.log(errors_p), 1)[0]
+    assert rate_u == pytest.approx(3.0, abs=0.3), (rate_u, errors_u)
+    assert rate_p == pytest.approx(2.0, abs=0.3), (rate_p, errors_p)
+
+
+def _thin_box_problem(comm, m, side_walls=True):
+    """The benchmark's thin box (8 × 4 × 1, cells 2:2:1 wide:deep:high) with a body force."""
+    lengths = (8.0, 4.0, 1.0)
+    msh = _box(comm, lengths, (4 * m, 2 * m, m))
+    V, Q = _spaces(msh)
+    eta = fem.Constant(msh, PETSc.ScalarType(1.0))
+    x = ufl.SpatialCoordinate(msh)
+    f = ufl.as_vector(
+        (
+            0.5 + 0.3 * ufl.sin(np.pi * x[0] / 8) * ufl.cos(np.pi * x[1] / 4),
+            0.2 * ufl.sin(x[1]),
+            -1.0,
+        )
+    )
+    a, L = stokes_block_forms(V, Q, eta, lambda w: ufl.inner(f, w) * ufl.dx)
+    return V, Q, a, L, _bcs(V, Ly=lengths[1] if side_walls else None), eta
+
+
+def test_iterations_bounded_under_refinement(comm):
+    """Default (GMRES, block-triangular) iterations to rtol 1e-8 do not grow with refinement."""
+    iterations = []
+    for m in (2, 3, 4):
+        V, Q, a, L, bcs, eta = _thin_box_problem(comm, m)
+        solver = StokesSolver(V, Q, a, L, bcs, eta)
+        record = solver.solve(fem.Function(V), fem.Function(Q))
+        assert record.rtol == 1e-8
+        iterations.append(record.iterations)
+    assert max(iterations) <= 80, iterations
+    assert max(iterations) / min(iterations) < 1.35, iterations
+
+
+@pytest.mark.parallel
+def test_iterative_and_direct_agree(comm):
+    V, Q, a, L, bcs, eta = _thin_box_problem(comm, 2)
+    solutions = {}
+    for method in ("gmres", "minres", "mumps"):
+        options = {} if method == "mumps" else {"ksp_rtol": 1e-11}
+        solver = StokesSolver(V, Q, a, L, bcs, eta, method=method, options=options)
+        u, p = fem.Function(V), fem.Function(Q)
+        solver.solve(u, p)
+        solutions[method] = (u, p)
+    u_ref, p_ref = solutions["mumps"]
+    for method in ("gmres", "minres"):
+        u, p = solutions[method]
+        du = (u.vector - u_ref.vector).norm() / u_ref.vector.norm()
+        dp = (p.vector - p_ref.vector).norm() / p_ref.vector.norm()
+        assert du < 1e-8 and dp < 1e-8, (method, du, dp)
+
+
+@pytest.mark.parallel
+def test_one_rank_and_all_ranks_agree(comm):
+    """The distributed solution has the norms of the one-rank solution (to solver tolerance)."""
+    norms = {}
+    for name, c in (("self", MPI.COMM_SELF), ("world", comm)):
+        V, Q, a, L, bcs, eta = _thin_box_problem(c, 2)
+        solver = StokesSolver(V, Q, a, L, bcs, eta, options={"ksp_rtol": 1e-11})
+        u, p = fem.Function(V), fem.Function(Q)
+        solver.solve(u, p)
+        l2 = [c.allreduce(fem.assemble_scalar(fem.form(ufl.inner(f, f) * ufl.dx)), op=MPI.SUM)
+              for f in (u, p)]
+        norms[name] = np.array([u.vector.norm(), p.vector.norm(), *np.sqrt(l2)])
+        del solver
+    np.testing.assert_allclose(norms["world"], norms["self"], rtol=1e-8)
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("method", ["gmres", "minres"])
+def test_forced_failure_raises_with_record(comm, method):
+    V, Q, a, L, bcs, eta = _thin_box_problem(comm, 1)
+    solver = StokesSolver(V, Q, a, L, bcs, eta, method=method, options={"ksp_max_it": 1})
+    with pytest.raises(SolverError) as info:
+        solver.solve(fem.Function(V), fem.Function(Q))
+    record = info.value.record
+    assert not record.converged
+    assert record.reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT
+    assert record.reason_name == "DIVERGED_MAX_IT"
+    assert record.iterations == 1
+    assert record.residual_norm > record.rtol
+    assert record.to_dict()["reason_name"] == "DIVERGED_MAX_IT"
+
+
+@pytest.mark.parallel
+def test_options_are_prefixed_merged_and_removed(comm):
+    V, Q, a, L, bcs, eta = _thin_box_problem(comm, 1)
+    solver = StokesSolver(V, Q, a, L, bcs, eta, options={"ksp_rtol": 1e-6}, prefix="probe_")
+    solver.assemble_operator()
+    assert solver.ksp.getOptionsPrefix() == "probe_"
+    assert solver.ksp.getTolerances()[0] == 1e-6
+    # The defaults survive the merge, and nothing is left in the global database.
+    assert solver.options["ksp_type"] == default_options("gmres")["ksp_type"]
+    assert not [k for k in PETSc.Options().getAll() if k.startswith("probe_")]
+    u_ksp = solver.ksp.getPC().getFieldSplitSubKSP()[0]
+    assert u_ksp.getPC().getType() == "hypre"
+    with pytest.raises(ValueError):
+        StokesSolver(V, Q, a, L, bcs, eta, method="cg")
