@@ -1,0 +1,466 @@
+r"""The time-dependent full model on a chute: ρ, Stokes flow and the free surface h.
+
+Equations (MODEL.md): on 0 < z < h(x, y, t)
+
+    ∂t ρ + (v - w)·∇ρ = ∇²ρ + ρ(1 - ρ)(ρ - δ),   δ = δ0 - β ∂x h     (fullmodel.order_parameter)
+    -∇·(2η D(v) - p I - (1 - ρ) S) = 0,  ∇·v = 0                    (fullmodel.stokes)
+    ∂t h = -∇·J,  J = ∫_0^h (vx, vy) dz                              (fullmodel.surface)
+
+with the mesh following h by column stretching z = ζ h, mesh velocity w = ζ ∂t h ẑ.
+Boundary conditions: ρ = 1 and v = 0 on the bottom; ∂n ρ = 0 and the closure's
+traction condition on the surface; the inlet (``fullmodel.inlet``) or closed ends;
+smooth side walls.
+
+Splitting (Lie, explicit in h, implicit in ρ), one Stokes solve per step, from the
+state (ρⁿ, hⁿ) on the mesh of hⁿ:
+
+1. Stokes for ρⁿ on the mesh of hⁿ (inlet data at tⁿ) → vⁿ;
+2. the column fluxes of vⁿ → ∂t hⁿ; Δt from the limits of vⁿ and ρⁿ (below);
+3. hⁿ⁺¹ = hⁿ + Δt AB2(∂t hⁿ, ∂t hⁿ⁻¹) (forward Euler on the first step);
+4. the mesh moves to hⁿ⁺¹, w = ζ (hⁿ⁺¹ - hⁿ)/Δt ẑ;
+5. one θ-step (backward Euler by default, Newton) of ρ on the new mesh, advected by
+   vⁿ - w (ALE: the nodal values move with the mesh), inlet data at tⁿ⁺¹;
+6. the mass balance: the 3D mesh volume after the step against the volume before
+   plus Δt times the AB2-weighted net flux Q_in - Q_out.
+
+Time step: Δt = min(growth · Δt_prev, dt_max, and the limits of the current state)
+
+- surface CFL: Δt ≤ cfl / (cx/Δx + cy/Δy), c = 3|J|/h the kinematic wave speed of
+  J ∝ h³ at fixed ρ(ζ) (the instantaneous response of the Stokes flux);
+- reaction: Δt ≤ reaction_safety / max|∂R/∂ρ| at the ρ dofs;
+- lateral surface diffusion (explicit): Δt ≤ diffusion_safety / max(D (Δx⁻² + Δy⁻²)),
+  D = α1 h² A with α1 = (π³ + 8π - 48)/(2π³) |αy - αz|/η (thin-layer estimate).
+
+A step is rejected and retried with Δt/2 when the ρ Newton solve fails, h would leave
+[h_min_factor h0, h_max_factor h0], or the mesh motion is refused; a failed Stokes
+solve rolls the state back one step and retries that step with half its Δt.  When
+Δt would fall below dt_min or the retries run out, :class:`SimulationError` is raised
+(after the last checkpoint was written; it is kept).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from geometry import MeshMotionError, Tags, build_chute, move_to_surface
+from thinlayer.logs import get_logger
+
+from .case import Case
+from .column import solve_column
+from .inlet import Inlet, InletNoise, inflow_column, p2_interpolate
+from .order_parameter import control_parameter, solid_bottom_bc, transient_residual
+from .solvers.newton import NewtonSolver
+from .solvers.records import SolverError
+from .solvers.stokes_solver import StokesSolver
+from .stokes import StokesConstants, stokes_forms, taylor_hood_spaces
+from .surface import AdamsBashforth2, ColumnGrid, FreeSurface, SurfaceFluxForms
+
+log = get_logger(__name__)
+
+ALPHA1_FACTOR = (math.pi**3 + 8 * math.pi - 48) / (2 * math.pi**3)
+_STOKES_METHOD = {"iterative": "gmres", "direct": "mumps"}
+
+
+class SimulationError(RuntimeError):
+    """The run cannot continue; ``checkpoint`` names the last checkpoint written (or None)."""
+
+    def __init__(self, message: str, checkpoint=None):
+        self.checkpoint = checkpoint
+        super().__init__(message + (f"; last checkpoint kept: {checkpoint}" if checkpoint
+                                    else "; no checkpoint was written"))
+
+
+class StepRejected(RuntimeError):
+    """One attempt of a step failed; the state is as before the attempt."""
+
+
+@dataclasses.dataclass(frozen=True)
+class StepRecord:
+    """What one accepted step did."""
+
+    step: int
+    t: float
+    dt: float
+    attempts: int
+    stokes_iterations: int
+    stokes_time: float
+    stokes_setup_time: float
+    newton_iterations: int
+    newton_time: float
+    mass: float  # ∫ h dA after the step (grid)
+    volume: float  # 3D mesh volume after the step
+    mass_error: float  # |ΔV - Δt·AB2(Q_in - Q_out)| / V
+    Q_in: float  # inlet flux (reaction flux of the Dirichlet columns) at tⁿ
+    Q_in_face: float  # ∫ vx over the 3D inlet face at tⁿ
+    Q_out: float  # ∫ vx over the 3D outlet face at tⁿ
+    limits: dict
+    wall: float  # seconds of the step (all attempts)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass
+class _Snapshot:
+    t: float
+    step: int
+    h: np.ndarray
+    rho: np.ndarray
+    ab2: tuple | None
+    dt_next: float
+    last_dt: float
+    last_dt_attempted: float = 0.0
+
+
+class Simulation:
+    """A full-model chute run built from a :class:`fullmodel.case.Case`.
+
+    ``run()`` advances to ``case.time.t_end``; ``advance()`` makes one accepted step.
+    ``observers`` get ``start(sim)``, ``step(sim, record)`` and ``end(sim)`` calls
+    (``fullmodel.output.RunOutput`` writes files that way).
+    """
+
+    def __init__(self, case: Case, comm: MPI.Comm = MPI.COMM_WORLD, observers=()):
+        self.case, self.comm = case, comm
+        self.observers = list(observers)
+        ph, m = case.physics, case.mesh
+        t0 = time.perf_counter()
+        n_col = case.inlet.column_cells
+        if m.ends == "inflow":
+            self.column = inflow_column(case.inlet.J0, ph.delta0, G=ph.G, eta=ph.eta,
+                                        n=n_col)
+        else:
+            self.column = solve_column(case.initial.h0, ph.delta0, G=ph.G, eta=ph.eta,
+                                       n=n_col)
+        self.h0 = h0 = self.column.h
+        self.chute = chute = build_chute(m.Lx, m.Ly, h0, m.nx, m.ny, m.nz, grading=m.grading,
+                                         comm=comm, diagonal=m.diagonal)
+        msh = chute.msh
+        self.grid = grid = ColumnGrid(chute)
+
+        # Fields.
+        self.V, self.Q = taylor_hood_spaces(msh)
+        self.Vrho = fem.FunctionSpace(msh, ("Lagrange", 2))
+        self.u = fem.Function(self.V, name="velocity")
+        self.p = fem.Function(self.Q, name="pressure")
+        self.rho = fem.Function(self.Vrho, name="rho")
+        self.rho_old = fem.Function(self.Vrho, name="rho_old")
+        self.h_fun = fem.Function(grid.V1, name="h")
+        self.w_z = fem.Function(grid.V1, name="mesh_velocity_z")
+        self._zeta_p1 = chute.zeta[grid.node_of_dof]
+
+        # Boundary conditions.
+        fdim = msh.topology.dim - 1
+        tags = chute.facet_tags
+
+        def facets(*values):
+            return np.concatenate([tags.indices[tags.values == v] for v in values])
+
+        zero3 = fem.Constant(msh, PETSc.ScalarType((0.0, 0.0, 0.0)))
+        v_bcs = [fem.dirichletbc(zero3, fem.locate_dofs_topological(
+            self.V, fdim, facets(Tags.BOTTOM)), self.V)]
+        Vy = self.V.sub(1)
+        v_bcs.append(fem.dirichletbc(PETSc.ScalarType(0), fem.locate_dofs_topological(
+            Vy, fdim, facets(Tags.SIDE_Y0, Tags.SIDE_Y1)), Vy))
+        rho_bcs = [solid_bottom_bc(self.Vrho, facets(Tags.BOTTOM))]
+        self.inlet = None
+        if m.ends == "inflow":
+            noise = InletNoise(m.Ly, seed=case.inlet.seed, modes=case.inlet.modes,
+                               correlation_time=case.inlet.correlation_time)
+            self.inlet = Inlet(chute, self.column, self.Vrho, self.V, eps=case.inlet.eps,
+                               noise=noise)
+            v_bcs.append(self.inlet.v_bc)
+            rho_bcs.append(self.inlet.rho_bc)
+            fixed = grid.inlet.copy()
+        else:
+            Vx = self.V.sub(0)
+            v_bcs.append(fem.dirichletbc(PETSc.ScalarType(0), fem.locate_dofs_topological(
+                Vx, fdim, facets(Tags.INLET, Tags.OUTLET)), Vx))
+            fixed = np.zeros(grid.ncol, bool)
+
+        # Stokes.
+        self.constants = StokesConstants(msh, ph)
+        a, L = stokes_forms(self.V, self.Q, self.rho, self.h_fun, self.constants,
+                            chute.ds()(Tags.SURFACE))
+        method = _STOKES_METHOD[case.solver.stokes]
+        opts = {} if method == "mumps" else {"ksp_rtol": case.solver.rtol}
+        self.stokes = StokesSolver(self.V, self.Q, a, L, v_bcs, self.constants.eta,
+                                   method=method, options=opts, prefix="sim_stokes_")
+
+        # Order parameter (ALE θ-step).
+        c = lambda value: fem.Constant(msh, PETSc.ScalarType(value))  # noqa: E731
+        self.delta0, self.beta, self.dt_c = c(ph.delta0), c(ph.beta), c(1.0)
+        delta = control_parameter(self.delta0, self.beta, self.h_fun)
+        self.advecting = self.u - ufl.as_vector([0, 0, self.w_z])
+        F = transient_residual(self.rho, self.rho_old, ufl.TestFunction(self.Vrho), self.dt_c,
+                               delta, self.advecting, theta=case.time.theta)
+        self.newton = NewtonSolver(F, self.rho, rho_bcs, rtol=case.solver.newton_rtol,
+                                   atol=1e-13, max_it=case.solver.newton_max_it,
+                                   prefix="sim_rho_")
+
+        # Free surface.
+        self.forms = SurfaceFluxForms(grid, self.u, self.rho, self.h_fun)
+        self.surface = FreeSurface(grid, np.full(grid.ncol, h0), fixed)
+        self.ab2 = AdamsBashforth2(order=2 if case.time.scheme == "ab2" else 1)
+
+        # Initial state: the column profile in ζ, on the (perturbed) surface.
+        ini = case.initial
+        h_init = h0 * (1 + ini.amplitude * np.cos(ini.mode_x * np.pi * grid.x / m.Lx)
+                       * np.cos(ini.mode_y * np.pi * grid.y / m.Ly))
+        h_init[fixed] = h0
+        self.surface.h = h_init
+        self._move_mesh(h_init)
+        self._set_rho_from_column()
+
+        self.t, self.step_count, self.last_dt = 0.0, 0, 0.0
+        self.dt_next = case.time.dt_initial
+        self.flow_current = False
+        self.fluxes = None
+        self.stokes_record = None
+        self._previous: _Snapshot | None = None
+        self.volume = self.forms.volume()
+        self.last_checkpoint = None
+        self.records: list[StepRecord] = []
+        self.mass_error_max = 0.0
+        self.setup_time = time.perf_counter() - t0
+        log.info("simulation set up in %.2f s: h0 = %.6g, %d Stokes DOFs, %d ρ DOFs, %d ranks",
+                 self.setup_time, h0, self.stokes.dofs,
+                 self.Vrho.dofmap.index_map.size_global, comm.size)
+
+    # -- state ------------------------------------------------------------------------------
+    def _move_mesh(self, h: np.ndarray) -> None:
+        """Stretch the columns to h (raises MeshMotionError, mesh unchanged) and update h."""
+        move_to_surface(self.chute, h[self.chute.column])
+        self.h_fun.x.array[:] = self.grid.at_p1_dofs(h)
+        self.h_fun.x.scatter_forward()
+
+    def _set_rho_from_column(self) -> None:
+        """ρ at every dof = the column profile at the dof's ζ (stretched to its column).
+
+        ζ is linear on every cell (the P1 interpolant of the nodes' ζ), so its P2
+        interpolant gives the exact ζ of every P2 dof.
+        """
+        zeta = fem.Function(self.grid.V1)
+        zeta.x.array[:] = self._zeta_p1
+        self.rho.interpolate(zeta)
+        self.rho.x.array[:] = p2_interpolate(self.rho.x.array * self.h0, self.column.z,
+                                             self.column.rho)
+        self.rho.x.scatter_forward()
+
+    def _snapshot(self) -> _Snapshot:
+        return _Snapshot(self.t, self.step_count, self.surface.h.copy(), self.rho.x.array.copy(),
+                         None if self.ab2.previous is None else
+                         tuple(np.copy(v) for v in self.ab2.previous),
+                         self.dt_next, self.last_dt)
+
+    def _restore(self, s: _Snapshot) -> None:
+        self.t, self.step_count = s.t, s.step
+        self.surface.h = s.h.copy()
+        self._move_mesh(s.h)
+        self.rho.x.array[:] = s.rho
+        self.rho.x.scatter_forward()
+        self.ab2.previous = None if s.ab2 is None else (s.ab2[0].copy(), float(s.ab2[1]),
+                                                        float(s.ab2[2]))
+        self.dt_next, self.last_dt = s.dt_next, s.last_dt
+        self.volume = self.forms.volume()
+        self.flow_current = False
+
+    # -- pieces of a step -----------------------------------------------------------------
+    def solve_flow(self):
+        """Stokes for the current ρ and h (inlet data at the current time)."""
+        if self.inlet is not None:
+            self.inlet.set_time(self.t)
+        self.stokes.assemble_operator()  # the mesh has moved since the last solve
+        self.stokes_record = self.stokes.solve(self.u, self.p)
+        self.fluxes = self.forms.fluxes()
+        self.flow_current = True
+        return self.stokes_record
+
+    def limits(self) -> dict:
+        """The time-step limits of the current state (needs the current flow)."""
+        tp, ph, g = self.case.time, self.case.physics, self.grid
+        h = self.surface.h
+        cx = 3 * np.max(np.abs(self.fluxes.Jx) / h)
+        cy = 3 * np.max(np.abs(self.fluxes.Jy) / h)
+        rate = cx / g.dx + cy / g.dy
+        out = {"cfl": tp.cfl / rate if rate > 0 else math.inf}
+        r = self.rho.x.array
+        d = ph.delta0
+        dR = np.abs((1 - r) * (r - d) - r * (r - d) + r * (1 - r))
+        dR_max = self.comm.allreduce(float(dR.max()) if dR.size else 0.0, op=MPI.MAX)
+        out["reaction"] = tp.reaction_safety / dR_max if dR_max > 0 else math.inf
+        alpha1 = ALPHA1_FACTOR * abs(ph.alpha_y - ph.alpha_z) / ph.eta
+        if alpha1 > 0:
+            A = np.abs(self.forms.amplitude())
+            D = alpha1 * h**2 * A
+            out["diffusion"] = tp.diffusion_safety / max(np.max(D) * (g.dx**-2 + g.dy**-2),
+                                                         1e-300)
+        else:
+            out["diffusion"] = math.inf
+        return out
+
+    def _attempt(self, dt: float, dhdt: np.ndarray, Q: float):
+        """Steps 3-6 of the splitting with step dt; StepRejected leaves the state unchanged."""
+        tp = self.case.time
+        dh, dM = self.ab2.increment(dt, dhdt, Q)
+        h_old = self.surface.h
+        h_new = h_old + dh
+        lo, hi = tp.h_min_factor * self.h0, tp.h_max_factor * self.h0
+        if not (np.all(np.isfinite(h_new)) and h_new.min() >= lo and h_new.max() <= hi):
+            raise StepRejected(f"h would leave [{lo:.4g}, {hi:.4g}]: range "
+                               f"[{np.nanmin(h_new):.4g}, {np.nanmax(h_new):.4g}]")
+        try:
+            self._move_mesh(h_new)
+        except MeshMotionError as exc:
+            raise StepRejected(f"mesh motion refused: {exc}") from None
+        self.w_z.x.array[:] = self._zeta_p1 * self.grid.at_p1_dofs(dh / dt)
+        self.w_z.x.scatter_forward()
+        if self.inlet is not None:
+            self.inlet.set_time(self.t + dt)
+        self.rho_old.x.array[:] = self.rho.x.array
+        self.dt_c.value = dt
+        try:
+            newton = self.newton.solve()
+        except SolverError as exc:
+            self.rho.x.array[:] = self.rho_old.x.array
+            self.rho.x.scatter_forward()
+            self._move_mesh(h_old)
+            raise StepRejected(f"order-parameter Newton failed: {exc}") from None
+        return h_new, dM, newton
+
+    def advance(self, t_end: float | None = None) -> StepRecord:
+        """One accepted step (with retries), not beyond ``t_end`` (default: the case's);
+        raises SimulationError when it cannot."""
+        tp = self.case.time
+        t_end = tp.t_end if t_end is None else t_end
+        wall0 = time.perf_counter()
+        attempts = 0
+        while True:
+            if not self.flow_current:
+                try:
+                    self.solve_flow()
+                except SolverError as exc:
+                    attempts += 1
+                    if self._previous is None or attempts > tp.max_retries:
+                        raise SimulationError(f"Stokes failed at t = {self.t:.6g}: {exc}",
+                                              self.last_checkpoint) from None
+                    log.warning("Stokes failed at t = %.6g (%s); redoing the previous step "
+                                "with half its step", self.t, exc)
+                    previous = self._previous
+                    self._restore(previous)
+                    self.dt_next = 0.5 * previous.last_dt_attempted
+                    self._previous = None
+                    continue
+            limits = self.limits()
+            dt = min(self.dt_next, tp.dt_max, *limits.values(), t_end - self.t)
+            dhdt, Q_in, Q_out = self.surface.rate(self.fluxes)
+            Q = Q_in - Q_out
+            snapshot = self._snapshot()
+            newton = None
+            for _ in range(tp.max_retries + 1):
+                if dt < tp.dt_min:
+                    break
+                attempts += 1
+                try:
+                    h_new, dM, newton = self._attempt(dt, dhdt, Q)
+                    break
+                except StepRejected as exc:
+                    log.warning("step %d at t = %.6g rejected with dt = %.4g: %s",
+                                self.step_count + 1, self.t, dt, exc)
+                    dt *= 0.5
+            if newton is None:
+                self.checkpoint_now()
+                raise SimulationError(f"cannot continue at t = {self.t:.6g} (step "
+                                      f"{self.step_count}): the step fell below dt_min = "
+                                      f"{tp.dt_min:g} or the retries ran out",
+                                      self.last_checkpoint)
+            break
+
+        snapshot.last_dt_attempted = dt
+        self._previous = snapshot
+        volume_before = self.volume
+        self.volume = self.forms.volume()
+        mass_error = abs(self.volume - volume_before - dM) / self.volume
+        self.mass_error_max = max(self.mass_error_max, mass_error)
+        if mass_error > tp.mass_tolerance:
+            log.warning("mass balance off by %.3e (relative) at step %d", mass_error,
+                        self.step_count + 1)
+        self.ab2.accept(dt, dhdt, Q)
+        self.surface.h = h_new
+        self.t += dt
+        self.step_count += 1
+        self.last_dt = dt
+        self.dt_next = min(tp.growth * dt, tp.dt_max)
+        self.flow_current = False
+        s = self.stokes_record
+        record = StepRecord(
+            step=self.step_count, t=self.t, dt=dt, attempts=attempts,
+            stokes_iterations=s.iterations, stokes_time=s.solve_time,
+            stokes_setup_time=s.setup_time, newton_iterations=newton.iterations,
+            newton_time=newton.solve_time, mass=self.surface.mass(), volume=self.volume,
+            mass_error=mass_error, Q_in=Q_in, Q_in_face=self.fluxes.inlet_face, Q_out=Q_out,
+            limits={k: float(v) for k, v in limits.items()},
+            wall=time.perf_counter() - wall0)
+        self.records.append(record)
+        return record
+
+    # -- the run ----------------------------------------------------------------------------
+    def checkpoint_now(self) -> None:
+        for obs in self.observers:
+            if hasattr(obs, "checkpoint"):
+                self.last_checkpoint = obs.checkpoint(self)
+
+    def run(self, t_end: float | None = None) -> dict:
+        """Advance to t_end (default: the case's); returns a summary dict."""
+        tp = self.case.time
+        t_end = tp.t_end if t_end is None else t_end
+        wall0 = time.perf_counter()
+        for obs in self.observers:
+            obs.start(self)
+        every = self.case.output.log_interval
+        while self.t < t_end * (1 - 1e-12):
+            if self.step_count >= tp.max_steps:
+                self.checkpoint_now()
+                raise SimulationError(f"max_steps = {tp.max_steps} reached at t = {self.t:.6g}",
+                                      self.last_checkpoint)
+            record = self.advance(t_end)
+            for obs in self.observers:
+                obs.step(self, record)
+            if record.step % every == 0:
+                log.info("t = %.5g  step %d  dt %.3g  Stokes %d its  Newton %d its  "
+                         "mass err %.1e  wall %.1f s", record.t, record.step, record.dt,
+                         record.stokes_iterations, record.newton_iterations, record.mass_error,
+                         time.perf_counter() - wall0)
+        for obs in self.observers:
+            obs.end(self)
+        return self.summary(wall=time.perf_counter() - wall0)
+
+    def summary(self, wall: float | None = None) -> dict:
+        recs = self.records
+        return {
+            "t": self.t, "steps": self.step_count, "h0": self.h0, "column_A": self.column.A,
+            "column_Jx": self.column.Jx, "mass_error_max": self.mass_error_max,
+            "h_min": float(self.surface.h.min()), "h_max": float(self.surface.h.max()),
+            "stokes_iterations_mean": float(np.mean([r.stokes_iterations for r in recs]))
+            if recs else 0.0,
+            "rejected_attempts": int(sum(r.attempts - 1 for r in recs)),
+            "stokes_dofs": self.stokes.dofs, "ranks": self.comm.size,
+            "setup_time": self.setup_time, "wall": wall,
+        }
+
+    # -- diagnostics -------------------------------------------------------------------------
+    def column_fields(self) -> dict:
+        """h, A, Jx, Jy on the column grid, shape (ny+1, nx+1) each (needs the flow)."""
+        if not self.flow_current:
+            self.solve_flow()
+        g = self.grid
+        return {"h": g.as_grid(self.surface.h), "A": g.as_grid(self.forms.amplitude()),
+                "Jx": g.as_grid(self.fluxes.Jx), "Jy": g.as_grid(self.fluxes.Jy)}

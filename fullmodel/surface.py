@@ -1,0 +1,217 @@
+r"""The free surface z = h(x, y, t): depth-integrated fluxes and the kinematic equation.
+
+    ∂t h = -∇·J,   J = ∫_0^h (vx, vy) dz                  (MODEL.md, paper eq. 15)
+
+``h`` lives on the chute's structured column grid, the (nx+1)×(ny+1) vertices of the
+base triangulation (column ``i + (nx+1) j``), replicated on every rank: it is 2D and
+small.  Its discretization is the P1 Galerkin method on the base triangulation with
+a lumped mass matrix, its fluxes computed *exactly* from the 3D velocity:
+
+Column integrals.  The chute mesh is column-structured (every tetrahedron lies in
+the prism over one base triangle), so the 3D P1 hat functions φ_n of the nodes of
+column i sum to the extruded 2D hat ψ_i(x, y).  Hence, for any 3D field f,
+
+    Σ_{n ∈ column i} ∫_Ω f φ_n dV = ∫_Ω f ψ_i dV = ∫_A (∫_0^h f dz) ψ_i dA ,
+
+and with ∇ψ_i (no z-component) likewise ∫_Ω v·∇ψ_i dV = ∫_A J·∇ψ_i dA, exactly
+(the quadrature is exact for P2 × P1 on the affine cells; no projection of v).
+
+Weak form.  For every column i (test function ψ_i)
+
+    m_i ∂t h_i = R_i := ∫_A J·∇ψ_i dA - ∫_outlet Jx ψ_i dy ,       m_i = ∫_A ψ_i dA,
+
+(the side walls carry no flux, vy = 0).  The inlet columns are Dirichlet (h = h0,
+the inflowing column state), so their equation is replaced by ∂t h_i = 0 and their
+residuals are the inlet flux, Q_in = -Σ_{i ∈ inlet} R_i (the reaction flux).
+Because Σ_i ψ_i = 1, Σ_i R_i = -Q_out exactly, so
+
+    d/dt ∫ h dA = Σ_i m_i ∂t h_i = Q_in - Q_out ,     Q_out = ∫_outlet Jx dy ,
+
+to round-off: the scheme conserves mass by construction.  The time loop checks it
+every step against the *3D mesh volume* (which equals ∫ h dA of the P1 interpolant
+of h) and against the outlet flux integrated over the 3D outlet face, independent
+computations of the same numbers.
+
+Why this and not a finite-volume scheme: it needs no reconstruction of J at faces
+(the column integrals are exact weak fluxes), it is second order on the grid on
+which the mesh moves, and the same column sums give the diagnostic fields J and
+A(x, y) as lumped L2 projections.  Its weakness is that of central differences for
+the kinematic wave ∂t h + c ∂x h: no numerical damping; forward Euler would amplify
+each mode by (1 + ν² sin²)^(1/2) per step, so the time loop uses second-order
+Adams–Bashforth (growth O(ν⁴) per step) and a CFL limit on ν = c Δt/Δx.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import ufl
+from dolfinx import fem
+from dolfinx.fem import petsc as fem_petsc
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from geometry import Chute, Tags
+
+
+@dataclasses.dataclass(frozen=True)
+class SurfaceFluxes:
+    """The fluxes of one velocity field, per column (replicated arrays of length ncol)."""
+
+    residual: np.ndarray  # R_i (Dirichlet inlet columns included), length²·velocity
+    Jx: np.ndarray  # lumped projection of J = ∫ vx dz on the column grid
+    Jy: np.ndarray
+    outlet: float  # Q_out = ∫_outlet ∫ vx dz dy, through the 3D outlet face
+    inlet_face: float  # ∫_inlet ∫ vx dz dy through the 3D inlet face (the prescribed flux)
+
+
+class ColumnGrid:
+    """The structured column grid of a chute and exact column sums of 3D P1 forms.
+
+    ``column_sum(form)`` assembles a linear form with the 3D P1 test function
+    ``self.phi`` and adds up the entries of each column's nodes, on every rank
+    (owned dofs only, then an allreduce): the value for column i is the form with
+    the extruded hat ψ_i as test function.
+    """
+
+    def __init__(self, chute: Chute):
+        self.chute = chute
+        self.nx, self.ny, self.Lx, self.Ly = chute.nx, chute.ny, chute.Lx, chute.Ly
+        self.ncol = (self.nx + 1) * (self.ny + 1)
+        self.dx, self.dy = self.Lx / self.nx, self.Ly / self.ny
+        col = np.arange(self.ncol)
+        self.i, self.j = col % (self.nx + 1), col // (self.nx + 1)
+        self.x, self.y = self.i * self.dx, self.j * self.dy
+        msh = chute.msh
+        self.V1 = fem.FunctionSpace(msh, ("Lagrange", 1))
+        self.phi = ufl.TestFunction(self.V1)
+        self.node_of_dof = chute.node_of_p1_dof(self.V1)
+        n_owned = self.V1.dofmap.index_map.size_local
+        self._owned_columns = chute.column[self.node_of_dof[:n_owned]]
+        self._n_owned = n_owned
+        self.ds = chute.ds()
+        self.mass = self.column_sum(fem.form(self.phi * self.ds(Tags.BOTTOM)))  # m_i = ∫ ψ_i dA
+        self.inlet = self.i == 0
+        self.outlet = self.i == self.nx
+
+    @property
+    def comm(self) -> MPI.Comm:
+        return self.chute.comm
+
+    def column_sum(self, form) -> np.ndarray:
+        """Σ over each column's nodes of the assembled P1 vector of ``form`` (collective)."""
+        b = fem_petsc.assemble_vector(form)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        local = np.bincount(self._owned_columns, weights=b.array_r[: self._n_owned],
+                            minlength=self.ncol)
+        b.destroy()
+        return self.comm.allreduce(local, op=MPI.SUM)
+
+    def integral(self, values: np.ndarray) -> float:
+        """∫ f dA of the P1 interpolant of column values (lumped = consistent for ∫)."""
+        return float(self.mass @ values)
+
+    def at_p1_dofs(self, values: np.ndarray) -> np.ndarray:
+        """Column values spread to the local dofs of the 3D P1 space (constant in z)."""
+        return values[self.chute.column[self.node_of_dof]]
+
+    def as_grid(self, values: np.ndarray) -> np.ndarray:
+        """Column values as an array of shape (ny+1, nx+1), [j, i]."""
+        return np.asarray(values).reshape(self.ny + 1, self.nx + 1)
+
+
+class SurfaceFluxForms:
+    """Compiled column-sum forms of a velocity ``u`` and order parameter ``rho``.
+
+    ``h`` is the 3D P1 function holding the surface height (constant along columns).
+    The amplitude is the projection on the thin-layer ansatz,
+    A = (2/h) ∫_0^h (1 - ρ) sin(πz/2h) dz, column by column.
+    """
+
+    def __init__(self, grid: ColumnGrid, u, rho, h):
+        self.grid = grid
+        phi, ds = grid.phi, grid.ds
+        z = ufl.SpatialCoordinate(grid.chute.msh)[2]
+        self._residual = fem.form((u[0] * phi.dx(0) + u[1] * phi.dx(1)) * ufl.dx)
+        self._outlet_weighted = fem.form(u[0] * phi * ds(Tags.OUTLET))
+        self._Jx = fem.form(u[0] * phi * ufl.dx)
+        self._Jy = fem.form(u[1] * phi * ufl.dx)
+        self._outlet = fem.form(u[0] * ds(Tags.OUTLET))
+        self._inlet = fem.form(u[0] * ds(Tags.INLET))
+        md = {"quadrature_degree": 6}
+        self._amplitude = fem.form(2 / h * (1 - rho) * ufl.sin(math.pi * z / (2 * h)) * phi
+                                   * ufl.dx(metadata=md))
+        self._volume = fem.form(fem.Constant(grid.chute.msh, PETSc.ScalarType(1.0)) * ufl.dx)
+
+    def _scalar(self, form) -> float:
+        return self.grid.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
+
+    def fluxes(self) -> SurfaceFluxes:
+        g = self.grid
+        residual = g.column_sum(self._residual) - g.column_sum(self._outlet_weighted)
+        return SurfaceFluxes(residual=residual, Jx=g.column_sum(self._Jx) / g.mass,
+                             Jy=g.column_sum(self._Jy) / g.mass,
+                             outlet=self._scalar(self._outlet),
+                             inlet_face=self._scalar(self._inlet))
+
+    def amplitude(self) -> np.ndarray:
+        """A(x, y) at the columns (lumped projection of the per-column ansatz amplitude)."""
+        return self.grid.column_sum(self._amplitude) / self.grid.mass
+
+    def volume(self) -> float:
+        """The 3D mesh volume ∫_Ω dV (= ∫ h dA of the P1 interpolant of h)."""
+        return self._scalar(self._volume)
+
+
+class FreeSurface:
+    """h on the column grid with Dirichlet inlet columns; its rate and its mass balance."""
+
+    def __init__(self, grid: ColumnGrid, h: np.ndarray, fixed: np.ndarray | None = None):
+        self.grid = grid
+        self.h = np.array(h, dtype=np.float64)
+        if self.h.shape != (grid.ncol,):
+            raise ValueError(f"h must have one value per column ({grid.ncol},)")
+        self.fixed = grid.inlet.copy() if fixed is None else np.asarray(fixed, bool)
+
+    def rate(self, fluxes: SurfaceFluxes) -> tuple[np.ndarray, float, float]:
+        """(∂t h at the columns, Q_in, Q_out): m_i ∂t h_i = R_i off the inlet, 0 on it."""
+        R = fluxes.residual
+        dhdt = np.where(self.fixed, 0.0, R / self.grid.mass)
+        Q_in = -float(R[self.fixed].sum())
+        return dhdt, Q_in, fluxes.outlet
+
+    def mass(self, h: np.ndarray | None = None) -> float:
+        return self.grid.integral(self.h if h is None else h)
+
+
+class AdamsBashforth2:
+    """Variable-step AB2 for ∂t h = F: h⁺ = h + Δt[(1 + r/2) Fⁿ - (r/2) Fⁿ⁻¹], r = Δt/Δt_prev.
+
+    The first step (no history) is forward Euler.  Applied to the mass balance with
+    the same weights, it gives the exact change of ∫ h.
+    """
+
+    def __init__(self, order: int = 2):
+        if order not in (1, 2):
+            raise ValueError(f"order must be 1 (forward Euler) or 2 (AB2), got {order}")
+        self.order = order
+        self.previous: tuple[np.ndarray, float, float] | None = None  # (F, Q, dt)
+
+    def weights(self, dt: float) -> tuple[float, float]:
+        if self.previous is None or self.order == 1:
+            return 1.0, 0.0
+        r = dt / self.previous[2]
+        return 1.0 + r / 2, -r / 2
+
+    def increment(self, dt: float, F: np.ndarray, Q: float) -> tuple[np.ndarray, float]:
+        """(Δh, Δ∫h) of a step of length dt with the current rate F and net flux Q."""
+        a, b = self.weights(dt)
+        if b == 0.0:
+            return dt * F, dt * Q
+        F_old, Q_old, _ = self.previous
+        return dt * (a * F + b * F_old), dt * (a * Q + b * Q_old)
+
+    def accept(self, dt: float, F: np.ndarray, Q: float) -> None:
+        self.previous = (F.copy(), float(Q), float(dt))

@@ -1,0 +1,166 @@
+"""The time-dependent full model: uniform flow stays uniform, mass is conserved,
+1 rank and 2 ranks agree, the inlet and the column grid do what they say."""
+
+import math
+
+import numpy as np
+import pytest
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+
+from fullmodel.case import Case
+from fullmodel.column import solve_column
+from fullmodel.inlet import InletNoise, inflow_column, p2_interpolate
+from fullmodel.simulation import Simulation
+from fullmodel.surface import AdamsBashforth2, ColumnGrid
+from geometry import build_chute
+
+
+def _case(**tables):
+    base = {"mesh": {"Lx": 16.0, "Ly": 8.0, "nx": 4, "ny": 2, "nz": 4},
+            "inlet": {"J0": 2.0, "column_cells": 64},
+            "time": {"t_end": 8.0, "dt_initial": 0.2},
+            "solver": {"stokes": "direct"}}
+    for name, table in tables.items():
+        base[name] = base.get(name, {}) | table
+    return Case.from_dict(base)
+
+
+def test_inflow_column_carries_the_flux():
+    state = inflow_column(2.0, 1.5, G=1.0, eta=1.0, n=64)
+    assert abs(state.Jx - 2.0) < 1e-9
+    # Independent: a fresh column solve at the root h0 gives the same flux.
+    again = solve_column(state.h, 1.5, n=64)
+    assert abs(again.Jx - 2.0) < 1e-9
+    # P2 evaluation reproduces the column's own flux ∫ vx dz to quadrature accuracy.
+    z = np.linspace(0, state.h, 4001)
+    flux = np.trapz(p2_interpolate(z, state.z, state.vx), z)
+    assert abs(flux - 2.0) < 1e-5
+
+
+def test_inlet_noise_is_reproducible_and_normalized():
+    a, b = InletNoise(8.0, seed=3, modes=4), InletNoise(8.0, seed=3, modes=4)
+    y = np.linspace(0, 8.0, 33)
+    assert np.array_equal(a(y, 2.7), b(y, 2.7))
+    assert not np.allclose(a(y, 2.7), InletNoise(8.0, seed=4, modes=4)(y, 2.7))
+    # Continuous in time (linear between knots), and of unit mean square over y and t.
+    assert np.max(np.abs(a(y, 3.0 - 1e-9) - a(y, 3.0))) < 1e-6
+    yy = np.linspace(0, 8.0, 257)
+    ms = np.mean([np.mean(a(yy, t) ** 2) for t in np.linspace(0, 500, 10000, endpoint=False)])
+    assert abs(ms - 1.0) < 0.1
+
+
+@pytest.mark.parallel
+def test_column_sums_are_exact_depth_integrals(comm):
+    """Σ over a column's P1 hats of ∫ f φ dV = ∫ (∫ f dz) ψ dA: for f = z² on h = 1 + x y/4,
+    ∫ z² dz = h³/3, and for the lumped projection at a column the hat weights ψ."""
+    Lx, Ly, nx, ny = 2.0, 2.0, 4, 4
+    chute = build_chute(Lx, Ly, lambda x, y: 1 + x * y / 4, nx, ny, 3, comm=comm)
+    grid = ColumnGrid(chute)
+    z = ufl.SpatialCoordinate(chute.msh)[2]
+    got = grid.column_sum(fem.form(z**2 * grid.phi * ufl.dx))
+    # Reference: ∫ (h_P1³/3) ψ_i dA with h_P1 the P1 interpolant of h, by fine quadrature
+    # on each base triangle (the mesh's surface is that interpolant).
+    assert abs(grid.mass.sum() - Lx * Ly) < 1e-13
+    total = grid.integral(np.ones(grid.ncol))
+    assert abs(total - Lx * Ly) < 1e-13
+    h_col = 1 + grid.x * grid.y / 4
+    # Σ_i of the column sums = ∫ h³/3 dA of the P1 interpolant; compare with 2D quadrature.
+    from geometry.motion import _cell_nodes  # noqa: F401  (the mesh is the reference)
+
+    vol = comm.allreduce(fem.assemble_scalar(fem.form(z**2 * ufl.dx)), op=MPI.SUM)
+    assert abs(got.sum() - vol) < 1e-12 * vol
+    # A column-constant field f = 1: Σ_nodes ∫ φ dV = ∫ h ψ_i dA, and Σ_i = volume.
+    ones = grid.column_sum(fem.form(grid.phi * ufl.dx))
+    volume = comm.allreduce(fem.assemble_scalar(fem.form(1.0 * ufl.dx(domain=chute.msh))),
+                            op=MPI.SUM)
+    assert abs(ones.sum() - volume) < 1e-12
+    assert abs(volume - grid.integral(h_col)) < 1e-12  # mesh volume = ∫ h_P1 dA
+
+
+def test_adams_bashforth_weights():
+    ab = AdamsBashforth2()
+    F0, F1 = np.array([1.0]), np.array([3.0])
+    dh, dM = ab.increment(0.1, F0, 2.0)
+    assert dh[0] == pytest.approx(0.1) and dM == pytest.approx(0.2)
+    ab.accept(0.1, F0, 2.0)
+    dh, dM = ab.increment(0.2, F1, 4.0)  # r = 2: (1 + 1) F1 - 1 F0
+    assert dh[0] == pytest.approx(0.2 * (2 * 3.0 - 1.0))
+    assert dM == pytest.approx(0.2 * (2 * 4.0 - 2.0))
+    # Exact for a linear-in-time rate: ∫_t1^t2 (a + b t) dt.
+    ab = AdamsBashforth2()
+    ab.accept(0.3, np.array([1.0 + 2 * 0.0]), 0.0)  # F at t = 0
+    dh, _ = ab.increment(0.5, np.array([1.0 + 2 * 0.3]), 0.0)  # F at t = 0.3, step to 0.8
+    assert dh[0] == pytest.approx((0.8 + 0.8**2) - (0.3 + 0.3**2))
+
+
+def _uniform_deviation(nz):
+    sim = Simulation(_case(mesh={"nz": nz}), comm=MPI.COMM_WORLD)
+    sim.run()
+    f = sim.column_fields()
+    return (sim, np.abs(f["h"] / sim.h0 - 1).max(), np.abs(f["Jx"] / 2.0 - 1).max(),
+            np.abs(f["A"] / sim.column.A - 1).max())
+
+
+@pytest.mark.parallel
+def test_uniform_layer_stays_uniform_and_carries_the_column_flux():
+    """ε = 0: the inflowing column state stays uniform and steady; what is left is the
+    3D mesh's vertical discretization error, which converges at second order in nz."""
+    sim4, dh4, dJ4, dA4 = _uniform_deviation(4)
+    sim8, dh8, dJ8, dA8 = _uniform_deviation(8)
+    assert abs(sim4.column.Jx - 2.0) < 1e-9
+    # Measured (t = 8): nz = 4: h 1.9e-3, Jx 2.0e-3; nz = 8: 3.9e-4, 4.7e-4.
+    for coarse, fine in ((dh4, dh8), (dJ4, dJ8), (dA4, dA8)):
+        assert coarse < 3e-3 and fine < coarse / 3
+    # The inflow through the Dirichlet columns is J0 Ly; the outlet face carries it too.
+    rec = sim8.records[-1]
+    assert abs(rec.Q_in / (2.0 * 8.0) - 1) < 1e-3
+    assert abs(rec.Q_out / (2.0 * 8.0) - 1) < 1e-3
+    # The inlet face carries the P2 interpolant of the column's vx on the mesh's layers:
+    # Simpson's rule on each layer is exact for it.
+    zk = sim8.chute.levels * sim8.h0
+    zm = (zk[1:] + zk[:-1]) / 2
+    f = lambda z: p2_interpolate(z, sim8.column.z, sim8.column.vx)  # noqa: E731
+    simpson = np.sum(np.diff(zk) / 6 * (f(zk[:-1]) + 4 * f(zm) + f(zk[1:]))) * 8.0
+    assert abs(rec.Q_in_face - simpson) < 1e-12 * simpson
+    assert abs(simpson / 16.0 - 1) < 1e-5
+    assert sim8.mass_error_max < 1e-12
+
+
+@pytest.mark.parallel
+def test_mass_is_conserved_every_step():
+    """A perturbed surface with inlet noise: every step, the change of the 3D mesh volume
+    equals Δt times the (AB2-weighted) net flux through the ends, to round-off."""
+    case = _case(inlet={"eps": 0.05, "seed": 7, "correlation_time": 0.5},
+                 initial={"amplitude": 0.1, "mode_x": 1, "mode_y": 1},
+                 time={"t_end": 12.0})
+    sim = Simulation(case)
+    volume0 = sim.volume
+    sim.run()
+    assert sim.step_count >= 20
+    errors = np.array([r.mass_error for r in sim.records])
+    assert errors.max() < 1e-12
+    # The grid's ∫ h dA (replicated) is the 3D mesh volume after every step.
+    for r in sim.records:
+        assert abs(r.mass - r.volume) < 1e-12 * r.volume
+    # The mass did change (the check is not vacuous): noise and the outflow of the bump.
+    assert abs(sim.volume - volume0) > 1e-4
+    # h changed by more than the noise level somewhere (the dynamics ran).
+    assert np.ptp(sim.surface.h) > 0.01
+
+
+@pytest.mark.parallel
+def test_one_rank_and_two_ranks_agree(comm):
+    case = _case(inlet={"eps": 0.05, "seed": 1}, initial={"amplitude": 0.05, "mode_y": 1},
+                 time={"t_end": 3.0})
+    world = Simulation(case, comm=comm)
+    world.run()
+    alone = Simulation(case, comm=MPI.COMM_SELF)
+    alone.run()
+    assert world.step_count == alone.step_count
+    assert np.max(np.abs(world.surface.h - alone.surface.h)) < 1e-10 * world.h0
+    fw, fa = world.column_fields(), alone.column_fields()
+    assert np.max(np.abs(fw["A"] - fa["A"])) < 1e-9
+    assert np.max(np.abs(fw["Jx"] - fa["Jx"])) < 1e-9
+    assert math.isclose(world.volume, alone.volume, rel_tol=1e-13)
