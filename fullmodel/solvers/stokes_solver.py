@@ -77,9 +77,10 @@ METHODS = ("gmres", "minres", "mumps")
 
 # One BoomerAMG V-cycle on the vector P2 velocity block: nodal ("systems")
 # coarsening on the 3 components of each node, HMIS coarsening with ext+i
-# interpolation truncated to 4 entries, strong threshold 0.5 (best of 0.25-0.7
-# on the thin box), one hybrid Gauss-Seidel sweep down (forward) and up
-# (backward).  Measured on the 8 x 4 x 1 box (see benchmarks/stokes_solver.py).
+# interpolation truncated to 4 entries, no aggressive coarsening, one hybrid
+# Gauss-Seidel sweep down (forward) and up (backward).  Strong threshold 0.7:
+# on chute meshes with cells 2, 4, 8 times wider than high it gave 44, 41, 37
+# outer iterations where 0.5 gave 49, 61, 86 (the vertical couplings dominate).
 _BOOMERAMG = {
     "pc_type": "hypre",
     "pc_hypre_type": "boomeramg",
@@ -89,7 +90,7 @@ _BOOMERAMG = {
     "pc_hypre_boomeramg_interp_type": "ext+i",
     "pc_hypre_boomeramg_P_max": 4,
     "pc_hypre_boomeramg_agg_nl": 0,
-    "pc_hypre_boomeramg_strong_threshold": 0.5,
+    "pc_hypre_boomeramg_strong_threshold": 0.7,
     "pc_hypre_boomeramg_nodal_coarsen": 4,
     "pc_hypre_boomeramg_relax_type_down": "SOR/Jacobi",
     "pc_hypre_boomeramg_relax_type_up": "backward-SOR/Jacobi",
