@@ -9,7 +9,8 @@ elsewhere, a smooth body force:
 
 For every size (``--sizes``: numbers of layers ``nz``; ``nx = Lx nz / (aspect h)``,
 ``ny = Ly nz / (aspect h)``, about ``200 nz³`` DOFs with the defaults) and method
-(``--methods``: ``gmres``, ``minres``, ``mumps``) it records, in named timer regions,
+(``--methods``: ``gmres``, ``minres``, ``mumps`` (LU), ``mumps_ldlt``) it records, in
+named timer regions,
 ``mesh``, ``assemble`` (matrices), ``setup`` (preconditioner or factorization) and
 ``solve`` (the best of ``--repeats`` solves with the set-up reused), plus the
 iterations, the cost of the solve in units of one product with the full block
@@ -134,10 +135,22 @@ def chute_problem(comm, nz: int, Lx: float, Ly: float, h: float, aspect: float, 
     return msh, V, Q, a, L, bcs, eta, (nx, ny, nz)
 
 
-def run_case(comm, V, Q, a, L, bcs, eta, method: str, repeats: int, regions: Regions) -> dict:
+# Benchmark variants: name -> (StokesSolver method, options over its defaults).
+VARIANTS = {
+    "gmres": ("gmres", {}),
+    "minres": ("minres", {}),
+    "mumps": ("mumps", {}),
+    # LDL^T of the symmetric indefinite matrix: the strongest direct baseline.
+    "mumps_ldlt": ("mumps", {"pc_type": "cholesky"}),
+}
+
+
+def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Regions) -> dict:
+    method, options = VARIANTS[variant]
     rss_before = comm.allreduce(_current_rss_mb(), op=MPI.MAX)
     reset = _reset_peak_rss()
-    solver = StokesSolver(V, Q, a, L, bcs, eta, method=method, prefix=f"bench_{method}_")
+    solver = StokesSolver(V, Q, a, L, bcs, eta, method=method, options=options,
+                          prefix=f"bench_{variant}_")
     with regions("setup_total"):
         solver.assemble_operator()
     u, p = fem.Function(V), fem.Function(Q)
@@ -155,7 +168,7 @@ def run_case(comm, V, Q, a, L, bcs, eta, method: str, repeats: int, regions: Reg
     assemble = comm.allreduce(solver.timings["assemble"], op=MPI.MAX)
     setup = comm.allreduce(solver.timings["setup"], op=MPI.MAX)
     result = {
-        "method": method,
+        "method": variant,
         "dofs": solver.dofs,
         "dofs_per_rank": per_rank,
         "converged": record.converged,
@@ -179,7 +192,7 @@ def run_case(comm, V, Q, a, L, bcs, eta, method: str, repeats: int, regions: Reg
         "kb_per_dof_solver": (peak - rss_before) * comm.size * 1024 / solver.dofs,
         "u_norm": float(u.vector.norm()),
         "p_norm": float(p.vector.norm()),
-        "options": {k: str(v) for k, v in default_options(method).items()},
+        "options": {k: str(v) for k, v in (default_options(method) | options).items()},
     }
     solver._destroy()
     del solver
@@ -191,8 +204,7 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[6, 10, 14],
                     help="numbers of layers nz (about 200 nz^3 DOFs with the defaults)")
-    ap.add_argument("--methods", nargs="+", default=["gmres", "minres", "mumps"],
-                    choices=["gmres", "minres", "mumps"])
+    ap.add_argument("--methods", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--out", type=pathlib.Path, default=None,
                     help="JSON output (default benchmarks/results/stokes_solver_np{ranks}.json)")
     ap.add_argument("--short", action="store_true", help="tiny sizes, one repeat (CI)")
@@ -229,7 +241,7 @@ def main(argv=None) -> int:
         for method in args.methods:
             base = {"nz": nz, "cells": list(cells), "ranks": comm.size,
                     "time_mesh": regions.times["mesh"]}
-            if method == "mumps" and dofs > args.mumps_max_dofs:
+            if method.startswith("mumps") and dofs > args.mumps_max_dofs:
                 reason = (f"skipped: {dofs} DOFs > {args.mumps_max_dofs:.3g} "
                           "(MUMPS needed 5.8 GB at 2.3e5 DOFs; fill grows ~N^(4/3) in 3D)")
                 cases.append(base | {"method": method, "dofs": dofs, "skipped": reason})

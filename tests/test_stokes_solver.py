@@ -279,3 +279,19 @@ def test_options_are_prefixed_merged_and_removed(comm):
     assert u_ksp.getPC().getType() == "hypre"
     with pytest.raises(ValueError):
         StokesSolver(V, Q, a, L, bcs, eta, method="cg")
+
+
+@pytest.mark.parallel
+def test_direct_solve_checks_its_true_residual(comm):
+    """LDLᵀ declared for a non-symmetric operator is caught by the true-residual check."""
+    V, Q, a, L, bcs, eta = _thin_box_problem(comm, 1)
+    v, w = ufl.TrialFunction(V), ufl.TestFunction(V)
+    drift = ufl.as_vector((3.0, 0.0, 0.0))
+    a[0][0] = a[0][0] + ufl.inner(ufl.grad(v) * drift, w) * ufl.dx  # convection: not symmetric
+    lu = StokesSolver(V, Q, a, L, bcs, eta, method="mumps")
+    assert lu.solve(fem.Function(V), fem.Function(Q)).info["true_relative_residual"] < 1e-12
+    ldlt = StokesSolver(V, Q, a, L, bcs, eta, method="mumps", options={"pc_type": "cholesky"})
+    with pytest.raises(SolverError) as info:
+        ldlt.solve(fem.Function(V), fem.Function(Q))
+    assert info.value.record.reason_name == "TRUE_RESIDUAL_TOO_LARGE"
+    assert info.value.record.info["true_relative_residual"] > 1e-8

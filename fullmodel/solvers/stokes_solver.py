@@ -53,6 +53,7 @@ prefix; the velocity and pressure splits are ``fieldsplit_u_`` and
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -74,6 +75,10 @@ __all__ = [
 ]
 
 METHODS = ("gmres", "minres", "mumps")
+
+# Reason code of a direct solve whose true residual exceeds ``direct_residual_tol``
+# (outside PETSc's range of KSP reasons).
+TRUE_RESIDUAL_TOO_LARGE = -100
 
 # One BoomerAMG V-cycle on the vector P2 velocity block: nodal ("systems")
 # coarsening on the 3 components of each node, HMIS coarsening with ext+i
@@ -256,6 +261,10 @@ class StokesSolver:
     near_nullspace:
         Attach the rigid-body modes to the velocity preconditioning matrix
         (used by GAMG, ignored by BoomerAMG).
+    direct_residual_tol:
+        ``"mumps"`` only: the largest true relative residual ``‖b − Ax‖/‖b‖``
+        accepted from the factorization (a singular or wrongly-declared
+        symmetric matrix fails here rather than silently).
     """
 
     def __init__(
@@ -271,6 +280,7 @@ class StokesSolver:
         prefix: str = "stokes_",
         velocity_pc: str = "operator",
         near_nullspace: bool = True,
+        direct_residual_tol: float = 1e-8,
     ):
         if method not in METHODS:
             raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
@@ -286,6 +296,7 @@ class StokesSolver:
         self.bcs = list(bcs)
         self.velocity_pc = velocity_pc
         self.near_nullspace = near_nullspace
+        self.direct_residual_tol = float(direct_residual_tol)
         self.a = _as_forms(a)
         self.L = _as_forms(L)
         p, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
@@ -320,6 +331,10 @@ class StokesSolver:
         if self.method == "mumps":
             self.A = fem_petsc.assemble_matrix_block(self.a, bcs=self.bcs)
             self.A.assemble()
+            if self.options.get("pc_type") == "cholesky":
+                # LDL^T of the symmetric indefinite matrix (MUMPS sym=2): the caller
+                # vouches that a01 and a10 are transposes of each other.
+                self.A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
             self.P = self.A
         else:
             self.A = fem_petsc.assemble_matrix_nest(self.a, bcs=self.bcs)
@@ -444,6 +459,14 @@ class StokesSolver:
         self._setup_pending = 0.0
         if self.method != "mumps":
             x.destroy()
+        elif record.converged and not (
+            record.info["true_relative_residual"] <= self.direct_residual_tol
+        ):
+            record = dataclasses.replace(
+                record, converged=False, reason=TRUE_RESIDUAL_TOO_LARGE,
+                reason_name="TRUE_RESIDUAL_TOO_LARGE",
+                rtol=self.direct_residual_tol,
+            )
         return check(self.ksp, record)
 
     def _true_residual(self, b: PETSc.Vec, x: PETSc.Vec) -> float:
