@@ -295,3 +295,21 @@ def test_direct_solve_checks_its_true_residual(comm):
         ldlt.solve(fem.Function(V), fem.Function(Q))
     assert info.value.record.reason_name == "TRUE_RESIDUAL_TOO_LARGE"
     assert info.value.record.info["true_relative_residual"] > 1e-8
+
+
+def test_records_are_generic_and_serializable():
+    """check() passes a converged record through and raises with any failed one (e.g. Newton)."""
+    import json
+
+    from fullmodel.solvers import check
+    from fullmodel.solvers.records import snes_reason_name
+
+    fields = dict(iterations=3, residual_norm=1e-11, rtol=1e-10, setup_time=0.0,
+                  solve_time=0.1, dofs=10)
+    ok = SolveRecord("newton", True, 3, snes_reason_name(3), **fields)
+    assert check(None, ok) is ok
+    assert json.loads(json.dumps(ok.to_dict()))["reason_name"] == "CONVERGED_FNORM_RELATIVE"
+    bad = SolveRecord("newton", False, -6, snes_reason_name(-6), **fields)
+    with pytest.raises(SolverError, match="DIVERGED_LINE_SEARCH") as info:
+        check(None, bad)
+    assert info.value.record is bad

@@ -16,7 +16,14 @@ from typing import Any
 
 from petsc4py import PETSc
 
-__all__ = ["SolveRecord", "SolverError", "check", "ksp_reason_name", "record_from_ksp"]
+__all__ = [
+    "SolveRecord",
+    "SolverError",
+    "check",
+    "ksp_reason_name",
+    "record_from_ksp",
+    "snes_reason_name",
+]
 
 
 def _reason_names(enum) -> dict[int, str]:
