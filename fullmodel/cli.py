@@ -2,6 +2,7 @@
 
     python -m fullmodel coefficients --json [--nz 8] [--levels 2] [--k 0.2] [--ny 32]
     python -m fullmodel column --h 4.1 --delta 1.2 --json [--n 64] [--branch upper]
+    mpirun -n N python -m fullmodel run case.toml [--output DIR] [--restart] [--overwrite]
 
 Machine-readable output is one JSON object on stdout (``--json``); logs go
 to stderr.  Bad arguments: one message on stderr, exit code 2, nothing done.
@@ -65,12 +66,27 @@ def _parser() -> argparse.ArgumentParser:
     col.add_argument("--grading", type=_positive(float), default=1.0)
     col.add_argument("--branch", choices=("upper", "lower"), default="upper")
     col.add_argument("--json", action="store_true", help="print one JSON object")
+
+    run = sub.add_parser("run", help="a time-dependent chute run from a case file "
+                         "(format: fullmodel/case.py, fullmodel/cases/README.md)")
+    run.add_argument("case", help="the case file (TOML)")
+    run.add_argument("--output", help="output folder (overrides output.directory)")
+    run.add_argument("--restart", action="store_true",
+                     help="continue from the output folder's checkpoint.h5")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace a previous run's files in the output folder")
+    run.add_argument("--t-end", type=_positive(float), help="end time (overrides time.t_end)")
     return parser
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     comm = MPI.COMM_WORLD
+    if args.command == "run":
+        from .simulation import run_case_file
+
+        return run_case_file(args.case, output=args.output, restart=args.restart,
+                             overwrite=args.overwrite, t_end=args.t_end, comm=comm)
     if args.command == "coefficients":
         from .coefficients import measure_all
 

@@ -211,6 +211,8 @@ class Simulation:
         self.surface = FreeSurface(grid, np.full(grid.ncol, h0), fixed)
         self.ab2 = AdamsBashforth2(order=2 if case.time.scheme == "ab2" else 1)
 
+        self._dof_keys = self._rho_dof_keys()
+
         # Initial state: the column profile in ζ, on the (perturbed) surface.
         ini = case.initial
         h_init = h0 * (1 + ini.amplitude * np.cos(ini.mode_x * np.pi * grid.x / m.Lx)
@@ -282,6 +284,9 @@ class Simulation:
         self.stokes_record = self.stokes.solve(self.u, self.p)
         self.fluxes = self.forms.fluxes()
         self.flow_current = True
+        for obs in self.observers:
+            if hasattr(obs, "flow"):
+                obs.flow(self)
         return self.stokes_record
 
     def limits(self) -> dict:
@@ -426,19 +431,25 @@ class Simulation:
         for obs in self.observers:
             obs.start(self)
         every = self.case.output.log_interval
-        while self.t < t_end * (1 - 1e-12):
-            if self.step_count >= tp.max_steps:
-                self.checkpoint_now()
-                raise SimulationError(f"max_steps = {tp.max_steps} reached at t = {self.t:.6g}",
-                                      self.last_checkpoint)
-            record = self.advance(t_end)
+        try:
+            while self.t < t_end * (1 - 1e-12):
+                if self.step_count >= tp.max_steps:
+                    self.checkpoint_now()
+                    raise SimulationError(f"max_steps = {tp.max_steps} reached at t = "
+                                          f"{self.t:.6g}", self.last_checkpoint)
+                record = self.advance(t_end)
+                for obs in self.observers:
+                    obs.step(self, record)
+                if record.step % every == 0:
+                    log.info("t = %.5g  step %d  dt %.3g  Stokes %d its  Newton %d its  "
+                             "mass err %.1e  wall %.1f s", record.t, record.step, record.dt,
+                             record.stokes_iterations, record.newton_iterations,
+                             record.mass_error, time.perf_counter() - wall0)
+        except SimulationError:
             for obs in self.observers:
-                obs.step(self, record)
-            if record.step % every == 0:
-                log.info("t = %.5g  step %d  dt %.3g  Stokes %d its  Newton %d its  "
-                         "mass err %.1e  wall %.1f s", record.t, record.step, record.dt,
-                         record.stokes_iterations, record.newton_iterations, record.mass_error,
-                         time.perf_counter() - wall0)
+                if hasattr(obs, "abort"):
+                    obs.abort(self)
+            raise
         for obs in self.observers:
             obs.end(self)
         return self.summary(wall=time.perf_counter() - wall0)
@@ -456,6 +467,92 @@ class Simulation:
             "setup_time": self.setup_time, "wall": wall,
         }
 
+    # -- checkpoint and restart -------------------------------------------------------------
+    def _rho_dof_keys(self) -> np.ndarray:
+        """A rank-independent integer key of every local P2 dof of ρ, from its position
+        in the flat slab: (2 nx x/Lx, 2 ny y/Ly, index of ζ among the layer levels and their
+        midpoints).  Called while the mesh is flat (h = h0 everywhere)."""
+        m, levels = self.chute, self.chute.levels
+        xyz = self.Vrho.tabulate_dof_coordinates()
+        a = np.rint(xyz[:, 0] * 2 * m.nx / m.Lx).astype(np.int64)
+        b = np.rint(xyz[:, 1] * 2 * m.ny / m.Ly).astype(np.int64)
+        candidates = np.sort(np.concatenate([levels, (levels[1:] + levels[:-1]) / 2]))
+        zeta = xyz[:, 2] / self.h0
+        c = np.clip(np.searchsorted(candidates, zeta - 1e-9), 0, len(candidates) - 1)
+        if np.max(np.abs(candidates[c] - zeta), initial=0.0) > 1e-8:
+            raise RuntimeError("a P2 dof is at neither a layer level nor a midpoint")
+        return (a * (2 * m.ny + 1) + b) * len(candidates) + c
+
+    def write_checkpoint(self, path) -> None:
+        """Everything needed to continue exactly (collective; written by rank 0 to a
+        temporary name, then renamed)."""
+        import os
+
+        import h5py
+
+        n_owned = self.Vrho.dofmap.index_map.size_local
+        keys = self.comm.gather(self._dof_keys[:n_owned], root=0)
+        values = self.comm.gather(self.rho.x.array[:n_owned].copy(), root=0)
+        if self.comm.rank == 0:
+            keys, values = np.concatenate(keys), np.concatenate(values)
+            order = np.argsort(keys)
+            path = str(path)
+            tmp = path + ".tmp"
+            with h5py.File(tmp, "w") as f:
+                f.attrs.update({"t": self.t, "step": self.step_count, "dt_next": self.dt_next,
+                                "last_dt": self.last_dt, "h0": self.h0,
+                                "mass_error_max": self.mass_error_max, "ranks": self.comm.size})
+                for key, value in self.case.flat().items():
+                    f.attrs["case." + key] = value
+                f["h"] = self.surface.h
+                f["rho_keys"], f["rho"] = keys[order], values[order]
+                if self.ab2.previous is not None:
+                    F, Q, dt = self.ab2.previous
+                    f["ab2_rate"] = F
+                    f.attrs["ab2_flux"], f.attrs["ab2_dt"] = Q, dt
+            os.replace(tmp, path)
+        self.comm.Barrier()
+
+    def read_checkpoint(self, path) -> None:
+        """Continue from a checkpoint (any number of ranks wrote it)."""
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            if abs(float(f.attrs["h0"]) - self.h0) > 1e-12 * self.h0:
+                raise ValueError(f"{path}: written for h0 = {f.attrs['h0']}, this case has "
+                                 f"{self.h0}")
+            h = f["h"][:]
+            keys, values = f["rho_keys"][:], f["rho"][:]
+            t, step = float(f.attrs["t"]), int(f.attrs["step"])
+            dt_next, last_dt = float(f.attrs["dt_next"]), float(f.attrs["last_dt"])
+            ab2 = ((f["ab2_rate"][:], float(f.attrs["ab2_flux"]), float(f.attrs["ab2_dt"]))
+                   if "ab2_rate" in f else None)
+            self.mass_error_max = float(f.attrs["mass_error_max"])
+        if h.shape != self.surface.h.shape:
+            raise ValueError(f"{path}: the column grid does not match this case's mesh")
+        where = np.searchsorted(keys, self._dof_keys)
+        where = np.clip(where, 0, len(keys) - 1)
+        if not np.array_equal(keys[where], self._dof_keys):
+            raise ValueError(f"{path}: its ρ dofs do not match this case's mesh")
+        self.surface.h = h.copy()
+        self._move_mesh(h)
+        self.rho.x.array[:] = values[where]
+        self.rho.x.scatter_forward()
+        self.ab2.previous = ab2
+        self.t, self.step_count, self.dt_next, self.last_dt = t, step, dt_next, last_dt
+        self.volume = self.forms.volume()
+        self.flow_current = False
+        self._previous = None
+        log.info("restarted from %s at t = %.6g, step %d", path, t, step)
+
+    def rho_by_key(self) -> tuple[np.ndarray, np.ndarray]:
+        """(keys, ρ) of all dofs, sorted by key, on every rank (for comparisons)."""
+        n_owned = self.Vrho.dofmap.index_map.size_local
+        keys = np.concatenate(self.comm.allgather(self._dof_keys[:n_owned]))
+        values = np.concatenate(self.comm.allgather(self.rho.x.array[:n_owned]))
+        order = np.argsort(keys)
+        return keys[order], values[order]
+
     # -- diagnostics -------------------------------------------------------------------------
     def column_fields(self) -> dict:
         """h, A, Jx, Jy on the column grid, shape (ny+1, nx+1) each (needs the flow)."""
@@ -464,3 +561,52 @@ class Simulation:
         g = self.grid
         return {"h": g.as_grid(self.surface.h), "A": g.as_grid(self.forms.amplitude()),
                 "Jx": g.as_grid(self.fluxes.Jx), "Jy": g.as_grid(self.fluxes.Jy)}
+
+
+def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=None,
+                  comm: MPI.Comm = MPI.COMM_WORLD) -> int:
+    """``python -m fullmodel run``: validate the case (nothing written on error), run it,
+    print a JSON summary on rank 0.  Exit codes: 0 done, 2 bad case, 1 run failed."""
+    import json
+    import pathlib
+    import sys
+
+    from thinlayer.config import ConfigError
+
+    from .case import load_case
+    from .output import RunOutput
+
+    try:
+        case = load_case(path)
+        changes = {}
+        if output is not None:
+            changes["output"] = case.output.to_dict() | {"directory": str(output)}
+        if t_end is not None:
+            changes["time"] = case.time.to_dict() | {"t_end": float(t_end)}
+        if changes:
+            case = Case.from_dict(case.to_dict() | changes)
+        checkpoint = pathlib.Path(case.output.directory) / "checkpoint.h5"
+        if restart and not checkpoint.exists():
+            raise ConfigError(f"--restart: no checkpoint at {checkpoint}")
+        series = pathlib.Path(case.output.directory) / "series.h5"
+        if series.exists() and not (restart or overwrite):
+            raise ConfigError(f"{series} exists (a previous run): choose another "
+                              f"output.directory, or pass --overwrite or --restart")
+    except (ConfigError, OSError) as exc:
+        if comm.rank == 0:
+            print(f"python -m fullmodel run: {path}: {exc}", file=sys.stderr)
+        return 2
+    writer = RunOutput(case.output.directory, overwrite=overwrite, restart=restart)
+    sim = Simulation(case, comm=comm, observers=[writer])
+    if restart:
+        sim.read_checkpoint(checkpoint)
+    try:
+        summary = sim.run()
+    except SimulationError as exc:
+        if comm.rank == 0:
+            print(f"python -m fullmodel run: {exc}", file=sys.stderr)
+        return 1
+    summary["output"] = str(case.output.directory)
+    if comm.rank == 0:
+        print(json.dumps(summary, indent=1, default=float))
+    return 0

@@ -1,0 +1,164 @@
+r"""Transverse growth rate of a small mode cos(ky y) of an x-uniform layer: full model
+against the reduced (thin-layer) dispersion relation, under both surface closures.
+
+Set-up: G = 0 (no downhill flow: an x-uniform layer then has no x-flux to begin with,
+and the kx = 0 thin-layer problem does not involve μ), closed smooth ends and side
+walls, one cell in x, the chute half a wavelength wide (Ly = π/ky), the layer the
+full model's column state of thickness h0 with the surface perturbed to
+h = h0 (1 + a cos(ky y)).  The run lasts ``t_end``; after the fast relaxation of the
+amplitude (rate σ) the mode evolves as exp(λ t): λ is the slope of ln|ĥ(t)| fitted
+over the second half, ĥ = ∫ (h - h̄) cos(ky y) dA / ∫ cos² dA.
+
+Reduced: the largest eigenvalue of the kx = 0 linear matrix (``thinlayer.stability``)
+at the same h0 and δ0, with A0 the reduced cubic's upper root and, second, with the
+full column's A0.  Under ``traction_free`` the full model's α1 is the paper's minus
+αy/(2η) (measured in ``benchmarks/fullmodel_coefficients.py``: -0.3684 against
+-0.36875 αy/η), so the reduced rate is given with that α1 too.
+
+    python benchmarks/fullmodel_growth.py --ky 0.1 0.2 0.3 --json out.json
+    mpirun -n 2 python benchmarks/fullmodel_growth.py ...
+
+Writes a JSON object (stdout, or --json FILE): parameters, and per closure and ky the
+measured λ, the fit's residual, the reduced λ's, steps and seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+
+import numpy as np
+from mpi4py import MPI
+
+
+def mode_amplitude(sim, ky: float) -> float:
+    g = sim.grid
+    c = np.cos(ky * g.y)
+    h = sim.surface.h
+    hbar = g.integral(h) / g.mass.sum()
+    return float(np.sum(g.mass * (h - hbar) * c) / np.sum(g.mass * c * c))
+
+
+def measure(ky: float, closure: str, *, h0: float, delta0: float, alpha_y: float, nz: int,
+            ny: int, amplitude: float, t_end: float, dt_max: float, comm=MPI.COMM_WORLD):
+    """λ of the full model (fitted) and the mode's history."""
+    from fullmodel.case import Case
+    from fullmodel.simulation import Simulation
+
+    case = Case.from_dict({
+        "mesh": {"Lx": 1.0, "Ly": math.pi / ky, "nx": 1, "ny": ny, "nz": nz, "ends": "walls"},
+        "physics": {"G": 0.0, "eta": 1.0, "alpha_y": alpha_y, "delta0": delta0,
+                    "closure": closure},
+        "initial": {"h0": h0, "amplitude": amplitude, "mode_x": 0, "mode_y": 1},
+        "time": {"t_end": t_end, "dt_initial": 0.1, "dt_max": dt_max,
+                 "reaction_safety": 2.0},
+        "solver": {"stokes": "direct"},
+        "output": {"log_interval": 1000000}})
+    t0 = time.perf_counter()
+    sim = Simulation(case, comm=comm)
+    ts, amps = [0.0], [mode_amplitude(sim, ky)]
+    while sim.t < t_end * (1 - 1e-12):
+        sim.advance(t_end)
+        ts.append(sim.t)
+        amps.append(mode_amplitude(sim, ky))
+    ts, amps = np.array(ts), np.array(amps)
+    late = ts >= t_end / 2
+    slope, intercept = np.polyfit(ts[late], np.log(np.abs(amps[late])), 1)
+    fit = np.log(np.abs(amps[late])) - (slope * ts[late] + intercept)
+    # Two half-window slopes: how constant the rate is (the estimate's error).
+    mid = ts[late][len(ts[late]) // 2]
+    first, second = late & (ts <= mid), late & (ts >= mid)
+    s1 = np.polyfit(ts[first], np.log(np.abs(amps[first])), 1)[0]
+    s2 = np.polyfit(ts[second], np.log(np.abs(amps[second])), 1)[0]
+    return {"lambda": float(slope), "fit_rms": float(np.sqrt(np.mean(fit**2))),
+            "lambda_change": float(abs(s2 - s1)), "steps": sim.step_count,
+            "seconds": time.perf_counter() - t0, "column_A": sim.column.A, "h0": sim.h0,
+            "sign_kept": bool(np.all(np.sign(amps) == np.sign(amps[0]))),
+            "history": {"t": ts[:: max(1, len(ts) // 50)].tolist(),
+                        "mode": amps[:: max(1, len(ts) // 50)].tolist()}}
+
+
+def reduced(ky: float, *, h0: float, A0: float, delta0: float, alpha_y: float,
+            alpha1_shift: float = 0.0) -> float:
+    """Largest real part of the kx = 0 thin-layer eigenvalues at (h0, A0); α1 shifted by
+    ``alpha1_shift`` αy/η (the traction-free closure: -1/2)."""
+    from thinlayer import stability
+    from thinlayer.coefficients import ModelCoefficients
+    from thinlayer.params import ThinLayerParams
+
+    p = ThinLayerParams(delta0=delta0, beta=0.0, flux_coeff=1e-12, alpha_y=alpha_y, eta=1.0)
+    coeffs = ModelCoefficients.from_params(p)
+    coeffs = dataclasses.replace(coeffs, alpha1=coeffs.alpha1 + alpha1_shift * alpha_y)
+    M = stability._matrix(stability._lin(p, h0, A0, coeffs), 0.0, ky)
+    return float(np.max(np.linalg.eigvals(M).real))
+
+
+def run(kys, closures, *, h0, delta0, alpha_y, nz, ny, amplitude, t_end, dt_max,
+        comm=MPI.COMM_WORLD) -> dict:
+    from thinlayer.steady import amplitude_roots
+
+    A_thin = max(amplitude_roots(h0, delta0))
+    out = {"parameters": {"h0": h0, "delta0": delta0, "alpha_y": alpha_y, "eta": 1.0,
+                          "G": 0.0, "nz": nz, "ny_per_half_wavelength": ny,
+                          "amplitude": amplitude, "t_end": t_end, "dt_max": dt_max,
+                          "ranks": comm.size},
+           "A0_thin_layer": A_thin, "results": {}}
+    for closure in closures:
+        rows = []
+        for ky in kys:
+            full = measure(ky, closure, h0=h0, delta0=delta0, alpha_y=alpha_y, nz=nz, ny=ny,
+                           amplitude=amplitude, t_end=t_end, dt_max=dt_max, comm=comm)
+            shift = -0.5 if closure == "traction_free" else 0.0
+            row = {"ky": ky, "ky_h0": ky * h0, **full,
+                   "reduced": reduced(ky, h0=h0, A0=A_thin, delta0=delta0, alpha_y=alpha_y,
+                                      alpha1_shift=shift),
+                   "reduced_at_full_A0": reduced(ky, h0=h0, A0=full["column_A"],
+                                                 delta0=delta0, alpha_y=alpha_y,
+                                                 alpha1_shift=shift),
+                   "reduced_paper_alpha1": reduced(ky, h0=h0, A0=A_thin, delta0=delta0,
+                                                   alpha_y=alpha_y)}
+            rows.append(row)
+            if comm.rank == 0:
+                print(f"{closure} ky={ky:g}: full {row['lambda']:.5g} "
+                      f"(±{row['lambda_change']:.1g}),"
+                      f" reduced {row['reduced']:.5g}, at full A0 {row['reduced_at_full_A0']:.5g}"
+                      f" [{row['steps']} steps, {row['seconds']:.1f} s]", file=sys.stderr)
+        out["results"][closure] = rows
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--ky", type=float, nargs="+", default=[0.1, 0.2, 0.3])
+    ap.add_argument("--closures", nargs="+", default=["paper", "traction_free"],
+                    choices=["paper", "traction_free"])
+    ap.add_argument("--h0", type=float, default=3.0)
+    ap.add_argument("--delta0", type=float, default=1.5)
+    ap.add_argument("--alpha-y", type=float, default=0.5)
+    ap.add_argument("--nz", type=int, default=6)
+    ap.add_argument("--ny", type=int, default=12)
+    ap.add_argument("--amplitude", type=float, default=1e-3)
+    ap.add_argument("--t-end", type=float, default=60.0)
+    ap.add_argument("--dt-max", type=float, default=2.0)
+    ap.add_argument("--json", help="write the JSON here (default: stdout)")
+    args = ap.parse_args(argv)
+    comm = MPI.COMM_WORLD
+    result = run(args.ky, args.closures, h0=args.h0, delta0=args.delta0,
+                 alpha_y=args.alpha_y, nz=args.nz, ny=args.ny, amplitude=args.amplitude,
+                 t_end=args.t_end, dt_max=args.dt_max, comm=comm)
+    if comm.rank == 0:
+        text = json.dumps(result, indent=1)
+        if args.json:
+            with open(args.json, "w") as fh:
+                fh.write(text + "\n")
+        else:
+            print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
