@@ -1,10 +1,10 @@
 """The layered chute mesh of the full model.
 
 The domain is the chute ``0 < x < Lx, 0 < y < Ly, 0 < z < h(x, y)``.  It is built as
-a flat unit slab ``0 < ζ < 1`` — a structured triangulation of the rectangle, extruded
-in ``nz`` layers, each prism split into three tetrahedra — loaded into gmsh as discrete
-entities with physical groups, converted by dolfinx, and then stretched column by
-column,
+a flat unit slab ``0 < ζ < 1`` — a structured grid of the rectangle extruded in ``nz``
+layers, as hexahedra or with each prism over a triangle split into three tetrahedra —
+loaded into gmsh as discrete entities with physical groups, converted by dolfinx, and
+then stretched column by column,
 
     z = ζ h(x, y),   0 ≤ ζ ≤ 1,
 
@@ -15,9 +15,15 @@ whose top-to-bottom ratio is ``grading``.
 
 Every tetrahedron of a split prism has one vertical edge, so its volume is
 ``(ζ_{k+1} - ζ_k) h(column of that edge) × (its triangle's area) / 3``: for a
-column-wise surface ``h > 0`` no cell can invert, and the mesh volume is
-exactly the integral of the piecewise-linear interpolant of ``h`` over the
-triangulation.
+column-wise surface ``h > 0`` no cell can invert, and the mesh volume is exactly the
+integral of the piecewise-linear interpolant of ``h`` over the triangulation (for
+hexahedra, the same holds corner by corner, with the bilinear interpolant).
+
+Tetrahedra or hexahedra: a split prism is not a tensor product, so on tetrahedra a
+problem whose data depend on z only (a uniform flowing layer) has a discrete solution
+that varies from column to column by the discretization error (-Δu = 1 + cos 3z on a
+5×3×4 chute: 9% of max u with P1, 1% with P2).  On hexahedra it is column-independent
+to rounding, for Q1 and Q2 (``tests/test_geometry.py``).
 
 The slab is not meshed by gmsh's own extrusion: gmsh 4.8 splits the extruded prisms
 conformingly but cuts the faces on ``y = 0`` and ``y = Ly`` along different diagonals
@@ -120,7 +126,8 @@ class Chute:
     layer: np.ndarray  # layer-interface index k of every local node (ζ = levels[k])
     column: np.ndarray  # column index i + (nx + 1) j of every local node
     zeta: np.ndarray  # ζ of every local node, exact (levels[layer])
-    slab_volume: np.ndarray  # signed volume of every local cell in the flat unit slab
+    cell: str  # 'tetrahedron' or 'hexahedron'
+    slab_jacobians: np.ndarray  # corner Jacobians of every local cell in the flat unit slab
     h_nodes: np.ndarray = dataclasses.field(repr=False, default=None)  # current h at nodes
 
     @property
@@ -138,7 +145,7 @@ class Chute:
         return i + (self.nx + 1) * j
 
     def node_of_p1_dof(self, V) -> np.ndarray:
-        """For a scalar P1 space ``V`` on ``msh``: the geometry node of every local dof.
+        """For a scalar P1 (Q1) space ``V`` on ``msh``: the geometry node of every local dof.
 
         ``u.x.array[:] = values_at_nodes[chute.node_of_p1_dof(V)]`` copies a per-node
         array into a P1 function (P1 dofs and P1 geometry nodes share the cell-local
@@ -146,10 +153,11 @@ class Chute:
         """
         from geometry.motion import _cell_nodes
 
-        if V.mesh is not self.msh or V.dofmap.dof_layout.num_dofs != 4 or V.dofmap.bs != 1:
-            raise ValueError("node_of_p1_dof needs a scalar P1 space on the chute's mesh")
-        cell_dofs = V.dofmap.list.array.reshape(-1, 4)
         cells = _cell_nodes(self.msh)
+        if (V.mesh is not self.msh or V.dofmap.dof_layout.num_dofs != cells.shape[1]
+                or V.dofmap.bs != 1):
+            raise ValueError("node_of_p1_dof needs a scalar P1 (Q1) space on the chute's mesh")
+        cell_dofs = V.dofmap.list.array.reshape(-1, cells.shape[1])
         n_dofs = V.dofmap.index_map.size_local + V.dofmap.index_map.num_ghosts
         node = np.full(n_dofs, -1, dtype=np.int64)
         node[cell_dofs.ravel()] = cells[: cell_dofs.shape[0]].ravel()
@@ -222,15 +230,16 @@ def _gmsh_session():
             gmsh.finalize()
 
 
-def _structured_slab(Lx, Ly, nx, ny, levels, diagonal):
-    """Nodes, tetrahedra and tagged boundary triangles of the unit slab (numpy, 0-based).
+def _structured_slab(Lx, Ly, nx, ny, levels, diagonal, cell):
+    """Nodes, cells and tagged boundary facets of the unit slab (numpy, 0-based, gmsh order).
 
     Node ``(nz + 1) column + k``, column ``i + (nx+1) j``, sits at
-    ``(Lx i/nx, Ly j/ny, ζ_k)``.  Each prism over a base triangle with columns
-    ``p < q < r`` is split into ``(p_k, q_k, r_k, r_k+1)``, ``(p_k, q_k, q_k+1, r_k+1)``,
-    ``(p_k, p_k+1, q_k+1, r_k+1)``: the vertical face over columns ``s < t`` is cut along
-    ``s_k - t_k+1`` from either side (conforming), and the same way on ``y = 0`` and
-    ``y = Ly`` (and on ``x = 0`` and ``x = Lx``), so opposite sides match for periodicity.
+    ``(Lx i/nx, Ly j/ny, ζ_k)``.  Hexahedra are the extruded rectangles.  For
+    tetrahedra each rectangle is cut along a diagonal and each prism over a triangle with
+    columns ``p < q < r`` split into ``(p_k, q_k, r_k, r_k+1)``, ``(p_k, q_k, q_k+1,
+    r_k+1)``, ``(p_k, p_k+1, q_k+1, r_k+1)``: the vertical face over columns ``s < t`` is
+    cut along ``s_k - t_k+1`` from either side (conforming), and the same way on ``y = 0``
+    and ``y = Ly`` (and on ``x = 0`` and ``x = Lx``), so opposite sides match.
     """
     from geometry.motion import signed_volumes
 
@@ -239,73 +248,94 @@ def _structured_slab(Lx, Ly, nx, ny, levels, diagonal):
     i, j = (a.ravel() for a in np.meshgrid(np.arange(nx + 1), np.arange(ny + 1), indexing="xy"))
     points = np.column_stack([np.repeat(Lx * i / nx, nz + 1), np.repeat(Ly * j / ny, nz + 1),
                               np.tile(levels, ncol)])
-
-    # Base triangulation: each rectangle cut along its rising or its falling diagonal.
     ii, jj = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy"))
     c00, c10 = ii + (nx + 1) * jj, ii + 1 + (nx + 1) * jj
     c01, c11 = c00 + nx + 1, c10 + nx + 1
-    rising = {"right": np.ones(ii.size, bool), "left": np.zeros(ii.size, bool),
-              "alternating": (ii + jj) % 2 == 0,
-              "alternating-left": (ii + jj) % 2 == 1}[diagonal][:, None]
-    tri = np.stack([
-        np.where(rising, np.column_stack([c00, c10, c11]), np.column_stack([c00, c10, c01])),
-        np.where(rising, np.column_stack([c00, c11, c01]), np.column_stack([c10, c11, c01]))],
-        axis=1).reshape(-1, 3)
-    p, q, r = ((nz + 1) * a[:, None] for a in np.sort(tri, axis=1).T)
     below = np.arange(nz)[None, :]
     above = below + 1
-    tets = np.stack([  # ordered prism by prism, column of prisms by column
-        np.stack([p + below, q + below, r + below, r + above], axis=-1),
-        np.stack([p + below, q + below, q + above, r + above], axis=-1),
-        np.stack([p + below, p + above, q + above, r + above], axis=-1)], axis=2).reshape(-1, 4)
-    negative = signed_volumes(points, tets) < 0  # orient every cell positively
-    tets[negative, 2], tets[negative, 3] = tets[negative, 3], tets[negative, 2].copy()
+
+    def stack(*corners, width):  # cells column by column, layer by layer in a column
+        return np.stack(corners, axis=-1).reshape(-1, width)
+
+    if cell == "hexahedron":
+        base = np.column_stack([c00, c10, c11, c01])
+        a, b, c, d = ((nz + 1) * v[:, None] for v in base.T)
+        cells = stack(a + below, b + below, c + below, d + below,
+                      a + above, b + above, c + above, d + above, width=8)
+    else:
+        # Base triangulation: each rectangle cut along its rising or its falling diagonal.
+        rising = {"right": np.ones(ii.size, bool), "left": np.zeros(ii.size, bool),
+                  "alternating": (ii + jj) % 2 == 0,
+                  "alternating-left": (ii + jj) % 2 == 1}[diagonal][:, None]
+        base = np.stack([
+            np.where(rising, np.column_stack([c00, c10, c11]), np.column_stack([c00, c10, c01])),
+            np.where(rising, np.column_stack([c00, c11, c01]), np.column_stack([c10, c11, c01]))],
+            axis=1).reshape(-1, 3)
+        p, q, r = ((nz + 1) * v[:, None] for v in np.sort(base, axis=1).T)
+        cells = np.stack([  # prism by prism
+            np.stack([p + below, q + below, r + below, r + above], axis=-1),
+            np.stack([p + below, q + below, q + above, r + above], axis=-1),
+            np.stack([p + below, p + above, q + above, r + above], axis=-1)],
+            axis=2).reshape(-1, 4)
+        negative = signed_volumes(points, cells) < 0  # orient every cell positively
+        cells[negative, 2], cells[negative, 3] = cells[negative, 3], cells[negative, 2].copy()
 
     def lateral(s, t):
-        """Triangles of the vertical faces over the boundary edges ``s < t``."""
-        s, t = ((nz + 1) * a[:, None] for a in (np.minimum(s, t), np.maximum(s, t)))
+        """Facets of the vertical faces over the boundary edges ``s < t``."""
+        s, t = ((nz + 1) * v[:, None] for v in (np.minimum(s, t), np.maximum(s, t)))
+        if cell == "hexahedron":
+            return stack(s + below, t + below, t + above, s + above, width=4)
         return np.stack([np.stack([s + below, t + below, t + above], axis=-1),
                          np.stack([s + below, t + above, s + above], axis=-1)],
                         axis=2).reshape(-1, 3)
 
     col = np.arange(ncol).reshape(ny + 1, nx + 1)  # col[j, i]
-    facets = {Tags.BOTTOM: (nz + 1) * tri, Tags.SURFACE: (nz + 1) * tri + nz,
+    facets = {Tags.BOTTOM: (nz + 1) * base, Tags.SURFACE: (nz + 1) * base + nz,
               Tags.INLET: lateral(col[:-1, 0], col[1:, 0]),
               Tags.OUTLET: lateral(col[:-1, nx], col[1:, nx]),
               Tags.SIDE_Y0: lateral(col[0, :-1], col[0, 1:]),
               Tags.SIDE_Y1: lateral(col[ny, :-1], col[ny, 1:])}
-    return points, tets, facets
+    return points, cells, facets
 
 
-def _gmsh_model(gmsh, points, tets, facets):
+_GMSH_TYPES = {4: 4, 8: 5, 3: 2}  # nodes per element -> gmsh type (tet, hex, triangle)
+
+
+def _gmsh_model(gmsh, points, cells, facets):
     """Load the slab into the current gmsh model as discrete entities with physical groups."""
     model = gmsh.model
     model.addDiscreteEntity(3, 1)
     model.mesh.addNodes(3, 1, np.arange(1, len(points) + 1), points.ravel())
-    model.mesh.addElementsByType(1, 4, np.arange(1, len(tets) + 1), tets.ravel() + 1)
+    model.mesh.addElementsByType(1, _GMSH_TYPES[cells.shape[1]], np.arange(1, len(cells) + 1),
+                                 cells.ravel() + 1)
     model.addPhysicalGroup(3, [1], Tags.VOLUME)
-    first = len(tets) + 1
-    for tag, triangles in facets.items():
+    first = len(cells) + 1
+    for tag, elements in facets.items():
         model.addDiscreteEntity(2, tag)
-        model.mesh.addElementsByType(tag, 2, np.arange(first, first + len(triangles)),
-                                     triangles.ravel() + 1)
+        facet_type = 3 if elements.shape[1] == 4 else 2  # quadrangle or triangle
+        model.mesh.addElementsByType(tag, facet_type, np.arange(first, first + len(elements)),
+                                     elements.ravel() + 1)
         model.addPhysicalGroup(2, [tag], tag)
-        first += len(triangles)
+        first += len(elements)
 
 
 def build_chute(Lx: float, Ly: float, surface: Surface, nx: int, ny: int, nz: int,
                 grading: float = 1.0, comm: MPI.Comm = MPI.COMM_WORLD,
-                diagonal: str = "alternating") -> Chute:
+                diagonal: str = "alternating", cell: str = "tetrahedron") -> Chute:
     """Build the layered chute ``0 < z < h(x, y)`` on rank 0 and distribute it.
 
     ``surface`` is a vectorized ``h(x, y) -> array`` or a number (a flat layer).
-    ``nx × ny`` rectangles, each cut into two triangles along a diagonal chosen by
-    ``diagonal`` ('left', 'right', 'alternating', 'alternating-left'), extruded in
-    ``nz`` layers: ``6 nx ny nz`` tetrahedra, ``(nx+1)(ny+1)(nz+1)`` vertices.
+    ``nx × ny`` rectangles extruded in ``nz`` layers, ``(nx+1)(ny+1)(nz+1)`` vertices:
+    ``cell='tetrahedron'``: each rectangle cut into two triangles along a diagonal chosen
+    by ``diagonal`` ('left', 'right', 'alternating', 'alternating-left'), ``6 nx ny nz``
+    tetrahedra; ``cell='hexahedron'``: ``nx ny nz`` trilinear hexahedra (``diagonal``
+    unused), on which a flat layer's z-only states are discretized column-independently.
     Raises :class:`geometry.motion.MeshMotionError` if ``surface`` is not admissible.
     """
-    from geometry.motion import _cell_nodes, _coordinates, move_to_surface, signed_volumes
+    from geometry.motion import _cell_nodes, _coordinates, corner_jacobians, move_to_surface
 
+    if cell not in ("tetrahedron", "hexahedron"):
+        raise ValueError(f"cell must be 'tetrahedron' or 'hexahedron', got {cell!r}")
     if diagonal not in _DIAGONALS:
         raise ValueError(f"diagonal must be one of {sorted(_DIAGONALS)}, got {diagonal!r}")
     for name, n in (("nx", nx), ("ny", ny), ("nz", nz)):
@@ -319,13 +349,13 @@ def build_chute(Lx: float, Ly: float, surface: Surface, nx: int, ny: int, nz: in
     gmshio = _import_gmshio()
     t0 = time.perf_counter()
     if comm.rank == 0:
-        points, tets, facets = _structured_slab(Lx, Ly, nx, ny, levels, diagonal)
+        points, cells, facets = _structured_slab(Lx, Ly, nx, ny, levels, diagonal, cell)
         with _gmsh_session() as gmsh:
             previous = gmsh.model.getCurrent() if gmsh.model.list() else None
             gmsh.model.add("chute")
             gmsh.model.setCurrent("chute")
             try:
-                _gmsh_model(gmsh, points, tets, facets)
+                _gmsh_model(gmsh, points, cells, facets)
                 t_gmsh = time.perf_counter() - t0
                 msh, cell_tags, facet_tags = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=3)
             finally:
@@ -346,16 +376,17 @@ def build_chute(Lx: float, Ly: float, surface: Surface, nx: int, ny: int, nz: in
     if not (np.array_equal(x[:, 0], Lx * i / nx) and np.array_equal(x[:, 1], Ly * j / ny)
             and np.array_equal(x[:, 2], zeta)):
         raise RuntimeError("dolfinx geometry nodes do not match their input indices")
-    slab_volume = signed_volumes(x, _cell_nodes(msh))
-    if slab_volume.size and np.min(np.abs(slab_volume)) <= 0.0:
-        raise RuntimeError("the flat slab has degenerate cells")
+    slab_jacobians = corner_jacobians(x, _cell_nodes(msh))
+    if slab_jacobians.size and np.min(slab_jacobians) <= 0.0:
+        raise RuntimeError("the flat slab has degenerate or inverted cells")
 
     chute = Chute(msh=msh, cell_tags=cell_tags, facet_tags=facet_tags, Lx=Lx, Ly=Ly, nx=nx,
                   ny=ny, nz=nz, grading=float(grading), diagonal=diagonal, levels=levels,
-                  layer=layer, column=column, zeta=zeta, slab_volume=slab_volume,
+                  layer=layer, column=column, zeta=zeta, cell=cell,
+                  slab_jacobians=slab_jacobians,
                   h_nodes=np.ones_like(zeta))
     move_to_surface(chute, surface)
-    log.info("chute %g×%g, %d×%d×%d (grading %g): %d cells; gmsh %.2fs, dolfinx %.2fs",
-             Lx, Ly, nx, ny, nz, grading, msh.topology.index_map(3).size_global, t_gmsh,
+    log.info("chute %g×%g, %d×%d×%d (grading %g): %d %s cells; gmsh %.2fs, dolfinx %.2fs",
+             Lx, Ly, nx, ny, nz, grading, msh.topology.index_map(3).size_global, cell, t_gmsh,
              t_dolfinx)
     return chute

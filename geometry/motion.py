@@ -10,15 +10,17 @@ mesh is checked (collectively, on every rank):
 
 - ``h > 0`` and finite at every node;
 - every cell keeps the orientation it has in the flat unit slab (not inverted);
-- every cell's quality ``q = (V / V_slab) / h̄`` — its volume relative to the same
-  cell of a flat layer of the cell's mean height ``h̄`` — is at least ``min_quality``
-  (not collapsed; ``q = 1`` for a flat layer).
+- every cell's quality ``q = min (J / J_slab) / h̄`` — the Jacobian determinant of its
+  map (at each corner, for a hexahedron; ``6 × volume`` for a tetrahedron) relative to
+  the same cell's in the flat unit slab, over the cell's mean height ``h̄`` — is at least
+  ``min_quality`` (not collapsed; ``q = 1`` for a flat layer).
 
 A refused motion raises :class:`MeshMotionError` naming the worst cell or node and
 leaves the mesh as it was.  For ``h`` given as a function of ``(x, y)`` (constant
-along columns) every cell has a vertical edge and ``q`` is the ratio of that edge's
-column height to ``h̄``, so only ``h ≤ 0`` or a very steep ``h`` is refused; ``h``
-given per node may vary along a column and then invert cells.
+along columns) every tetrahedron, and every hexahedron's corner, has a vertical edge,
+and ``q`` is the ratio of that edge's column height to ``h̄``: no cell inverts, and
+only ``h ≤ 0`` or an ``h`` that changes by a factor ``1/min_quality`` across one cell
+is refused.  ``h`` given per node may vary along a column and then invert cells.
 
 The dolfinx 0.5.2–specific calls are confined to :func:`_coordinates` and
 :func:`_cell_nodes` (``msh.geometry.x`` of shape (N, 3), ``msh.geometry.dofmap`` an
@@ -47,8 +49,9 @@ def _coordinates(msh) -> np.ndarray:
 
 
 def _cell_nodes(msh) -> np.ndarray:
-    """Geometry nodes of every local cell, shape (num_cells, 4) (dolfinx 0.5.2)."""
-    return msh.geometry.dofmap.array.reshape(-1, 4)
+    """Geometry nodes of every local cell, shape (num_cells, 4 or 8) (dolfinx 0.5.2)."""
+    nodes_per_cell = {"tetrahedron": 4, "hexahedron": 8}[msh.topology.cell_type.name]
+    return msh.geometry.dofmap.array.reshape(-1, nodes_per_cell)
 
 
 def signed_volumes(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
@@ -56,6 +59,24 @@ def signed_volumes(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
     x0 = x[cells[:, 0]]
     e1, e2, e3 = (x[cells[:, k]] - x0 for k in (1, 2, 3))
     return np.einsum("ij,ij->i", np.cross(e1, e2), e3) / 6.0
+
+
+def corner_jacobians(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Jacobian determinants of the cells' maps at their corners, shape (num_cells, m).
+
+    A tetrahedron (4 nodes) has one, ``6 × volume``; a trilinear hexahedron (8 nodes, in
+    DOLFINx's tensor-product order, node ``a + 2b + 4c`` at reference ``(a, b, c)``) has
+    one at each of its 8 corners: the cell is valid when all are positive.
+    """
+    if cells.shape[1] == 4:
+        return 6.0 * signed_volumes(x, cells)[:, None]
+    out = np.empty((cells.shape[0], 8))
+    for corner in range(8):
+        sign = [1.0 if not corner & bit else -1.0 for bit in (1, 2, 4)]
+        e = [sign[k] * (x[cells[:, corner ^ bit]] - x[cells[:, corner]])
+             for k, bit in enumerate((1, 2, 4))]
+        out[:, corner] = np.einsum("ij,ij->i", np.cross(e[0], e[1]), e[2])
+    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,7 +121,7 @@ def quality(chute: Chute, h: np.ndarray | None = None, min_quality: float = 1e-3
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # inf h: 0 · inf
         x[:, 2] = chute.zeta * h
         h_mean = h[cells].mean(axis=1)
-        q = signed_volumes(x, cells) / chute.slab_volume / h_mean
+        q = (corner_jacobians(x, cells) / chute.slab_jacobians).min(axis=1) / h_mean
     q = np.where(np.isfinite(q) & (h_mean > 0), q, -np.inf)
 
     inf = np.inf

@@ -78,18 +78,27 @@ def test_layer_levels_graded():
         layer_levels(3, grading=0.0)
 
 
+MESHES = [("tetrahedron", "alternating"), ("tetrahedron", "left"), ("tetrahedron", "right"),
+          ("hexahedron", "alternating")]
+CELLS = ["tetrahedron", "hexahedron"]
+
+
 @pytest.mark.parallel
-@pytest.mark.parametrize("diagonal", ["alternating", "left", "right"])
-def test_counts_tags_and_columns(comm, diagonal):
+@pytest.mark.parametrize("cell, diagonal", MESHES)
+def test_counts_tags_and_columns(comm, cell, diagonal):
     nx, ny, nz = 5, 3, 4
-    chute = build_chute(LX, LY, wavy, nx, ny, nz, grading=3.0, comm=comm, diagonal=diagonal)
+    chute = build_chute(LX, LY, wavy, nx, ny, nz, grading=3.0, comm=comm, diagonal=diagonal,
+                        cell=cell)
     msh = chute.msh
     assert msh.topology.index_map(3).size_local > 0  # every rank holds a part
+    assert msh.topology.cell_type.name == chute.cell == cell
     counts = chute.counts()
-    assert counts == {"cells": 6 * nx * ny * nz, "vertices": (nx + 1) * (ny + 1) * (nz + 1),
-                      "facets_bottom": 2 * nx * ny, "facets_surface": 2 * nx * ny,
-                      "facets_inlet": 2 * ny * nz, "facets_outlet": 2 * ny * nz,
-                      "facets_side_y0": 2 * nx * nz, "facets_side_y1": 2 * nx * nz}
+    per_prism, per_quad = (6, 2) if cell == "tetrahedron" else (1, 1)
+    assert counts == {"cells": per_prism * nx * ny * nz,
+                      "vertices": (nx + 1) * (ny + 1) * (nz + 1),
+                      "facets_bottom": per_quad * nx * ny, "facets_surface": per_quad * nx * ny,
+                      "facets_inlet": per_quad * ny * nz, "facets_outlet": per_quad * ny * nz,
+                      "facets_side_y0": per_quad * nx * nz, "facets_side_y1": per_quad * nx * nz}
 
     # Conforming: the exterior facets are exactly the tagged ones, each tagged once.
     # (compared on owned facets: the two lists treat ghost facets differently)
@@ -100,7 +109,7 @@ def test_counts_tags_and_columns(comm, diagonal):
     tagged, multiplicity = np.unique(chute.facet_tags.indices, return_counts=True)
     assert np.all(multiplicity == 1)
     np.testing.assert_array_equal(tagged[tagged < n_owned], exterior)
-    assert comm.allreduce(exterior.size) == 4 * (nx * ny + nx * nz + ny * nz)
+    assert comm.allreduce(exterior.size) == 2 * per_quad * (nx * ny + nx * nz + ny * nz)
     np.testing.assert_array_equal(chute.cell_tags.values, Tags.VOLUME)
     assert len(set(Tags.FACETS.values()) | {Tags.VOLUME}) == 7 and Chute.Tags is Tags
 
@@ -125,10 +134,12 @@ def test_counts_tags_and_columns(comm, diagonal):
     keys = np.concatenate(comm.allgather(chute.column[owned] * (nz + 1) + chute.layer[owned]))
     np.testing.assert_array_equal(np.sort(keys), np.arange((nx + 1) * (ny + 1) * (nz + 1)))
 
-    # Every tetrahedron has exactly one vertical edge (why column stretching cannot invert).
-    col = chute.column[msh.geometry.dofmap.array.reshape(-1, 4)]
-    same = sum((col[:, a] == col[:, b]).astype(int) for a in range(4) for b in range(a + 1, 4))
-    assert np.all(same == 1)
+    # Every tetrahedron has exactly one vertical edge (why column stretching cannot invert);
+    # a hexahedron has four, its corners' vertical edges.
+    m = 4 if cell == "tetrahedron" else 8
+    col = chute.column[msh.geometry.dofmap.array.reshape(-1, m)]
+    same = sum((col[:, a] == col[:, b]).astype(int) for a in range(m) for b in range(a + 1, m))
+    assert np.all(same == (1 if cell == "tetrahedron" else 4))
 
 
 def facet_keys(chute: Chute, tag: int, shift) -> set:
@@ -142,35 +153,39 @@ def facet_keys(chute: Chute, tag: int, shift) -> set:
 
 
 @pytest.mark.parallel
-@pytest.mark.parametrize("diagonal", ["alternating", "left", "right"])
-def test_opposite_sides_match_for_periodicity(comm, diagonal):
+@pytest.mark.parametrize("cell, diagonal", MESHES)
+def test_opposite_sides_match_for_periodicity(comm, cell, diagonal):
     # With a surface periodic in x and y, the facets on y = Ly (x = Lx) are the
     # translates of those on y = 0 (x = 0): periodic P2 conditions need matching edges.
-    chute = build_chute(LX, LY, flat_wave, 6, 4, 3, grading=2.0, comm=comm, diagonal=diagonal)
+    chute = build_chute(LX, LY, flat_wave, 6, 4, 3, grading=2.0, comm=comm, diagonal=diagonal,
+                        cell=cell)
+    per_quad = 2 if cell == "tetrahedron" else 1
     y0 = facet_keys(chute, Tags.SIDE_Y0, np.zeros(3))
-    assert len(y0) == 2 * 6 * 3
+    assert len(y0) == per_quad * 6 * 3
     assert facet_keys(chute, Tags.SIDE_Y1, np.array([0.0, LY, 0.0])) == y0
     inlet = facet_keys(chute, Tags.INLET, np.zeros(3))
-    assert len(inlet) == 2 * 4 * 3
+    assert len(inlet) == per_quad * 4 * 3
     assert facet_keys(chute, Tags.OUTLET, np.array([LX, 0.0, 0.0])) == inlet
-    assert np.all(chute.slab_volume > 0)  # cells are positively oriented
+    assert np.all(chute.slab_jacobians > 0)  # cells are positively oriented
 
 
 @pytest.mark.parallel
+@pytest.mark.parametrize("cell", CELLS)
 @pytest.mark.parametrize("grading", [1.0, 4.0])
-def test_volume_and_areas_exact(comm, grading):
-    chute = build_chute(LX, LY, wavy, 6, 8, 3, grading=grading, comm=comm)
+def test_volume_and_areas_exact(comm, grading, cell):
+    chute = build_chute(LX, LY, wavy, 6, 8, 3, grading=grading, comm=comm, cell=cell)
     got = measures(chute)
     for name, value in exact_measures().items():
         assert got[name] == pytest.approx(value, rel=1e-13, abs=1e-13), name
 
 
 @pytest.mark.parallel
-def test_surface_area_converges_at_second_order(comm):
+@pytest.mark.parametrize("cell", CELLS)
+def test_surface_area_converges_at_second_order(comm, cell):
     exact = exact_surface_area()
     sizes = np.array([8, 16, 32, 64])
-    errors = np.array([abs(measures(build_chute(LX, LY, wavy, 2, n, 1, comm=comm))["surface"]
-                           - exact) for n in sizes])
+    errors = np.array([abs(measures(build_chute(LX, LY, wavy, 2, n, 1, comm=comm, cell=cell))
+                           ["surface"] - exact) for n in sizes])
     rates = np.log(errors[1:] / errors[:-1]) / np.log(sizes[:-1] / sizes[1:])
     fitted = -np.polyfit(np.log(sizes), np.log(errors), 1)[0]
     assert errors[-1] / exact < 2e-4
@@ -179,8 +194,9 @@ def test_surface_area_converges_at_second_order(comm):
 
 
 @pytest.mark.parallel
-def test_motion_round_trip(comm):
-    chute = build_chute(LX, LY, wavy, 6, 4, 5, grading=2.0, comm=comm)
+@pytest.mark.parametrize("cell", CELLS)
+def test_motion_round_trip(comm, cell):
+    chute = build_chute(LX, LY, wavy, 6, 4, 5, grading=2.0, comm=comm, cell=cell)
     x = chute.msh.geometry.x
     before = x.copy()
     report = move_to_surface(chute, flat_wave)
@@ -200,11 +216,60 @@ def test_motion_round_trip(comm):
 
 
 @pytest.mark.parallel
-def test_flat_mesh_has_unit_quality(comm):
-    chute = build_chute(LX, LY, 0.7, 3, 3, 3, grading=2.0, comm=comm)
+@pytest.mark.parametrize("cell", CELLS)
+def test_flat_mesh_has_unit_quality(comm, cell):
+    chute = build_chute(LX, LY, 0.7, 3, 3, 3, grading=2.0, comm=comm, cell=cell)
     report = quality(chute, chute.surface_height_at_nodes())
     assert report.min_quality == pytest.approx(1.0, rel=1e-12)
     assert report.max_quality == pytest.approx(1.0, rel=1e-12)
+
+
+def solve_column_problem(chute: Chute, degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Solve -Δu = 1 + cos 3z, u = 0 on the bottom, natural elsewhere; owned (z, u) pairs."""
+    import ufl
+    from dolfinx.fem import petsc
+    from petsc4py import PETSc
+
+    V = fem.FunctionSpace(chute.msh, ("Lagrange", degree))
+    u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+    z = ufl.SpatialCoordinate(chute.msh)[2]
+    a = fem.form(ufl.inner(ufl.grad(u), ufl.grad(v)) * ufl.dx)
+    L = fem.form((1 + ufl.cos(3 * z)) * v * ufl.dx)
+    bottom = fem.locate_dofs_topological(V, 2, chute.facet_tags.find(Tags.BOTTOM))
+    bc = fem.dirichletbc(PETSc.ScalarType(0), bottom, V)
+    A = petsc.assemble_matrix(a, bcs=[bc])
+    A.assemble()
+    b = petsc.assemble_vector(L)
+    petsc.apply_lifting(b, [a], [[bc]])
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    petsc.set_bc(b, [bc])
+    ksp = PETSc.KSP().create(chute.comm)
+    ksp.setOperators(A)
+    ksp.setType("preonly")
+    ksp.getPC().setType("lu")
+    ksp.getPC().setFactorSolverType("mumps")
+    uh = fem.Function(V)
+    ksp.solve(b, uh.vector)
+    assert ksp.getConvergedReason() > 0
+    uh.x.scatter_forward()
+    n = V.dofmap.index_map.size_local
+    values = (V.tabulate_dof_coordinates()[:n, 2], uh.x.array[:n].copy())
+    ksp.destroy(), A.destroy(), b.destroy()
+    return values
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("degree", [1, 2])
+def test_hexahedra_keep_column_states_uniform(comm, degree):
+    # A problem whose data depend on z only has a z-only solution; on the flat hexahedral
+    # chute (tensor-product elements) the discrete solution is one too, column by column,
+    # with natural conditions on the ends and sides: what a clean uniform flow needs.
+    chute = build_chute(LX, LY, 1.3, 5, 3, 4, grading=3.0, comm=comm, cell="hexahedron")
+    z, u = (np.concatenate(comm.allgather(a)) for a in solve_column_problem(chute, degree))
+    levels = np.unique(np.round(z, 12))
+    assert len(levels) == degree * 4 + 1
+    spread = max(np.ptp(u[np.round(z, 12) == level]) for level in levels)
+    assert u.max() > 0.3 and spread < 1e-13
 
 
 def assert_refused(chute, surface, message):
@@ -227,9 +292,10 @@ def test_refuses_nonpositive_height(comm):
 
 
 @pytest.mark.parallel
-def test_refuses_inverted_and_collapsed_cells(comm):
+@pytest.mark.parametrize("cell", CELLS)
+def test_refuses_inverted_and_collapsed_cells(comm, cell):
     nz = 3
-    chute = build_chute(LX, LY, 1.0, 4, 4, nz, comm=comm)
+    chute = build_chute(LX, LY, 1.0, 4, 4, nz, comm=comm, cell=cell)
     below = chute.levels[nz - 1]
     top = chute.layer == nz
     # Per-node heights that are not constant along the columns can fold the top layer.
@@ -250,8 +316,9 @@ def test_refuses_inverted_and_collapsed_cells(comm):
 
 
 @pytest.mark.parallel
-def test_p1_function_of_the_surface(comm):
-    chute = build_chute(LX, LY, wavy, 4, 3, 2, comm=comm)
+@pytest.mark.parametrize("cell", CELLS)
+def test_p1_function_of_the_surface(comm, cell):
+    chute = build_chute(LX, LY, wavy, 4, 3, 2, comm=comm, cell=cell)
     V = fem.FunctionSpace(chute.msh, ("Lagrange", 1))
     node = chute.node_of_p1_dof(V)
     dof_x = V.tabulate_dof_coordinates()
@@ -259,7 +326,7 @@ def test_p1_function_of_the_surface(comm):
     h = fem.Function(V)
     h.x.array[:] = chute.surface_height_at_nodes()[node]
     np.testing.assert_allclose(h.x.array, wavy(dof_x[:, 0], dof_x[:, 1]), rtol=0, atol=1e-14)
-    with pytest.raises(ValueError, match="scalar P1"):
+    with pytest.raises(ValueError, match="scalar P1 \\(Q1\\)"):
         chute.node_of_p1_dof(fem.FunctionSpace(chute.msh, ("Lagrange", 2)))
     # ∫_bottom h ds integrates the interpolant of h: exactly the chute's volume
     integral = chute.msh.comm.allreduce(
@@ -294,6 +361,8 @@ def test_gmsh_session_is_left_as_found():
 def test_rejects_bad_arguments(comm):
     with pytest.raises(ValueError, match="diagonal"):
         build_chute(LX, LY, 1.0, 2, 2, 2, comm=comm, diagonal="crossed")
+    with pytest.raises(ValueError, match="cell"):
+        build_chute(LX, LY, 1.0, 2, 2, 2, comm=comm, cell="prism")
     with pytest.raises(ValueError, match="nz"):
         build_chute(LX, LY, 1.0, 2, 2, 0, comm=comm)
     with pytest.raises(MeshMotionError):
