@@ -1,6 +1,7 @@
 """The layered chute mesh of the full model and its column-stretching motion.
 
     chute = build_chute(Lx, Ly, lambda x, y: h0 + 0 * x, nx, ny, nz, grading=2.0)
+    # cell="hexahedron": z-only (uniform-flow) states stay column-independent
     ds = chute.ds()            # ds(Tags.SURFACE), ds(Tags.BOTTOM), ds(Tags.INLET), ...
     move_to_surface(chute, h)  # z = ζ h(x, y); MeshMotionError and mesh unchanged if bad
 
@@ -8,7 +9,7 @@ Per-node arrays (``chute.zeta``, ``chute.layer``, ``chute.column``,
 ``chute.surface_height_at_nodes()``) follow the local geometry nodes
 ``chute.msh.geometry.x`` (owned and ghost), not the P1 dof order:
 
-- ``h`` as a P1 function constant along columns:
+- ``h`` as a P1 (Q1 on hexahedra) function constant along columns:
   ``u.x.array[:] = chute.surface_height_at_nodes()[chute.node_of_p1_dof(V)]``
   (a per-column array ``H`` of length ``(nx+1)(ny+1)`` gives ``H[chute.column]`` per node);
 - the mesh velocity of a move from ``h_old`` to ``h_new`` over ``dt`` is vertical,
@@ -22,6 +23,7 @@ from geometry.motion import (
     MeshMotionError,
     Quality,
     check_quality,
+    corner_jacobians,
     heights_at_nodes,
     move_to_surface,
     quality,
@@ -35,6 +37,7 @@ __all__ = [
     "Tags",
     "build_chute",
     "check_quality",
+    "corner_jacobians",
     "heights_at_nodes",
     "layer_levels",
     "move_to_surface",
