@@ -154,3 +154,53 @@ class Case(Record):
 def load_case(path) -> Case:
     """Read and validate a case file (raises ConfigError with every problem)."""
     return Case.from_toml(path)
+
+
+def _set_dotted(data: dict, key: str, value) -> dict:
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    table, _, name = key.rpartition(".")
+    if not table:
+        raise ConfigError(f"sweep key {key!r} must be 'table.key', e.g. 'inlet.eps'")
+    out.setdefault(table, {})
+    out[table] = dict(out[table]) | {name: value}
+    return out
+
+
+def load_sweep(path) -> list[tuple[dict, Case]]:
+    """A case file with a ``[sweep]`` table: the cases of the Cartesian product.
+
+    ``[sweep]`` maps dotted keys to lists of values, e.g. ``"inlet.eps" = [0.0, 0.01]``;
+    case k writes to ``<output.directory>/run_KKK``.  Returns ``[(values, case), …]``;
+    every case is validated first, and all problems are reported in one ConfigError.
+    A file without ``[sweep]`` is the single case ``[({}, case)]``.
+    """
+    import itertools
+    import tomllib
+
+    with open(path, "rb") as fh:
+        try:
+            data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    sweep = data.pop("sweep", None)
+    if sweep is None:
+        return [({}, Case.from_dict(data))]
+    if not isinstance(sweep, dict) or not sweep or not all(
+            isinstance(v, list) and v for v in sweep.values()):
+        raise ConfigError("[sweep] must map dotted keys to non-empty lists of values")
+    keys = list(sweep)
+    base = Case.from_dict(data).output.directory
+    cases, problems = [], []
+    for k, combo in enumerate(itertools.product(*(sweep[key] for key in keys))):
+        values = dict(zip(keys, combo, strict=True))
+        d = data
+        for key, value in values.items():
+            d = _set_dotted(d, key, value)
+        d = _set_dotted(d, "output.directory", f"{base}/run_{k:03d}")
+        try:
+            cases.append((values, Case.from_dict(d)))
+        except ConfigError as exc:
+            problems.append(f"sweep case {k} {values}: {exc}")
+    if problems:
+        raise ConfigError("\n".join(problems))
+    return cases

@@ -76,6 +76,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--overwrite", action="store_true",
                      help="replace a previous run's files in the output folder")
     run.add_argument("--t-end", type=_positive(float), help="end time (overrides time.t_end)")
+    run.add_argument("--index", type=int, help="with a [sweep] table: run only this case "
+                     "(independent jobs); default: every case in turn")
     return parser
 
 
@@ -86,7 +88,8 @@ def main(argv=None) -> int:
         from .simulation import run_case_file
 
         return run_case_file(args.case, output=args.output, restart=args.restart,
-                             overwrite=args.overwrite, t_end=args.t_end, comm=comm)
+                             overwrite=args.overwrite, t_end=args.t_end, index=args.index,
+                             comm=comm)
     if args.command == "coefficients":
         from .coefficients import measure_all
 

@@ -29,7 +29,9 @@ Time step: Δt = min(growth · Δt_prev, dt_max, and the limits of the current s
   J ∝ h³ at fixed ρ(ζ) (the instantaneous response of the Stokes flux);
 - reaction: Δt ≤ reaction_safety / max|∂R/∂ρ| at the ρ dofs;
 - lateral surface diffusion (explicit): Δt ≤ diffusion_safety / max(D (Δx⁻² + Δy⁻²)),
-  D = α1 h² A with α1 = (π³ + 8π - 48)/(2π³) |αy - αz|/η (thin-layer estimate).
+  D = |α1| h² A with α1 = (π³ + 8π - 48)/(2π³) |αy - αz|/η (thin-layer estimate; under
+  ``traction_free`` α1 is that minus |αy - αz|/2η, negative: anti-diffusion, whose
+  explicit step has the same bound for accuracy).
 
 A step is rejected and retried with Δt/2 when the ρ Newton solve fails, h would leave
 [h_min_factor h0, h_max_factor h0], or the mesh motion is refused; a failed Stokes
@@ -303,6 +305,8 @@ class Simulation:
         dR_max = self.comm.allreduce(float(dR.max()) if dR.size else 0.0, op=MPI.MAX)
         out["reaction"] = tp.reaction_safety / dR_max if dR_max > 0 else math.inf
         alpha1 = ALPHA1_FACTOR * abs(ph.alpha_y - ph.alpha_z) / ph.eta
+        if ph.closure == "traction_free":  # its α1 is the paper's minus αy/2η (measured)
+            alpha1 = abs(ALPHA1_FACTOR - 0.5) * abs(ph.alpha_y - ph.alpha_z) / ph.eta
         if alpha1 > 0:
             A = np.abs(self.forms.amplitude())
             D = alpha1 * h**2 * A
@@ -563,50 +567,115 @@ class Simulation:
                 "Jx": g.as_grid(self.fluxes.Jx), "Jy": g.as_grid(self.fluxes.Jy)}
 
 
-def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=None,
-                  comm: MPI.Comm = MPI.COMM_WORLD) -> int:
-    """``python -m fullmodel run``: validate the case (nothing written on error), run it,
-    print a JSON summary on rank 0.  Exit codes: 0 done, 2 bad case, 1 run failed."""
-    import json
+def _run_one(case, *, restart, overwrite, comm) -> tuple[int, dict | None, str | None]:
+    from .output import RunOutput
+
+    writer = RunOutput(case.output.directory, overwrite=overwrite, restart=restart)
+    sim = Simulation(case, comm=comm, observers=[writer])
+    if restart:
+        sim.read_checkpoint(pathlib_path(case.output.directory) / "checkpoint.h5")
+    try:
+        summary = sim.run()
+    except SimulationError as exc:
+        return 1, sim.summary(), str(exc)
+    summary["output"] = str(case.output.directory)
+    return 0, summary, None
+
+
+def pathlib_path(p):
     import pathlib
+
+    return pathlib.Path(p)
+
+
+def write_sweep_table(base) -> None:
+    """``summary.csv`` and ``summary.json`` of every finished run under ``base`` (rank 0)."""
+    import csv
+    import json
+    import os
+
+    base = pathlib_path(base)
+    rows = []
+    for f in sorted(base.glob("run_*/summary.json")):
+        rows.append(json.loads(f.read_text()))
+    if not rows:
+        return
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    tmp = base / "summary.csv.tmp"
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=columns)
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+    os.replace(tmp, base / "summary.csv")
+    (base / "summary.json.tmp").write_text(json.dumps(rows, indent=1, default=float))
+    os.replace(base / "summary.json.tmp", base / "summary.json")
+
+
+def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=None,
+                  index=None, comm: MPI.Comm = MPI.COMM_WORLD) -> int:
+    """``python -m fullmodel run``: validate the case (nothing written on error), run it,
+    print a JSON summary on rank 0.  Exit codes: 0 done, 2 bad case, 1 run failed.
+
+    A case file with a ``[sweep]`` table (:func:`fullmodel.case.load_sweep`) runs every
+    case of the sweep in turn (``index``: only case ``index``, for independent jobs),
+    each into its own folder, and keeps ``summary.csv``/``summary.json`` up to date in
+    the sweep's folder.
+    """
+    import json
     import sys
 
     from thinlayer.config import ConfigError
 
-    from .case import load_case
-    from .output import RunOutput
+    from .case import load_sweep
+
+    def change(case, table, **values):
+        return Case.from_dict(case.to_dict() | {table: getattr(case, table).to_dict() | values})
 
     try:
-        case = load_case(path)
-        changes = {}
+        runs = load_sweep(path)
+        sweep = len(runs) > 1 or bool(runs[0][0])
+        base = runs[0][1].output.directory.rsplit("/run_", 1)[0] if sweep else None
         if output is not None:
-            changes["output"] = case.output.to_dict() | {"directory": str(output)}
+            runs = [(v, change(c, "output", directory=(
+                f"{output}/run_{k:03d}" if sweep else str(output))))
+                for k, (v, c) in enumerate(runs)]
+            base = str(output) if sweep else None
         if t_end is not None:
-            changes["time"] = case.time.to_dict() | {"t_end": float(t_end)}
-        if changes:
-            case = Case.from_dict(case.to_dict() | changes)
-        checkpoint = pathlib.Path(case.output.directory) / "checkpoint.h5"
-        if restart and not checkpoint.exists():
-            raise ConfigError(f"--restart: no checkpoint at {checkpoint}")
-        series = pathlib.Path(case.output.directory) / "series.h5"
-        if series.exists() and not (restart or overwrite):
-            raise ConfigError(f"{series} exists (a previous run): choose another "
-                              f"output.directory, or pass --overwrite or --restart")
+            runs = [(v, change(c, "time", t_end=float(t_end))) for v, c in runs]
+        if index is not None:
+            if not 0 <= index < len(runs):
+                raise ConfigError(f"--index {index}: the sweep has {len(runs)} cases")
+            selected = [(index, *runs[index])]
+        else:
+            selected = [(k, v, c) for k, (v, c) in enumerate(runs)]
+        for _, _, case in selected:
+            d = pathlib_path(case.output.directory)
+            if restart and not (d / "checkpoint.h5").exists():
+                raise ConfigError(f"--restart: no checkpoint at {d / 'checkpoint.h5'}")
+            if (d / "series.h5").exists() and not (restart or overwrite):
+                raise ConfigError(f"{d / 'series.h5'} exists (a previous run): choose "
+                                  f"another output.directory, or pass --overwrite or "
+                                  f"--restart")
     except (ConfigError, OSError) as exc:
         if comm.rank == 0:
             print(f"python -m fullmodel run: {path}: {exc}", file=sys.stderr)
         return 2
-    writer = RunOutput(case.output.directory, overwrite=overwrite, restart=restart)
-    sim = Simulation(case, comm=comm, observers=[writer])
-    if restart:
-        sim.read_checkpoint(checkpoint)
-    try:
-        summary = sim.run()
-    except SimulationError as exc:
-        if comm.rank == 0:
-            print(f"python -m fullmodel run: {exc}", file=sys.stderr)
-        return 1
-    summary["output"] = str(case.output.directory)
+    status, summaries = 0, []
+    for k, values, case in selected:
+        code, summary, error = _run_one(case, restart=restart, overwrite=overwrite, comm=comm)
+        if error and comm.rank == 0:
+            print(f"python -m fullmodel run: {error}", file=sys.stderr)
+        status = max(status, code)
+        row = ({"index": k} | values | {"status": "done" if code == 0 else "failed"}
+               | (summary or {}))
+        summaries.append(row)
+        if sweep and comm.rank == 0:
+            d = pathlib_path(case.output.directory)
+            d.mkdir(parents=True, exist_ok=True)
+            (d / "summary.json").write_text(json.dumps(row, indent=1, default=float))
+            write_sweep_table(base)
+        comm.Barrier()
     if comm.rank == 0:
-        print(json.dumps(summary, indent=1, default=float))
-    return 0
+        print(json.dumps(summaries if sweep else summaries[0], indent=1, default=float))
+    return status

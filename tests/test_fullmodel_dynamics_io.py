@@ -148,3 +148,29 @@ def test_a_run_that_cannot_continue_stops_with_one_error_and_keeps_its_checkpoin
     assert h.max() <= 1.002 * sim.h0 and np.array_equal(h, sim.surface.h)
     with h5py.File(tmp_path / "out/series.h5", "r") as f:
         assert f["steps"].shape[0] == sim.step_count
+
+
+def test_sweep_runs_each_case_into_its_own_folder_with_a_summary_table(tmp_path, capsys):
+    import csv
+
+    sweep = tmp_path / "sweep.toml"
+    text = TINY.format(t_end=0.6, directory=tmp_path / "sweep")
+    sweep.write_text(text + '\n[sweep]\n"inlet.eps" = [0.0, 0.1]\n"physics.closure" = '
+                     '["paper", "traction_free"]\n')
+    assert main(["run", str(sweep), "--index", "3"]) == 0
+    assert not (tmp_path / "sweep/run_000").exists()
+    assert main(["run", str(sweep), "--index", "0"]) == 0
+    with open(tmp_path / "sweep/summary.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["index"]) for r in rows] == [0, 3]
+    assert rows[1]["inlet.eps"] == "0.1" and rows[1]["physics.closure"] == "traction_free"
+    assert all(r["status"] == "done" for r in rows)
+    with h5py.File(tmp_path / "sweep/run_003/series.h5", "r") as f:
+        assert f.attrs["inlet.eps"] == 0.1 and f.attrs["physics.closure"] == "traction_free"
+    # A bad value anywhere in the sweep: one message, nothing run or written.
+    bad = tmp_path / "bad_sweep.toml"
+    bad.write_text(TINY.format(t_end=0.6, directory=tmp_path / "bad")
+                   + '\n[sweep]\n"inlet.eps" = [0.0, 9.0]\n')
+    assert main(["run", str(bad)]) == 2
+    assert "sweep case 1" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
