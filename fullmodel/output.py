@@ -70,6 +70,7 @@ class RunOutput:
         self._next_series = 0.0
         self._next_xdmf = 0.0
         self._snapshots = 0
+        self._closed = False
 
     # -- observer interface -----------------------------------------------------------------
     def start(self, sim) -> None:
@@ -97,6 +98,8 @@ class RunOutput:
 
     def flow(self, sim) -> None:
         """Called after every Stokes solve: the state (ρ, v, p, h) is consistent at sim.t."""
+        if not hasattr(self, "_P1") or self._closed:
+            return  # not started, or the run has ended (a later diagnostic solve)
         eps = 1e-12 * max(1.0, abs(sim.t))
         if sim.t >= self._next_series - eps:
             self._write_series(sim)
@@ -124,12 +127,14 @@ class RunOutput:
         if sim.t > self._last_xdmf_time + 1e-12 * max(1.0, abs(sim.t)):
             self.write_fields(sim)
         sim.last_checkpoint = self.checkpoint(sim)
+        self._closed = True
         if sim.comm.rank == 0 and self._series is not None:
             self._series.close()
             self._series = None
 
     def abort(self, sim) -> None:
         """The run stopped with an error: close the series (its records stay readable)."""
+        self._closed = True
         if sim.comm.rank == 0 and self._series is not None:
             self._series.close()
             self._series = None

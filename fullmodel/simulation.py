@@ -365,6 +365,8 @@ class Simulation:
                                 "with half its step", self.t, exc)
                     previous = self._previous
                     self._restore(previous)
+                    if self.records:
+                        self.records.pop()  # that step is redone
                     self.dt_next = 0.5 * previous.last_dt_attempted
                     self._previous = None
                     continue

@@ -164,3 +164,29 @@ def test_one_rank_and_two_ranks_agree(comm):
     assert np.max(np.abs(fw["A"] - fa["A"])) < 1e-9
     assert np.max(np.abs(fw["Jx"] - fa["Jx"])) < 1e-9
     assert math.isclose(world.volume, alone.volume, rel_tol=1e-13)
+
+
+def test_a_failed_stokes_solve_redoes_the_previous_step_with_half_its_step():
+    from fullmodel.solvers.records import SolveRecord, SolverError
+
+    sim = Simulation(_case(mesh={"nx": 3, "nz": 3}), comm=MPI.COMM_SELF)
+    sim.advance()
+    h1, t1 = sim.surface.h.copy(), sim.t
+    sim.advance()
+    dt2 = sim.last_dt
+    real, calls = sim.stokes.solve, []
+
+    def fails_once(u, p):
+        calls.append(1)
+        if len(calls) == 1:
+            raise SolverError(SolveRecord("stokes-test", False, -3, "DIVERGED_ITS", 500, 1.0,
+                                          1e-8, 0.0, 0.0, 0))
+        return real(u, p)
+
+    sim.stokes.solve = fails_once
+    record = sim.advance()
+    assert record.step == 2 and record.dt == pytest.approx(dt2 / 2, rel=1e-12)
+    assert sim.t == pytest.approx(t1 + dt2 / 2, rel=1e-12)
+    assert len(sim.records) == 2 and record.attempts == 2
+    # From step 1's state: redoing from h1 with a smaller step moves h less than before.
+    assert np.max(np.abs(sim.surface.h - h1)) > 0
