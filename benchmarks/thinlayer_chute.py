@@ -156,8 +156,10 @@ def pypde_window(eq, fields, T, tol):
     t1 = time.perf_counter()
     stepper(state, 0.0, T)
     wall = time.perf_counter() - t1
-    return (state.data[0].copy(), state.data[1].copy(), wall, compile_s,
-            dict(solver.info.get("dt_statistics", {}) or {}), int(solver.info.get("steps", 0)))
+    st = solver.info.get("dt_statistics")
+    dt_stats = {k: float(v) for k, v in st.to_dict().items()} if hasattr(st, "to_dict") else {}
+    return (state.data[0].copy(), state.data[1].copy(), wall, compile_s, dt_stats,
+            int(solver.info.get("steps", 0)))
 
 
 def main(argv=None) -> int:
@@ -165,9 +167,10 @@ def main(argv=None) -> int:
     ap.add_argument("--short", action="store_true", help="small grid, seconds, no py-pde")
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/thinlayer_chute.json"))
     ap.add_argument("--case", default=str(ROOT / "thinlayer/cases/paper_fig3.toml"))
-    ap.add_argument("--window", type=float, default=10.0, help="accuracy window T_w")
-    ap.add_argument("--dts", type=float, nargs="+", default=[2.0, 1.0, 0.5, 0.25])
-    ap.add_argument("--tolerances", type=float, nargs="+", default=[1e-3, 1e-4, 1e-5])
+    ap.add_argument("--window", type=float, default=8.0,
+                    help="accuracy window T_w (a multiple of every dt)")
+    ap.add_argument("--dts", type=float, nargs="+", default=[4.0, 2.0, 1.0, 0.5, 0.25])
+    ap.add_argument("--tolerances", type=float, nargs="+", default=[1e-3, 1e-4, 1e-5, 1e-6])
     ap.add_argument("--skip-full", action="store_true", help="skip the whole paper run")
     ap.add_argument("--skip-pypde", action="store_true")
     args = ap.parse_args(argv)

@@ -19,4 +19,5 @@ def test_notebook_runs_in_short_mode(notebook, tmp_path):
            "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     res = subprocess.run([sys.executable, str(notebook)], cwd=tmp_path, env=env,
                          capture_output=True, text=True, timeout=900)
-    assert res.returncode == 0, f"{notebook.name} failed:\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}"
+    assert res.returncode == 0, (f"{notebook.name} failed:\n{res.stdout[-3000:]}\n"
+                                 f"{res.stderr[-3000:]}")

@@ -127,8 +127,8 @@ Cases here:
 
 | file | what |
 |---|---|
-| `default.toml` | short chute (300 x 40) in the transverse band, J0 = 0.2: stripes appear downstream in seconds |
-| `paper_fig3.toml` | the paper's Fig. 3-4 caption on 2000 x 200 (transversely stable: stays uniform) |
+| `default.toml` | short chute (300 x 40), band, J0 = 0.2: stripes downstream in seconds |
+| `paper_fig3.toml` | the paper's Fig. 3-4 caption, 2000 x 200 (stable: stays uniform) |
 | `stripes.toml` | 2000 x 200 at a point of the unstable band: stripes downstream, non-stationary |
 
 This file is generated: ``python -c "from thinlayer.runcase import write_cases_readme;
