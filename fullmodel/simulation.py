@@ -371,13 +371,16 @@ class Simulation:
                     self._previous = None
                     continue
             limits = self.limits()
-            dt = min(self.dt_next, tp.dt_max, *limits.values(), t_end - self.t)
+            remaining = t_end - self.t
+            dt = min(self.dt_next, tp.dt_max, *limits.values(), remaining)
+            if 0 < remaining - dt < 0.25 * dt:  # no sliver of a last step
+                dt = remaining / 2
             dhdt, Q_in, Q_out = self.surface.rate(self.fluxes)
             Q = Q_in - Q_out
             snapshot = self._snapshot()
             newton = None
             for _ in range(tp.max_retries + 1):
-                if dt < tp.dt_min:
+                if dt < tp.dt_min and dt < remaining:  # the final remainder may be short
                     break
                 attempts += 1
                 try:
