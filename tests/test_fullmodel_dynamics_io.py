@@ -40,6 +40,10 @@ checkpoint_interval = 3
 def test_default_case_is_valid():
     case = load_case(pathlib.Path(__file__).parents[1] / "fullmodel/cases/default.toml")
     assert case.mesh.ends == "inflow" and case.physics.closure == "paper"
+    from fullmodel.case import load_sweep
+
+    runs = load_sweep(pathlib.Path(__file__).parents[1] / "fullmodel/cases/sweep_noise.toml")
+    assert len(runs) == 6 and runs[5][1].output.directory.endswith("run_005")
 
 
 def test_case_rejects_unknown_keys_and_bad_values_in_one_message(tmp_path):
