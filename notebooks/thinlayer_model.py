@@ -146,3 +146,33 @@ print("crest correlation corr(h, A) at the far end:", far["crest_correlation_h_A
 print("mass defect (relative):",
       summary["mass"]["defect_vs_boundary_fluxes"] / summary["mass"]["initial"])
 print("figures:", sorted(str(OUT / "default" / f) for f in summary["files"]))
+
+# %% [markdown]
+# ## 5. Does the transverse instability saturate?
+# An x-uniform layer in a periodic box (no downhill divergence), seeded with small noise
+# across, at a point inside the band.  The modulation does not saturate: the crests keep
+# thickening, the troughs freeze (A → 0) and drain; once h is small there, Λ ∝ -1/h² is
+# too stiff for the explicitly treated reaction at this dt and the solver stops (with
+# dt = 0.1 the drain goes on smoothly further, h_min ≈ 0.45 and h_max ≈ 4 h0 at
+# J0 = 0.4, before the same happens).  The paper's saturated, non-stationary stripes
+# (its Figs. 3-4) are therefore not what eqs. 14-16 as printed give at these parameters;
+# on the chute (`stripes.toml`) the stripes stay in the linear regime up to x = 2000.
+
+# %%
+box_p = ThinLayerParams(**{**phase.RECOMMENDED, "J0": 0.3})
+box_state = stable_uniform_state(box_p)
+Ly = 4 * 2 * np.pi / stability.ky_max(box_p, box_state)
+box = ChuteSolver(box_p, Domain(Lx=8, Ly=Ly, nx=4, ny=64, x_boundary="periodic"), dt=0.5,
+                  state=box_state)
+rng = np.random.default_rng(0)
+box.set_fields(np.full(box.A.shape, box.A0),
+               box.h0 * (1 + 1e-3 * rng.standard_normal(64))[None, :] * np.ones((4, 1)))
+history = []
+try:
+    box.advance(3000.0, callback=lambda s: history.append(
+        (s.t, s.h.min(), s.h.max(), s.A.min())), every=100.0, check_every=10)
+except RuntimeError as exc:
+    print("stopped:", exc)
+for t, hmin, hmax, Amin in history:
+    print(f"t = {t:6.0f}: h in [{hmin:.3f}, {hmax:.3f}], min A = {Amin:.2e}")
+assert history[-1][2] > 1.5 * box.h0  # the crests have grown far beyond h0
