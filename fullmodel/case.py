@@ -7,7 +7,7 @@ problem, before anything is computed or written.
 
     [mesh]      Lx, Ly, nx, ny, nz, grading, diagonal, ends ("inflow" | "walls"), sides
     [physics]   G, Gn, eta, alpha_x, alpha_y, alpha_z, delta0, beta, closure
-    [inlet]     J0, eps, seed, modes, correlation_time, column_cells
+    [inlet]     J0, eps, seed, modes, correlation_time, forcing, forcing_mode, column_cells
     [initial]   h0, amplitude, mode_x, mode_y
     [time]      t_end, dt_initial, dt_min, dt_max, cfl, reaction_safety, diffusion_safety,
                 growth, h_min_factor, h_max_factor, max_steps, max_retries, scheme, theta,
@@ -62,6 +62,9 @@ class InletParams(Record):
     modes: int = param(4, "noise modes cos(mπy/Ly), m = 0..modes", range=(0, 256))
     correlation_time: float = param(1.0, "knot spacing τ of the noise in time", units="time",
                                     range=(0.0, None), open_low=True)
+    forcing: str = param("noise", "'noise': the random ξ(y, t); 'mode': the steady "
+                         "ξ = cos(forcing_mode π y/Ly)", choices=("noise", "mode"))
+    forcing_mode: int = param(1, "mode number of the steady forcing", range=(0, 256))
     column_cells: int = param(64, "cells (P2) of the 1D column problem of the inflow state",
                               range=(8, 4096))
 

@@ -17,8 +17,9 @@ numbers at the knots t_k = k τ (τ the correlation time), interpolated linearly
 between, scaled so that the mean square of ξ over y and t is one.  The knot values
 are drawn from ``numpy.random.SeedSequence([seed, k])``: the signal is the same on
 every rank, for every number of ranks and every time step, and a restarted run
-draws what the uninterrupted run would.  ε = 0 gives f ≡ 1: the clean column state,
-so that a uniform layer stays uniform.
+draws what the uninterrupted run would.  (``inlet.forcing = "mode"`` replaces ξ by
+one steady mode cos(mπy/Ly), :class:`InletMode`.)  ε = 0 gives f ≡ 1: the clean
+column state, so that a uniform layer stays uniform.
 
 The outlet x = Lx carries the natural (traction-free) condition of the closure and
 ∂n ρ = 0; the side walls y = 0, Ly are smooth walls (vy = 0, zero tangential
@@ -142,6 +143,18 @@ def p2_interpolate(zq: np.ndarray, z: np.ndarray, f: np.ndarray) -> np.ndarray:
     lm = (zq - z0) * (zq - z1) / ((zm - z0) * (zm - z1))
     l1 = (zq - z0) * (zq - zm) / ((z1 - z0) * (z1 - zm))
     return l0 * f0 + lm * fm + l1 * f1
+
+
+@dataclasses.dataclass(frozen=True)
+class InletMode:
+    """ξ(y) = cos(mπy/Ly), steady: a stationary forcing of one transverse mode (for the
+    spatial growth rate of the convective instability)."""
+
+    Ly: float
+    mode: int = 1
+
+    def __call__(self, y: np.ndarray, t: float) -> np.ndarray:
+        return np.cos(self.mode * np.pi * np.asarray(y, float) / self.Ly)
 
 
 class Inlet:

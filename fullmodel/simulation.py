@@ -57,7 +57,7 @@ from thinlayer.logs import get_logger
 
 from .case import Case
 from .column import solve_column
-from .inlet import Inlet, InletNoise, inflow_column, p2_interpolate
+from .inlet import Inlet, InletMode, InletNoise, inflow_column, p2_interpolate
 from .order_parameter import control_parameter, solid_bottom_bc, transient_residual
 from .solvers.newton import NewtonSolver
 from .solvers.records import SolverError
@@ -175,8 +175,11 @@ class Simulation:
         rho_bcs = [solid_bottom_bc(self.Vrho, facets(Tags.BOTTOM))]
         self.inlet = None
         if m.ends == "inflow":
-            noise = InletNoise(m.Ly, seed=case.inlet.seed, modes=case.inlet.modes,
-                               correlation_time=case.inlet.correlation_time)
+            if case.inlet.forcing == "mode":
+                noise = InletMode(m.Ly, case.inlet.forcing_mode)
+            else:
+                noise = InletNoise(m.Ly, seed=case.inlet.seed, modes=case.inlet.modes,
+                                   correlation_time=case.inlet.correlation_time)
             self.inlet = Inlet(chute, self.column, self.Vrho, self.V, eps=case.inlet.eps,
                                noise=noise)
             v_bcs.append(self.inlet.v_bc)

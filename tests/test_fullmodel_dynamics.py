@@ -190,3 +190,19 @@ def test_a_failed_stokes_solve_redoes_the_previous_step_with_half_its_step():
     assert len(sim.records) == 2 and record.attempts == 2
     # From step 1's state: redoing from h1 with a smaller step moves h less than before.
     assert np.max(np.abs(sim.surface.h - h1)) > 0
+
+
+def test_inlet_data_are_the_column_profile_times_the_forcing():
+    case = _case(mesh={"nx": 2, "nz": 3}, inlet={"eps": 0.1, "forcing": "mode",
+                                                 "forcing_mode": 1})
+    sim = Simulation(case, comm=MPI.COMM_SELF)
+    inlet = sim.inlet
+    xyz = sim.V.tabulate_dof_coordinates()[inlet._v_dofs]
+    f = 1 + 0.1 * np.cos(np.pi * xyz[:, 1] / 8.0)
+    vx = sim.inlet.v_in.x.array.reshape(-1, 3)[inlet._v_dofs, 0]
+    assert np.allclose(vx, f * inlet.profile_vx(xyz[:, 2]), rtol=0, atol=1e-14)
+    assert np.all(np.abs(xyz[:, 0]) < 1e-12) and vx.max() > 0
+    rho = inlet.rho_in.x.array[inlet._rho_dofs]
+    z = sim.Vrho.tabulate_dof_coordinates()[inlet._rho_dofs]
+    g = 1 + 0.1 * np.cos(np.pi * z[:, 1] / 8.0)
+    assert np.allclose(1 - rho, g * (1 - inlet.profile_rho(z[:, 2])), rtol=0, atol=1e-14)
