@@ -30,6 +30,7 @@ import json
 import math
 import sys
 import time
+import types
 
 import numpy as np
 from mpi4py import MPI
@@ -131,6 +132,66 @@ def run(kys, closures, *, h0, delta0, alpha_y, nz, ny, amplitude, t_end, dt_max,
     return out
 
 
+def spatial(k0: float, closure: str, *, h0: float, delta0: float, alpha_y: float, Lx: float,
+            nx: int, nz: int, ny: int, eps: float, t_end: float, fit: tuple[float, float],
+            comm=MPI.COMM_WORLD) -> dict:
+    """Spatial growth rate of the forced mode: the inlet carries f = 1 + ε cos(k0 y)
+    (steady), G = η = 1 and J0 the full column flux at h0; after t_end the mode
+    amplitude of h along x, ĥ(x), is fitted by exp(κ x) over x/Lx in ``fit``.  Reduced:
+    -Im kx* of the causal downstream root at λ = 0 (``thinlayer.stability``), at the
+    reduced model's own state for that J0 and at the full (h0, A0)."""
+    from fullmodel.case import Case
+    from fullmodel.column import solve_column
+    from fullmodel.simulation import Simulation
+    from thinlayer import stability
+    from thinlayer.params import ThinLayerParams
+    from thinlayer.steady import stable_uniform_state
+
+    J0 = solve_column(h0, delta0, G=1.0, eta=1.0, n=64).Jx
+    Ly = math.pi / k0
+    case = Case.from_dict({
+        "mesh": {"Lx": Lx, "Ly": Ly, "nx": nx, "ny": ny, "nz": nz},
+        "physics": {"G": 1.0, "eta": 1.0, "alpha_y": alpha_y, "delta0": delta0,
+                    "closure": closure},
+        "inlet": {"J0": J0, "eps": eps, "forcing": "mode", "forcing_mode": 1},
+        "time": {"t_end": t_end, "dt_initial": 0.2, "dt_max": 2.0},
+        "solver": {"stokes": "direct"}, "output": {"log_interval": 20}})
+    t0 = time.perf_counter()
+    sim = Simulation(case, comm=comm)
+    sim.run()
+    g = sim.grid
+    H = g.as_grid(sim.surface.h)  # [j, i]
+    y = g.y[:: g.nx + 1]
+    w = np.full(len(y), g.dy)
+    w[[0, -1]] /= 2  # trapezoid in y (the lumped mass along a grid line)
+    c = np.cos(k0 * y)
+    mean = (w @ H) / w.sum()
+    mode = (w * c) @ (H - mean) / (w @ (c * c))
+    x = g.x[: g.nx + 1]
+    sel = (x >= fit[0] * Lx) & (x <= fit[1] * Lx)
+    kappa, _ = np.polyfit(x[sel], np.log(np.abs(mode[sel])), 1)
+    p = ThinLayerParams(delta0=delta0, beta=0.0,
+                        flux_coeff=2 * (math.pi**2 - 8) / math.pi**3, alpha_y=alpha_y,
+                        eta=1.0, J0=J0)
+    def reduced_kappa(state):
+        # thinlayer.stability builds α1 from αy (the paper closure's); the traction-free
+        # α1 cannot be passed there, so only the paper closure has a reduced value.
+        if closure != "paper":
+            return None
+        return float(stability.spatial_growth(p, state, k0))
+
+    thin = stable_uniform_state(p)
+    full_state = types.SimpleNamespace(h0=sim.h0, A0=sim.column.A)
+    return {"k0": k0, "closure": closure, "J0": J0, "h0_full": sim.h0, "A0_full": sim.column.A,
+            "h0_reduced": thin.h0, "A0_reduced": thin.A0, "kappa_full": float(kappa),
+            "kappa_reduced": reduced_kappa(thin),
+            "kappa_reduced_at_full_state": reduced_kappa(full_state),
+            "x": x.tolist(), "mode": mode.tolist(), "fit": list(fit), "steps": sim.step_count,
+            "seconds": time.perf_counter() - t0, "mass_error_max": sim.mass_error_max,
+            "mesh": {"Lx": Lx, "Ly": Ly, "nx": nx, "ny": ny, "nz": nz}, "eps": eps,
+            "t_end": t_end}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ky", type=float, nargs="+", default=[0.1, 0.2, 0.3])
@@ -145,8 +206,26 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, default=60.0)
     ap.add_argument("--dt-max", type=float, default=2.0)
     ap.add_argument("--json", help="write the JSON here (default: stdout)")
+    ap.add_argument("--spatial", action="store_true",
+                    help="instead: the spatial growth rate of a steady inlet mode in a chute")
+    ap.add_argument("--Lx", type=float, default=40.0)
+    ap.add_argument("--nx", type=int, default=20)
+    ap.add_argument("--eps", type=float, default=1e-3)
     args = ap.parse_args(argv)
     comm = MPI.COMM_WORLD
+    if args.spatial:
+        rows = [spatial(k, c, h0=args.h0, delta0=args.delta0, alpha_y=args.alpha_y,
+                        Lx=args.Lx, nx=args.nx, nz=args.nz, ny=args.ny, eps=args.eps,
+                        t_end=args.t_end, fit=(0.25, 0.75), comm=comm)
+                for c in args.closures for k in args.ky]
+        if comm.rank == 0:
+            text = json.dumps({"spatial": rows}, indent=1)
+            if args.json:
+                with open(args.json, "w") as fh:
+                    fh.write(text + "\n")
+            else:
+                print(text)
+        return 0
     result = run(args.ky, args.closures, h0=args.h0, delta0=args.delta0,
                  alpha_y=args.alpha_y, nz=args.nz, ny=args.ny, amplitude=args.amplitude,
                  t_end=args.t_end, dt_max=args.dt_max, comm=comm)

@@ -89,7 +89,7 @@ class TimeParams(Record):
     dt_min: float = param(1e-5, "smallest admissible step: below it the run stops",
                           units="time", range=(0.0, None), open_low=True)
     dt_max: float = param(2.0, "largest step", units="time", range=(0.0, None), open_low=True)
-    cfl: float = param(0.5, "surface CFL number ν = c Δt/Δx, c = 3|J|/h the kinematic "
+    cfl: float = param(0.5, "surface CFL number ν = c Δt/Δx, c the kinematic "
                        "wave speed", range=(0.0, 2.0), open_low=True)
     reaction_safety: float = param(0.5, "Δt ≤ this / max|∂R/∂ρ| (the reaction rate)",
                                    range=(0.0, None), open_low=True)

@@ -25,8 +25,10 @@ state (ρⁿ, hⁿ) on the mesh of hⁿ:
 
 Time step: Δt = min(growth · Δt_prev, dt_max, and the limits of the current state)
 
-- surface CFL: Δt ≤ cfl / (cx/Δx + cy/Δy), c = 3|J|/h the kinematic wave speed of
-  J ∝ h³ at fixed ρ(ζ) (the instantaneous response of the Stokes flux);
+- surface CFL: Δt ≤ cfl / (cx/Δx + cy/Δy), c = max(3|J|/h, c0 |J|/J0): 3|J|/h the
+  kinematic wave speed of J ∝ h³ at fixed ρ(ζ) (the instantaneous response of the
+  Stokes flux), c0 = dJx/dh of the column state at h0 (A following h; 3.27 against
+  2.25 for the default case), scaled with the local flux;
 - reaction: Δt ≤ reaction_safety / max|∂R/∂ρ| at the ρ dofs;
 - lateral surface diffusion (explicit): Δt ≤ diffusion_safety / max(D (Δx⁻² + Δy⁻²)),
   D = |α1| h² A with α1 = (π³ + 8π - 48)/(2π³) |αy - αz|/η (thin-layer estimate; under
@@ -143,6 +145,14 @@ class Simulation:
             self.column = solve_column(case.initial.h0, ph.delta0, G=ph.G, eta=ph.eta,
                                        n=n_col)
         self.h0 = h0 = self.column.h
+        # Kinematic wave speed of the column state, dJx/dh at h0 (with A following h): the
+        # CFL limit uses it where it exceeds the frozen-ρ speed 3J/h.
+        self.kinematic_speed0 = 0.0
+        if self.column.Jx > 0:
+            dh = 1e-4 * h0
+            J_plus, J_minus = (solve_column(h0 + s * dh, ph.delta0, G=ph.G, eta=ph.eta,
+                                            n=n_col).Jx for s in (1, -1))
+            self.kinematic_speed0 = max((J_plus - J_minus) / (2 * dh), 0.0)
         self.chute = chute = build_chute(m.Lx, m.Ly, h0, m.nx, m.ny, m.nz, grading=m.grading,
                                          comm=comm, diagonal=m.diagonal)
         msh = chute.msh
@@ -298,8 +308,10 @@ class Simulation:
         """The time-step limits of the current state (needs the current flow)."""
         tp, ph, g = self.case.time, self.case.physics, self.grid
         h = self.surface.h
-        cx = 3 * np.max(np.abs(self.fluxes.Jx) / h)
-        cy = 3 * np.max(np.abs(self.fluxes.Jy) / h)
+        Jx, Jy = np.abs(self.fluxes.Jx), np.abs(self.fluxes.Jy)
+        scale = self.kinematic_speed0 / self.column.Jx if self.column.Jx > 0 else 0.0
+        cx = np.max(np.maximum(3 * Jx / h, scale * Jx))
+        cy = np.max(np.maximum(3 * Jy / h, scale * Jy))
         rate = cx / g.dx + cy / g.dy
         out = {"cfl": tp.cfl / rate if rate > 0 else math.inf}
         r = self.rho.x.array
