@@ -19,7 +19,10 @@ What it measures (results as JSON, default benchmarks/results/thinlayer_chute.js
 3. ``comparison``: equal accuracy = py-pde at the loosest tolerance whose error is within
    10 % of its error floor on this grid (its spatial error); solver2d at the largest dt
    whose error is not larger than that.  The speed ratio is py-pde's wall time over
-   solver2d's for the same window, and per simulated time unit for the whole run.
+   solver2d's for the same window, and per simulated time unit for the whole run.  A
+   smooth window lets py-pde's adaptive Runge-Kutta take steps beyond its stability limit
+   for grid-scale content, which the noisy run always has; ``pypde_rough_run`` measures
+   its step (and cost per time unit) from grid-scale noise, the fairer estimate.
    py-pde's numba compilation (about a minute per tolerance) is excluded (warm-up).
 
 ``--short``: 200 x 32 cells, 100 steps of the full run, a 5-unit window, py-pde skipped.
@@ -162,6 +165,28 @@ def pypde_window(eq, fields, T, tol):
             int(solver.info.get("steps", 0)))
 
 
+def pypde_rough_run(eq, fields, T, tol, seed=1):
+    """py-pde from the uniform state plus grid-scale noise (1e-3): with content at every
+    wavenumber, as in the noisy run, its adaptive step settles at its stability limit."""
+    import pde
+
+    rng = np.random.default_rng(seed)
+    rough = fields.copy()
+    for f in rough:
+        f.data[:] = np.mean(f.data) * (1 + 1e-3 * rng.standard_normal(f.data.shape))
+    solver = pde.RungeKuttaSolver(eq, backend="numba", adaptive=True, tolerance=tol)
+    stepper = solver.make_stepper(rough, dt=0.05)
+    stepper(rough.copy(), 0.0, 0.05)  # compilation (excluded)
+    t1 = time.perf_counter()
+    stepper(rough, 0.0, T)
+    wall = time.perf_counter() - t1
+    st = solver.info.get("dt_statistics")
+    dt_stats = {k: float(v) for k, v in st.to_dict().items()} if hasattr(st, "to_dict") else {}
+    return {"T": T, "tolerance": tol, "wall_s": wall, "s_per_time_unit": wall / T,
+            "steps": int(solver.info.get("steps", 0)), "dt_statistics": dt_stats,
+            "finite": bool(np.all(np.isfinite(rough.data)))}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--short", action="store_true", help="small grid, seconds, no py-pde")
@@ -171,6 +196,8 @@ def main(argv=None) -> int:
                     help="accuracy window T_w (a multiple of every dt)")
     ap.add_argument("--dts", type=float, nargs="+", default=[4.0, 2.0, 1.0, 0.5, 0.25])
     ap.add_argument("--tolerances", type=float, nargs="+", default=[1e-3, 1e-4, 1e-5, 1e-6])
+    ap.add_argument("--rough-window", type=float, default=40.0,
+                    help="py-pde run from grid-scale noise, to see its long-run time step")
     ap.add_argument("--skip-full", action="store_true", help="skip the whole paper run")
     ap.add_argument("--skip-pypde", action="store_true")
     args = ap.parse_args(argv)
@@ -235,13 +262,20 @@ def main(argv=None) -> int:
             "rule": "py-pde: loosest tolerance within 10% of its error floor; solver2d: "
                     "largest dt with error <= py-pde's",
         }
+        rough = pypde_rough_run(eq, fields, args.rough_window, chosen["tolerance"])
+        comp["pypde_rough_run"] = rough
+        log.info("py-pde from grid-scale noise, tol %g: %.3f s per time unit, mean dt %.3g",
+                 chosen["tolerance"], rough["s_per_time_unit"],
+                 rough["dt_statistics"].get("mean", float("nan")))
         if "full_run" in result:
             fr = result["full_run"]
-            per_unit_mine = fr["s_per_step"] / fr["dt"] * (case.time.dt / mine_choice["dt"])
-            per_unit_pde = chosen["wall_s"] / T
-            comp["pypde_estimated_full_run_s"] = per_unit_pde * case.time.t_end
+            # solver2d: its measured whole run (noisy inlet), rescaled to the chosen dt.
+            per_unit_mine = fr["s_per_step"] / mine_choice["dt"]
             comp["solver2d_full_run_s_at_chosen_dt"] = per_unit_mine * case.time.t_end
-            comp["speed_ratio_full_run_estimate"] = per_unit_pde / per_unit_mine
+            for label, per_unit_pde in (("smooth_window", chosen["wall_s"] / T),
+                                        ("rough_start", rough["s_per_time_unit"])):
+                comp[f"pypde_estimated_full_run_s_{label}"] = per_unit_pde * case.time.t_end
+                comp[f"speed_ratio_full_run_{label}"] = per_unit_pde / per_unit_mine
         acc["comparison"] = comp
     else:
         acc["pypde"] = None
