@@ -72,6 +72,16 @@ def _reset_peak_rss() -> bool:
         return False
 
 
+def _release_memory() -> None:
+    """Collect garbage and hand freed heap pages back to the system (glibc)."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+
+
 def _current_rss_mb() -> float:
     with open("/proc/self/statm") as f:
         pages = int(f.read().split()[1])
@@ -195,7 +205,8 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
         "options": {k: str(v) for k, v in (default_options(method) | options).items()},
     }
     solver._destroy()
-    del solver
+    del solver, u, p
+    _release_memory()
     return result
 
 
@@ -227,34 +238,40 @@ def main(argv=None) -> int:
         run_case(comm, *warm[1:7], method, 1, Regions(comm))
     del warm
 
+    # Methods outer, sizes inner, iterative before direct: a method's peak memory is
+    # not inflated by what an earlier (bigger) factorization left in the heap.
     cases = []
-    for nz in args.sizes:
-        regions = Regions(comm)
-        with regions("mesh"):
-            msh, V, Q, a, L, bcs, eta, cells = chute_problem(
-                comm, nz, args.Lx, args.Ly, args.h, args.aspect, args.mesh)
-        with regions("forms"):
-            a = [[fem.form(b) if b is not None else None for b in row] for row in a]
-            L = [fem.form(b) for b in L]
-        dofs = (V.dofmap.index_map.size_global * V.dofmap.index_map_bs
-                + Q.dofmap.index_map.size_global)
-        for method in args.methods:
+    order = sorted(args.methods, key=lambda m: m.startswith("mumps"))
+    for method in order:
+        for nz in args.sizes:
+            regions = Regions(comm)
+            with regions("mesh"):
+                msh, V, Q, a, L, bcs, eta, cells = chute_problem(
+                    comm, nz, args.Lx, args.Ly, args.h, args.aspect, args.mesh)
+            with regions("forms"):
+                a = [[fem.form(b) if b is not None else None for b in row] for row in a]
+                L = [fem.form(b) for b in L]
+            dofs = (V.dofmap.index_map.size_global * V.dofmap.index_map_bs
+                    + Q.dofmap.index_map.size_global)
             base = {"nz": nz, "cells": list(cells), "ranks": comm.size,
                     "time_mesh": regions.times["mesh"]}
             if method.startswith("mumps") and dofs > args.mumps_max_dofs:
                 reason = (f"skipped: {dofs} DOFs > {args.mumps_max_dofs:.3g} "
-                          "(MUMPS needed 5.8 GB at 2.3e5 DOFs; fill grows ~N^(4/3) in 3D)")
+                          "(MUMPS LU needed 5.7 GB at 2.2e5 DOFs; fill grows ~N^(4/3) in 3D)")
                 cases.append(base | {"method": method, "dofs": dofs, "skipped": reason})
                 log.info("nz=%d %s: %s", nz, method, reason)
-                continue
-            result = base | run_case(comm, V, Q, a, L, bcs, eta, method, args.repeats, regions)
-            cases.append(result)
-            log.info("nz=%d %-6s %8d DOFs: %3d its, assemble %.2f s, setup %.2f s, solve %.2f s "
-                     "(%.0f mat-vecs), %.0f DOF/s, peak %.0f MB/rank",
-                     nz, method, result["dofs"], result["iterations"], result["time_assemble"],
-                     result["time_setup"], result["time_solve"], result["solve_matvec_units"],
-                     result["dofs_per_second_solve"], result["peak_rss_mb_per_rank"])
-        del msh, V, Q, a, L, bcs, eta
+            else:
+                result = base | run_case(comm, V, Q, a, L, bcs, eta, method, args.repeats,
+                                         regions)
+                cases.append(result)
+                log.info("nz=%d %-6s %8d DOFs: %3d its, assemble %.2f s, setup %.2f s, "
+                         "solve %.2f s (%.0f mat-vecs), %.0f DOF/s, peak %.0f MB/rank",
+                         nz, method, result["dofs"], result["iterations"],
+                         result["time_assemble"], result["time_setup"], result["time_solve"],
+                         result["solve_matvec_units"], result["dofs_per_second_solve"],
+                         result["peak_rss_mb_per_rank"])
+            del msh, V, Q, a, L, bcs, eta
+            _release_memory()
 
     if comm.rank == 0:
         doc = {

@@ -94,6 +94,9 @@ _BOOMERAMG = {
     "pc_hypre_boomeramg_coarsen_type": "HMIS",
     "pc_hypre_boomeramg_interp_type": "ext+i",
     "pc_hypre_boomeramg_P_max": 4,
+    # Drop interpolation weights below 0.3 of a row's largest: same iterations,
+    # lower operator complexity (solve 7.4 s -> 6.6 s at 1.1e5 DOFs).
+    "pc_hypre_boomeramg_truncfactor": 0.3,
     "pc_hypre_boomeramg_agg_nl": 0,
     "pc_hypre_boomeramg_strong_threshold": 0.7,
     "pc_hypre_boomeramg_nodal_coarsen": 4,
