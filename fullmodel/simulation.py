@@ -312,6 +312,7 @@ class Simulation:
         scale = self.kinematic_speed0 / self.column.Jx if self.column.Jx > 0 else 0.0
         cx = np.max(np.maximum(3 * Jx / h, scale * Jx))
         cy = np.max(np.maximum(3 * Jy / h, scale * Jy))
+        self._speed_x = float(cx)
         rate = cx / g.dx + cy / g.dy
         out = {"cfl": tp.cfl / rate if rate > 0 else math.inf}
         r = self.rho.x.array
@@ -390,7 +391,9 @@ class Simulation:
             dt = min(self.dt_next, tp.dt_max, *limits.values(), remaining)
             if 0 < remaining - dt < 0.25 * dt:  # no sliver of a last step
                 dt = remaining / 2
-            dhdt, Q_in, Q_out = self.surface.rate(self.fluxes)
+            damping = self.surface.hyperdiffusion(self.surface.h, self._speed_x,
+                                                  tp.hyperdiffusion)
+            dhdt, Q_in, Q_out = self.surface.rate(self.fluxes, damping)
             Q = Q_in - Q_out
             snapshot = self._snapshot()
             newton = None

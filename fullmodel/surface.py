@@ -5,7 +5,7 @@ r"""The free surface z = h(x, y, t): depth-integrated fluxes and the kinematic e
 ``h`` lives on the chute's structured column grid, the (nx+1)×(ny+1) vertices of the
 base triangulation (column ``i + (nx+1) j``), replicated on every rank: it is 2D and
 small.  Its discretization is the P1 Galerkin method on the base triangulation with
-a lumped mass matrix, its fluxes computed *exactly* from the 3D velocity:
+the consistent P1 mass matrix, its fluxes computed *exactly* from the 3D velocity:
 
 Column integrals.  The chute mesh is column-structured (every tetrahedron lies in
 the prism over one base triangle), so the 3D P1 hat functions φ_n of the nodes of
@@ -18,19 +18,25 @@ and with ∇ψ_i (no z-component) likewise ∫_Ω v·∇ψ_i dV = ∫_A J·∇ψ
 
 Weak form.  For every column i (test function ψ_i)
 
-    m_i ∂t h_i = R_i := ∫_A J·∇ψ_i dA - ∫_outlet Jx ψ_i dy ,       m_i = ∫_A ψ_i dA,
+    Σ_j M_ij ∂t h_j = R_i := ∫_A J·∇ψ_i dA - ∫_outlet Jx ψ_i dy ,   M_ij = ∫_A ψ_i ψ_j dA,
 
 (the side walls carry no flux, vy = 0).  The inlet columns are Dirichlet (h = h0,
 the inflowing column state), so their equation is replaced by ∂t h_i = 0 and their
-residuals are the inlet flux, Q_in = -Σ_{i ∈ inlet} R_i (the reaction flux).
-Because Σ_i ψ_i = 1, Σ_i R_i = -Q_out exactly, so
+residuals are the inlet flux, Q_in = Σ_{i ∈ inlet} ((M ∂t h)_i - R_i) (the reaction
+flux).  Because Σ_i ψ_i = 1, Σ_i R_i = -Q_out exactly, so
 
-    d/dt ∫ h dA = Σ_i m_i ∂t h_i = Q_in - Q_out ,     Q_out = ∫_outlet Jx dy ,
+    d/dt ∫ h dA = Σ_ij M_ij ∂t h_j = Q_in - Q_out ,     Q_out = ∫_outlet Jx dy ,
 
 to round-off: the scheme conserves mass by construction.  The time loop checks it
 every step against the *3D mesh volume* (which equals ∫ h dA of the P1 interpolant
 of h) and against the outlet flux integrated over the 3D outlet face, independent
 computations of the same numbers.
+
+Damping.  The central fluxes leave the odd-even (2Δx) mode of the kinematic wave
+undamped (a forced inlet excites it); :meth:`FreeSurface.hyperdiffusion` adds a
+conservative fourth-difference term along x, scaled with the kinematic wave speed
+(``time.hyperdiffusion`` ξ; 0 switches it off).  It sums to zero over the grid, so
+the mass balance stays exact.
 
 Why this and not a finite-volume scheme: it needs no reconstruction of J at faces
 (the column integrals are exact weak fluxes), it is second order on the grid on
@@ -165,21 +171,102 @@ class SurfaceFluxForms:
         return self._scalar(self._volume)
 
 
-class FreeSurface:
-    """h on the column grid with Dirichlet inlet columns; its rate and its mass balance."""
+def base_mass_matrix(grid: ColumnGrid):
+    """The consistent P1 mass matrix M_ij = ∫ ψ_i ψ_j dA of the base triangulation (scipy
+    CSR, replicated); its row sums are the lumped masses m_i."""
+    import scipy.sparse as sp
 
-    def __init__(self, grid: ColumnGrid, h: np.ndarray, fixed: np.ndarray | None = None):
+    # Every tetrahedron lies in the prism over one base triangle: its nodes' columns are
+    # that triangle's three columns.
+    chute = grid.chute
+    cell_dofs = grid.V1.dofmap.list.array.reshape(-1, 4)
+    cols = np.sort(chute.column[grid.node_of_dof[cell_dofs]], axis=1)
+    three = np.column_stack([cols[:, 0], np.where(cols[:, 1] == cols[:, 0], cols[:, 2],
+                                                  cols[:, 1]), cols[:, 3]])
+    local = np.unique(three, axis=0)
+    tri = np.unique(np.concatenate(grid.comm.allgather(local)), axis=0)
+    p = np.column_stack([grid.x, grid.y])
+    e1, e2 = p[tri[:, 1]] - p[tri[:, 0]], p[tri[:, 2]] - p[tri[:, 0]]
+    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    local = (np.ones((3, 3)) + np.eye(3)) / 12.0
+    rows = np.broadcast_to(tri[:, :, None], (len(tri), 3, 3)).ravel()
+    cols = np.broadcast_to(tri[:, None, :], (len(tri), 3, 3)).ravel()
+    vals = (area[:, None, None] * local).ravel()
+    M = sp.csr_matrix((vals, (rows, cols)), shape=(grid.ncol, grid.ncol))
+    if not np.allclose(np.asarray(M.sum(axis=1)).ravel(), grid.mass, rtol=1e-12, atol=0):
+        raise RuntimeError("the base triangulation does not match the chute's columns")
+    return M
+
+
+class FreeSurface:
+    """h on the column grid with Dirichlet inlet columns; its rate and its mass balance.
+
+    ``mass="consistent"`` (default) solves M ∂t h = R with the P1 mass matrix on the
+    free columns; ``"lumped"`` divides by the row sums m_i.  On the alternating
+    ("union-jack") triangulation the lumped masses alternate between 2/3 and 4/3 of
+    Δx Δy from node to node, which makes a checkerboard of a smooth flux divergence; the
+    consistent matrix does not.
+    """
+
+    def __init__(self, grid: ColumnGrid, h: np.ndarray, fixed: np.ndarray | None = None,
+                 mass: str = "consistent"):
+        from scipy.sparse.linalg import splu
+
         self.grid = grid
         self.h = np.array(h, dtype=np.float64)
         if self.h.shape != (grid.ncol,):
             raise ValueError(f"h must have one value per column ({grid.ncol},)")
         self.fixed = grid.inlet.copy() if fixed is None else np.asarray(fixed, bool)
+        if mass not in ("consistent", "lumped"):
+            raise ValueError(f"mass must be 'consistent' or 'lumped', got {mass!r}")
+        self.mass_kind = mass
+        self.M = base_mass_matrix(grid)
+        free = ~self.fixed
+        self._free = free
+        self._lu = splu(self.M[free][:, free].tocsc()) if mass == "consistent" else None
 
-    def rate(self, fluxes: SurfaceFluxes) -> tuple[np.ndarray, float, float]:
-        """(∂t h at the columns, Q_in, Q_out): m_i ∂t h_i = R_i off the inlet, 0 on it."""
-        R = fluxes.residual
-        dhdt = np.where(self.fixed, 0.0, R / self.grid.mass)
-        Q_in = -float(R[self.fixed].sum())
+    def hyperdiffusion(self, h: np.ndarray, speed: float, xi: float) -> np.ndarray:
+        """The conservative fourth-order damping along x, -γ ΔxΔy w_j (Lₓ² h)_ij, added to R.
+
+        Lₓ = DᵀD, D the differences between x-neighbours on each grid line (no flux past
+        the ends), so Σ_ij of the term is 0 exactly; w_j = 1/2 on the lines y = 0, Ly.
+        γ = ξ c/(16 Δx): the 2Δx mode decays at the rate ξ c/Δx, a long wave k at
+        ξ c k⁴ Δx³/16 (for k Δx = 0.2 that is 1e-4 of the 2Δx rate).  It removes the
+        odd-even (2Δx) mode that the central Galerkin fluxes leave undamped.
+        """
+        g = self.grid
+        if xi == 0.0 or speed == 0.0 or g.nx < 2:
+            return np.zeros(g.ncol)
+        H = g.as_grid(h)
+
+        def D(a):
+            return np.diff(a, axis=1)
+
+        def Dt(v):
+            out = np.zeros((v.shape[0], v.shape[1] + 1))
+            out[:, :-1] -= v
+            out[:, 1:] += v
+            return out
+
+        L2 = Dt(D(Dt(D(H))))
+        w = np.ones(g.ny + 1)
+        w[[0, -1]] = 0.5
+        gamma = xi * speed / (16 * g.dx)
+        return (-gamma * g.dx * g.dy * w[:, None] * L2).ravel()
+
+    def rate(self, fluxes: SurfaceFluxes, damping: np.ndarray | None = None
+             ) -> tuple[np.ndarray, float, float]:
+        """(∂t h at the columns, Q_in, Q_out): m_i ∂t h_i = R_i (+ damping) off the inlet,
+        0 on it; the inlet columns' residuals make the inlet flux."""
+        R = fluxes.residual if damping is None else fluxes.residual + damping
+        dhdt = np.zeros_like(R)
+        if self._lu is not None:
+            dhdt[self._free] = self._lu.solve(R[self._free])
+            # The inlet flux is the fixed rows' reaction: Σ_fixed ((M ∂t h)_i - R_i).
+            Q_in = float((self.M @ dhdt)[self.fixed].sum() - R[self.fixed].sum())
+        else:
+            dhdt[self._free] = R[self._free] / self.grid.mass[self._free]
+            Q_in = -float(R[self.fixed].sum())
         return dhdt, Q_in, fluxes.outlet
 
     def mass(self, h: np.ndarray | None = None) -> float:

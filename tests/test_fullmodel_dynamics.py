@@ -206,3 +206,26 @@ def test_inlet_data_are_the_column_profile_times_the_forcing():
     z = sim.Vrho.tabulate_dof_coordinates()[inlet._rho_dofs]
     g = 1 + 0.1 * np.cos(np.pi * z[:, 1] / 8.0)
     assert np.allclose(1 - rho, g * (1 - inlet.profile_rho(z[:, 2])), rtol=0, atol=1e-14)
+
+
+def test_hyperdiffusion_conserves_mass_and_damps_the_two_cell_mode():
+    from fullmodel.surface import FreeSurface
+
+    chute = build_chute(16.0, 4.0, 1.0, 8, 2, 1, comm=MPI.COMM_SELF)
+    grid = ColumnGrid(chute)
+    surface = FreeSurface(grid, np.ones(grid.ncol))
+    rng = np.random.default_rng(0)
+    h = 1 + 0.1 * rng.standard_normal(grid.ncol)
+    damping = surface.hyperdiffusion(h, speed=2.0, xi=0.5)
+    assert abs(damping.sum()) < 1e-14 * np.abs(damping).sum()
+    # The weak-form term of the 2Δx mode: -ξ c/Δx · zigzag times the interior cell area.
+    zigzag = (-1.0) ** grid.i
+    term = surface.hyperdiffusion(zigzag, speed=2.0, xi=0.5)
+    interior = (grid.i >= 2) & (grid.i <= grid.nx - 2) & (grid.j > 0) & (grid.j < grid.ny)
+    assert np.allclose(term[interior] / (grid.dx * grid.dy),
+                       -0.5 * 2.0 / grid.dx * zigzag[interior], rtol=1e-13)
+    # The consistent mass matrix: row sums are the lumped masses, and M·1 integrates.
+    assert np.allclose(np.asarray(surface.M.sum(axis=1)).ravel(), grid.mass, rtol=1e-13)
+    assert abs(surface.M.sum() - 16.0 * 4.0) < 1e-12
+    # A linear surface is untouched away from the ends (the fourth difference vanishes).
+    assert np.allclose(surface.hyperdiffusion(grid.x, 2.0, 0.5)[interior], 0.0, atol=1e-13)
