@@ -110,9 +110,10 @@ def test_uniform_layer_stays_uniform_and_carries_the_column_flux():
     sim4, dh4, dJ4, dA4 = _uniform_deviation(4)
     sim8, dh8, dJ8, dA8 = _uniform_deviation(8)
     assert abs(sim4.column.Jx - 2.0) < 1e-9
-    # Measured (t = 8): nz = 4: h 1.9e-3, Jx 2.0e-3; nz = 8: 3.9e-4, 4.7e-4.
+    # Measured (t = 8): nz = 4: h 7.8e-4, Jx 9.3e-4, A 4.4e-4; nz = 8: 1.9e-4, 2.5e-4,
+    # 9.9e-5 (ratios 4.2, 3.8, 4.4: second order).
     for coarse, fine in ((dh4, dh8), (dJ4, dJ8), (dA4, dA8)):
-        assert coarse < 3e-3 and fine < coarse / 3
+        assert coarse < 1.5e-3 and fine < coarse / 3
     # The inflow through the Dirichlet columns is J0 Ly; the outlet face carries it too.
     rec = sim8.records[-1]
     assert abs(rec.Q_in / (2.0 * 8.0) - 1) < 1e-3
