@@ -6,11 +6,11 @@ Measured (nz = 6, 12 cells per half wavelength; nz 4 → 8 changes λ by < 5 %):
 
 | closure | ky | full λ | reduced λ | difference |
 |---|---|---|---|---|
-| paper | 0.1 | 0.01416 | 0.01493 | 5.2 % |
-| paper | 0.2 | 0.03577 | 0.04276 | 16 % |
-| traction_free | 0.1 | 0.01716 | 0.01818 (α1 - αy/2η) | 5.6 % (15 % from the paper α1's 0.01493) |
+| paper | 0.1 | 0.01431 | 0.01493 | 4.2 % |
+| paper | 0.2 | 0.03612 | 0.04276 | 15.5 % |
+| traction_free | 0.1 | 0.01734 | 0.01818 (α1 - αy/2η) | 4.6 % (16 % from the paper α1's 0.01493) |
 
-The difference shrinks as ky → 0 (by 3.1 from ky = 0.2 to 0.1; O(ky²) corrections
+The difference shrinks as ky → 0 (by 3.7 from ky = 0.2 to 0.1; O(ky²) corrections
 give 4), as the long-wave theory requires.
 """
 
