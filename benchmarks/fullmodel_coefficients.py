@@ -27,7 +27,7 @@ def markdown(result) -> str:
              "| nz | μ measured | error | rate |", "|---|---|---|---|"]
     mu = result["mu"]
     rates = [None] + mu["rate"]
-    for nz, v, e, r in zip(mu["nz"], mu["value"], mu["error"], rates):
+    for nz, v, e, r in zip(mu["nz"], mu["value"], mu["error"], rates, strict=False):
         lines.append(f"| {nz} | {v:.9f} | {e:.2e} | {'' if r is None else f'{r:.2f}'} |")
     lines += ["", f"thin-layer integral μ = {mu['thin_layer']:.9f}", "",
               "## α2 and α1 (units αy/η), long-wave limits", "",

@@ -41,7 +41,8 @@ class StokesConstants:
         if physics.closure != self.closure:
             raise ValueError("the closure changes the form; build a new problem")
         self.G.value, self.Gn.value, self.eta.value = physics.G, physics.Gn, physics.eta
-        for const, value in zip(self.alpha, (physics.alpha_x, physics.alpha_y, physics.alpha_z)):
+        values = (physics.alpha_x, physics.alpha_y, physics.alpha_z)
+        for const, value in zip(self.alpha, values, strict=True):
             const.value = value
 
 
@@ -56,7 +57,8 @@ def static_shear_stress(h, z, G, Gn):
 def driving_tensor(h, z, constants: StokesConstants):
     """S = offdiag(σ0) - diag(αx, αy, αz)."""
     ax, ay, az = constants.alpha
-    return static_shear_stress(h, z, constants.G, constants.Gn) - ufl.diag(ufl.as_vector([ax, ay, az]))
+    normal = ufl.diag(ufl.as_vector([ax, ay, az]))
+    return static_shear_stress(h, z, constants.G, constants.Gn) - normal
 
 
 def viscous_term(v, w, eta):

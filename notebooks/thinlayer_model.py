@@ -97,7 +97,7 @@ for ky in ky_meas:
     _, Y = np.meshgrid(s.grid.x, s.grid.y, indexing="ij")
     s.set_fields(np.full(s.A.shape, s.A0), s.h0 + 1e-7 * np.cos(ky * Y))
     amp = []
-    s.advance(T, callback=lambda sv: amp.append((sv.t, abs(sv.grid.rfft(sv.h)[0, 1]))),
+    s.advance(T, callback=lambda sv, amp=amp: amp.append((sv.t, abs(sv.grid.rfft(sv.h)[0, 1]))),
               every=10.0)
     t, a = np.array(amp).T
     measured.append(np.polyfit(t[t >= 60], np.log(a[t >= 60]), 1)[0])

@@ -17,7 +17,8 @@ from geometry import build_chute
 
 
 def l2_error(u, exact_expr, msh):
-    local = fem.assemble_scalar(fem.form((u - exact_expr) ** 2 * ufl.dx(metadata={"quadrature_degree": 8})))
+    dx = ufl.dx(metadata={"quadrature_degree": 8})
+    local = fem.assemble_scalar(fem.form((u - exact_expr) ** 2 * dx))
     return math.sqrt(msh.comm.allreduce(local, op=MPI.SUM))
 
 

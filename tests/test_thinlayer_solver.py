@@ -222,7 +222,7 @@ def test_jacobian_spectral_matches_dispersion_relation():
     c = ModelCoefficients.from_params(BAND)
     nx, ny, Lx, Ly = 6, 6, 30.0, 25.0
     ops = SpectralOperators(Lx, Ly, nx, ny)
-    blocks = _fourier_blocks(lambda A, h: eq.tendencies(A, h, ops, BAND, c),
+    blocks = _fourier_blocks(lambda A, h, ops=ops: eq.tendencies(A, h, ops, BAND, c),
                              state.A0, state.h0, nx, ny, Lx, Ly)
     assert len(blocks) >= 12
     for (kx, ky), M in blocks.items():
@@ -243,7 +243,7 @@ def test_jacobian_of_the_solver_discretization_converges_to_dispersion_relation(
     for nx in ns:
         grid = Grid(Domain(Lx=Lx, Ly=Ly, nx=nx, ny=ny, x_boundary="periodic"))
         ops = FiniteVolumeOperators(grid)
-        blocks = _fourier_blocks(lambda A, h: eq.tendencies(A, h, ops, BAND, c),
+        blocks = _fourier_blocks(lambda A, h, ops=ops: eq.tendencies(A, h, ops, BAND, c),
                                  state.A0, state.h0, nx, ny, Lx, Ly)
         errs.append(np.abs(_sorted_eigs(blocks[(kx, ky)]) - expected).max())
         # kx = 0: no x-discretization error at all.

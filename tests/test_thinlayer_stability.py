@@ -169,7 +169,7 @@ def test_spatial_root_solves_the_dispersion_relation():
     lw = stability.longwave(BAND, s.h0, s.A0)
     for k0 in (0.05, 0.1):
         guess = -1j * lw["B"] * k0**2 / lw["advection_speed"]
-        root = newton(lambda k: np.linalg.det(stability.linear_matrix(BAND, s, k, k0)),
+        root = newton(lambda k, k0=k0: np.linalg.det(stability.linear_matrix(BAND, s, k, k0)),
                       guess, x1=guess * 1.01, tol=1e-14, maxiter=100)
         assert stability.spatial_root(BAND, s, k0) == pytest.approx(root, abs=1e-12)
 
@@ -237,7 +237,7 @@ def _forced_column(p, s, k0, L=300.0, dx=0.5):
         put(r, "x", j, -m.alpha1 * h**2 * A * k0**2)
         # downhill advection: second-order backward differences (first order next to x = 0)
         w = ((1.0, -1.0, 0.0) if j == 1 else (1.5, -2.0, 0.5))
-        for off, wt in zip((0, 1, 2), w):
+        for off, wt in zip((0, 1, 2), w, strict=False):
             if wt:
                 put(r, "a", j - off, -m.mu * h**3 * wt / dx)
                 put(r, "x", j - off, -3 * m.mu * h**2 * A * wt / dx)

@@ -64,7 +64,7 @@ def test_amplitude_stability_by_time_integration():
     """Start near each state at fixed h: the stable one attracts, the unstable one repels."""
     p = ThinLayerParams(delta0=0.9, J0=2.0)
     for s in steady.uniform_states(p):
-        sol = solve_ivp(lambda t, A: _F(A, s.h0, p.delta0), (0, 200), [s.A0 * 1.01],
+        sol = solve_ivp(lambda t, A, s=s: _F(A, s.h0, p.delta0), (0, 200), [s.A0 * 1.01],
                         rtol=1e-10, atol=1e-12)
         end = sol.y[0, -1]
         assert (abs(end - s.A0) < 1e-6) == s.stable

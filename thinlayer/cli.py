@@ -123,7 +123,8 @@ def _cmd_stability(args) -> dict:
     else:
         top = band if band is not None else 1.0
         k0s = [float(k) for k in np.linspace(top / 10, top, 10)]
-    spatial = [[k, float(g)] for k, g in zip(k0s, stability.spatial_growth(p, s, k0s))]
+    growth = stability.spatial_growth(p, s, k0s)
+    spatial = [[k, float(g)] for k, g in zip(k0s, growth, strict=True)]
     # absolute growth rate: the largest over the forcing wavenumbers and ky_max
     k_abs = sorted(set(k0s + ([kmax] if kmax > 0 else [])))
     abs_rates = [stability.absolute_growth(p, s, k) for k in k_abs]

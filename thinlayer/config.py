@@ -63,7 +63,8 @@ def _check_value(name: str, value, f: dataclasses.Field, hint) -> tuple[Any, lis
     if rng is not None and isinstance(value, (int, float)):
         lo, hi = rng
         if lo is not None and (value < lo or (meta.get("open_low") and value == lo)):
-            errors.append(f"{name}: {value!r} is below its range ({'>' if meta.get('open_low') else '≥'} {lo})")
+            bound = ">" if meta.get("open_low") else "≥"
+            errors.append(f"{name}: {value!r} is below its range ({bound} {lo})")
         if hi is not None and value > hi:
             errors.append(f"{name}: {value!r} is above its range (≤ {hi})")
     choices = meta.get("choices")

@@ -34,7 +34,8 @@ def configure(level: int = logging.INFO) -> None:
     rank = _rank()
     handler = logging.StreamHandler(sys.stderr)
     prefix = "" if rank == 0 else f"[rank {rank}] "
-    handler.setFormatter(logging.Formatter(f"{prefix}%(asctime)s %(name)s: %(message)s", "%H:%M:%S"))
+    fmt = f"{prefix}%(asctime)s %(name)s: %(message)s"
+    handler.setFormatter(logging.Formatter(fmt, "%H:%M:%S"))
     for name in ("thinlayer", "fullmodel", "geometry", "benchmarks"):
         lg = logging.getLogger(name)
         lg.addHandler(handler)

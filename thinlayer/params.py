@@ -32,4 +32,5 @@ class ThinLayerParams(Record):
 
     def validate(self) -> None:
         if self.delta0 >= 2.0:
-            raise ConfigError("delta0 must be < 2 (the quadratic coefficient 8(2-δ)/3π changes sign)")
+            raise ConfigError("delta0 must be < 2 (the quadratic coefficient 8(2-δ)/3π changes "
+                              "sign)")

@@ -38,7 +38,6 @@ from scipy.optimize import brentq
 from . import stability, steady
 from .params import ThinLayerParams
 
-
 #: A parameter point inside the transverse band (see the module docstring).
 RECOMMENDED = {"delta0": 1.5, "beta": 3.14, "flux_coeff": 0.025, "alpha_y": 0.04, "eta": 1.0,
                "J0": 0.2}
@@ -141,7 +140,7 @@ def plot(data: dict, path) -> None:
                               ("J_B", "r--", "B = 0"), ("J_C", "b:", "C = 0 (longitudinal)")):
         pts = [(b["delta0"], b[key]) for b in data["lines"] if b.get(key)]
         if pts:
-            ax.plot(*zip(*pts), style, label=label)
+            ax.plot(*zip(*pts, strict=False), style, label=label)
     pr = data["parameters"]
     if pr["flux_coeff"] == RECOMMENDED["flux_coeff"]:
         ax.plot([1.5], [1.75], "k*", ms=10, label="paper's Fig. 3 caption")
