@@ -27,6 +27,12 @@ Discretization
   (lower-triangular banded per y-mode, the upwind operator).  Each is one sparse matrix
   over all y-modes, factorized once per step size (SuperLU, natural order, no fill).
 
+Fast path (``fast=True``, the default on a chute): the same scheme with the explicit terms
+fused into one compiled loop and the per-mode band solves done directly (LU of the
+tridiagonal A-matrices once per step size, forward substitution for h), in
+``thinlayer.kernels``; equal to the numpy/SuperLU reference path to round-off
+(``tests/test_thinlayer_fast.py``).  A periodic box always takes the reference path.
+
 Time step: the linearized waves are implicit, so dt is limited by the explicit remainder
 only: its wave speed is 3μ(h² A - h0² A0)-sized, i.e. small while the pattern amplitude is
 small, plus the relaxation σ (SBDF2's explicit extrapolation is stable for |σ| dt ≲ 4/3)
@@ -51,6 +57,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import equations as eq
+from . import kernels
 from .config import ConfigError, Record, param
 from .logs import get_logger
 
@@ -156,11 +163,11 @@ def outlet_face(F):
 def upwind_divergence_matrix(nx, dx, periodic):
     """The matrix of ``upwind_divergence`` with F_in = 0."""
     if periodic:
-        I = sp.identity(nx, format="csr")
+        eye = sp.identity(nx, format="csr")
         S = sp.diags([np.ones(nx - 1)], [-1], shape=(nx, nx), format="lil")
         S[0, nx - 1] = 1.0
         S = S.tocsr()
-        face = 0.5 * (3.0 * I - S)
+        face = 0.5 * (3.0 * eye - S)
         return ((face - S @ face) / dx).tocsc()
     main = np.full(nx, 1.5)
     main[0] = 2.0
@@ -320,10 +327,11 @@ class ChuteSolver:
     ``params``: ``ThinLayerParams``; ``state``: the uniform state (h0, A0) (by default
     ``thinlayer.steady.stable_uniform_state(params)``); ``coeffs``: by default
     ``ModelCoefficients.from_params(params)``.  The run starts from the uniform state;
-    ``set_fields`` replaces it."""
+    ``set_fields`` replaces it.  ``fast``: the compiled kernels of ``thinlayer.kernels``
+    (chute only) instead of the numpy/SuperLU reference path; same results to round-off."""
 
     def __init__(self, params, domain: Domain, inlet: Inlet | None = None, dt: float = 0.25,
-                 state=None, coeffs=None):
+                 state=None, coeffs=None, fast: bool = True):
         if coeffs is None:
             from .coefficients import ModelCoefficients
             coeffs = ModelCoefficients.from_params(params)
@@ -348,6 +356,8 @@ class ChuteSolver:
         g = self.grid
         self.Dxx = laplacian_x_matrix(g.nx, g.dx, g.periodic)
         self.Dup = upwind_divergence_matrix(g.nx, g.dx, g.periodic)
+        self.fast = bool(fast) and not g.periodic
+        self._ikyd = 1j * g.ky_d
         self.t = 0.0
         self.mass0 = None
         self.set_fields(np.full((g.nx, g.ny), A0), np.full((g.nx, g.ny), h0))
@@ -409,13 +419,33 @@ class ChuteSolver:
         NA, Nhx, Ry, _ = self._explicit_terms(A, h, g.rfft(A), g.rfft(h), t)
         return NA, Nhx - g.ddy(Ry)
 
-    def _explicit_hat(self, A, h, t):
+    def _explicit_hat(self, A, h, t, Ay=None, hy=None):
         """``explicit_part`` in y-modes, and the remainder's mean outlet flux."""
         g = self.grid
+        if self.fast:
+            if Ay is None:
+                Ay, hy = g.irfft(self._ikyd * np.stack([self.Ahat, self.hhat]))
+            return self._explicit_hat_fast(A, h, Ay, hy, t)
         NA, Nhx, Ry, Rx = self._explicit_terms(A, h, self.Ahat, self.hhat, t)
         NAh, Nhxh, Ryh = g.rfft(np.stack([NA, Nhx, Ry]))
         R_out = 0.0 if g.periodic else float(np.mean(outlet_face(Rx)))
         return NAh, Nhxh - 1j * g.ky_d * Ryh, R_out
+
+    def _explicit_hat_fast(self, A, h, Ay, hy, t):
+        """``_explicit_hat`` with the fused kernel ``kernels.explicit_terms``."""
+        g, p, c = self.grid, self.p, self.c
+        A_in, _ = self.inlet_data(t)
+        out = np.empty((3, g.nx, g.ny))
+        R_out = kernels.explicit_terms(
+            np.ascontiguousarray(A), np.ascontiguousarray(h), np.ascontiguousarray(Ay),
+            np.ascontiguousarray(hy), np.ascontiguousarray(A_in, dtype=float), g.dx,
+            float(p.delta0), float(p.beta), float(c.linear), float(c.quadratic),
+            float(c.cubic), float(c.mu), float(c.mubar), float(c.alpha1), float(c.alpha2),
+            float(self.sigma), self.h0, self.A0, out)
+        NAh, Nhxh, Ryh = g.rfft(out)
+        Ryh *= -self._ikyd
+        Ryh += Nhxh
+        return NAh, Ryh, float(R_out)
 
     def implicit_part(self, Ahat, hhat, t):
         """(L_A, L_h) in y-modes: the implicit linear operator with the inlet data at t."""
@@ -455,12 +485,40 @@ class ChuteSolver:
             Mh = (sp.kron(I_k, gamma * I_x + dt * self.c_h * self.Dup)
                   + sp.diags(np.repeat(dt * self.d1 * g.ky_d**2, g.nx)))
             MA, Mh = MA.tocsc(), Mh.tocsc()
-            opts = dict(permc_spec="NATURAL", diag_pivot_thresh=0.0,
-                        options=dict(SymmetricMode=True))
-            self._lu[key] = (MA, spla.splu(MA, **opts), Mh, spla.splu(Mh, **opts))
+            if self.fast:
+                self._lu[key] = (MA, self._band_factors(gamma), Mh, None)
+            else:
+                opts = dict(permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                            options=dict(SymmetricMode=True))
+                self._lu[key] = (MA, spla.splu(MA, **opts), Mh, spla.splu(Mh, **opts))
             self.record.factorizations += 1
             self.record.wall_factorize += _time.perf_counter() - t0
         return self._lu[key]
+
+    def _band_factors(self, gamma):
+        """The per-mode bands of the A- and h-matrices of ``_factors`` (chute): the LU
+        factors of the tridiagonal A-matrices and the lower-banded h-matrices."""
+        g, dt = self.grid, self.dt
+        Dxx, Dup = self.Dxx.todia().tocsr(), self.Dup.tocsr()
+        sub = np.concatenate([[0.0], -dt * Dxx.diagonal(-1)])
+        sup = np.concatenate([-dt * Dxx.diagonal(1), [0.0]])
+        diagA = ((gamma - dt * (Dxx.diagonal() + self.sigma))[:, None]
+                 + (dt * g.ky**2)[None, :])
+        m, w = kernels.tridiagonal_factors(sub, diagA, sup)
+        diag_h = ((gamma + dt * self.c_h * Dup.diagonal())[:, None]
+                  + (dt * self.d1 * g.ky_d**2)[None, :])
+        sub1 = np.concatenate([[0.0], dt * self.c_h * Dup.diagonal(-1)])
+        sub2 = np.concatenate([[0.0, 0.0], dt * self.c_h * Dup.diagonal(-2)])
+        return (m, w, sup, np.ascontiguousarray(diag_h), sub1, sub2)
+
+    def _check_residual(self, M, x, rhs):
+        """Relative residual of the Kronecker system M x = rhs (x, rhs as (nx, nk))."""
+        b = np.ascontiguousarray(rhs.T).reshape(-1)
+        xv = np.ascontiguousarray(x.T).reshape(-1)
+        res = np.linalg.norm(M @ xv - b) / max(np.linalg.norm(b), 1e-300)
+        self.record.max_solve_residual = max(self.record.max_solve_residual, float(res))
+        if not res < 1e-8:
+            raise RuntimeError(f"implicit solve failed: relative residual {res:.3e}")
 
     def _solve(self, M, lu, rhs, check):
         b = np.ascontiguousarray(rhs.T).reshape(-1)
@@ -476,6 +534,8 @@ class ChuteSolver:
 
     def step(self, check: bool = False):
         """One SBDF2 step (SBDF1 after ``set_fields``)."""
+        if self.fast:
+            return self._step_fast(check)
         g, dt = self.grid, self.dt
         t0 = _time.perf_counter()
         t1 = self.t + dt
@@ -500,6 +560,11 @@ class ChuteSolver:
         rhsh += dt * self._coupling(Ahat1, F_in)
         hhat1 = self._solve(Mh, luh, rhsh, check)
         self.record.wall_solve += _time.perf_counter() - t_s
+        self._finish_step(gamma, Ahat1, hhat1, F_in, R_ex, t1, t0, t_s, check)
+
+    def _finish_step(self, gamma, Ahat1, hhat1, F_in, R_ex, t1, t0, t_s, check, Z=None):
+        """The mass bookkeeping, the new state and its explicit terms after the solves."""
+        g, dt = self.grid, self.dt
         # Net inflow of this step, as the scheme integrates it (mean mode of the faces).
         if not g.periodic:
             Flin_mean = self.c_h * hhat1[:, 0].real + self.c_A * Ahat1[:, 0].real + self.K
@@ -514,13 +579,56 @@ class ChuteSolver:
         self._transfer_prev, self.transfer = W, W1
         self._prev = (self.Ahat, self.hhat, self.NA, self.Nh, self.R_out)
         self.Ahat, self.hhat, self.t = Ahat1, hhat1, t1
-        self.A, self.h = g.irfft(np.stack([Ahat1, hhat1]))
         t_e = _time.perf_counter()
-        self.NA, self.Nh, self.R_out = self._explicit_hat(self.A, self.h, self.t)
+        if Z is None:
+            self.A, self.h = g.irfft(np.stack([Ahat1, hhat1]))
+            self.NA, self.Nh, self.R_out = self._explicit_hat(self.A, self.h, self.t)
+        else:
+            # Z = (Â, ĥ, ∂yÂ, ∂yĥ): one batched inverse transform for fields and ∂y.
+            np.multiply(Z[0], self._ikyd, out=Z[2])
+            np.multiply(Z[1], self._ikyd, out=Z[3])
+            self.A, self.h, Ay, hy = g.irfft(Z)
+            self.NA, self.Nh, self.R_out = self._explicit_hat_fast(self.A, self.h, Ay, hy,
+                                                                   self.t)
         self.record.wall_explicit += (_time.perf_counter() - t_e) + (t_s - t0)
         self.record.steps += 1
         if check:
             self.check_fields()
+
+    def _step_fast(self, check):
+        """``step`` with the kernels of ``thinlayer.kernels`` (chute only)."""
+        g, dt = self.grid, self.dt
+        t0 = _time.perf_counter()
+        t1 = self.t + dt
+        rhsA = np.empty_like(self.Ahat)
+        rhsh = np.empty_like(self.hhat)
+        if self._prev is None:
+            gamma = 1.0
+            kernels.sbdf_rhs(self.Ahat, self.Ahat, self.NA, self.NA, dt, gamma, rhsA)
+            kernels.sbdf_rhs(self.hhat, self.hhat, self.Nh, self.Nh, dt, gamma, rhsh)
+            R_ex = self.R_out
+        else:
+            Aold, hold, NAold, Nhold, Rold = self._prev
+            gamma = 1.5
+            kernels.sbdf_rhs(self.Ahat, Aold, self.NA, NAold, dt, gamma, rhsA)
+            kernels.sbdf_rhs(self.hhat, hold, self.Nh, Nhold, dt, gamma, rhsh)
+            R_ex = 2.0 * self.R_out - Rold
+        MA, (m, w, sup, diag_h, sub1, sub2), Mh, _ = self._factors(gamma)
+        A_in, F_in = self.inlet_data(t1)
+        rhsA[:, 0] -= dt * self.sigma * self.A0
+        rhsA[0] += dt * 2.0 * g.rfft(A_in) / g.dx**2
+        t_s = _time.perf_counter()
+        Z = np.empty((4, g.nx, g.nk), dtype=complex)
+        Ahat1, hhat1 = Z[0], Z[1]
+        kernels.tridiagonal_solve(m, w, sup, rhsA, Ahat1)
+        kernels.add_coupling(rhsh, Ahat1, g.rfft(F_in), self.c_A, self.K, self.d2,
+                             g.ky_d**2, g.dx, dt)
+        kernels.lower_banded_solve(diag_h, sub1, sub2, rhsh, hhat1)
+        if check:
+            self._check_residual(MA, Ahat1, rhsA)
+            self._check_residual(Mh, hhat1, rhsh)
+        self.record.wall_solve += _time.perf_counter() - t_s
+        self._finish_step(gamma, Ahat1, hhat1, F_in, R_ex, t1, t0, t_s, check, Z)
 
     def check_fields(self):
         """Raise if the fields are not finite or the layer has emptied somewhere (h ≤ 0)."""
