@@ -18,6 +18,13 @@ full column's A0.  Under ``traction_free`` the full model's α1 is the paper's m
     python benchmarks/fullmodel_growth.py --ky 0.1 0.2 0.3 --json out.json
     mpirun -n 2 python benchmarks/fullmodel_growth.py ...
 
+``--spatial`` (experimental): the downstream growth of a steady inlet mode cos(k0 y)
+in a chute, against the reduced spatial growth rate -Im kx*.  At δ0 = 1.7, h0 = 1.9
+(k0 = 0.3, Lx = 60) it is not a clean measurement: that state is longitudinally
+unstable (reduced C = 26 > 0, temporal growth 0.11 at kx = 0.45), large waves form in
+the downstream half (h from 0.25 h0 to 1.4 h0 by t = 50) and the fitted rate (0.072
+against the reduced 0.058) is contaminated by them.  A state with C < 0 is needed.
+
 Writes a JSON object (stdout, or --json FILE): parameters, and per closure and ky the
 measured λ, the fit's residual, the reduced λ's, steps and seconds.
 """
