@@ -60,7 +60,8 @@ def test_fused_explicit_terms_match_reference_terms():
 def test_band_solves_solve_the_kronecker_systems(gamma):
     s = ChuteSolver(BAND, DOMAIN, dt=0.7)
     g = s.grid
-    MA, (m, w, sup, diag_h, sub1, sub2), Mh, _ = s._factors(gamma)
+    m, w, sup, diag_h, sub1, sub2 = s._factors(gamma)[1][:6]
+    MA, Mh = s.kronecker_matrices(gamma)
     rng = np.random.default_rng(2)
     for M, solve in ((MA, lambda b, x: kernels.tridiagonal_solve(m, w, sup, b, x)),
                      (Mh, lambda b, x: kernels.lower_banded_solve(diag_h, sub1, sub2, b, x))):
@@ -69,6 +70,19 @@ def test_band_solves_solve_the_kronecker_systems(gamma):
         solve(b, x)
         Mx = (M @ np.ascontiguousarray(x.T).reshape(-1)).reshape(g.nk, g.nx).T
         np.testing.assert_allclose(Mx, b, atol=1e-12)
+    # The run-time residual check of the band solves rejects a wrong solution.
+    bands = s._factors(gamma)[1]
+    for lower in (False, True):
+        b = rng.standard_normal((g.nx, g.nk)) + 0j
+        x = np.empty_like(b)
+        (kernels.lower_banded_solve(diag_h, sub1, sub2, b, x) if lower
+         else kernels.tridiagonal_solve(m, w, sup, b, x))
+        s.record.max_solve_residual = 0.0
+        s._check_band_residual(bands, x, b, lower)
+        assert s.record.max_solve_residual < 1e-14
+        x[g.nx // 2, 1] += 1e-3
+        with pytest.raises(RuntimeError, match="implicit solve failed"):
+            s._check_band_residual(bands, x, b, lower)
 
 
 def test_fast_steps_equal_reference_steps():

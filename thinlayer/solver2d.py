@@ -477,23 +477,27 @@ class ChuteSolver:
         key = gamma * self.dt
         if key not in self._lu:
             t0 = _time.perf_counter()
-            g, dt = self.grid, self.dt
-            I_k = sp.identity(g.nk, format="csc")
-            I_x = sp.identity(g.nx, format="csc")
-            MA = (sp.kron(I_k, gamma * I_x - dt * (self.Dxx + self.sigma * I_x))
-                  + sp.diags(np.repeat(dt * g.ky**2, g.nx)))
-            Mh = (sp.kron(I_k, gamma * I_x + dt * self.c_h * self.Dup)
-                  + sp.diags(np.repeat(dt * self.d1 * g.ky_d**2, g.nx)))
-            MA, Mh = MA.tocsc(), Mh.tocsc()
             if self.fast:
-                self._lu[key] = (MA, self._band_factors(gamma), Mh, None)
+                self._lu[key] = (None, self._band_factors(gamma), None, None)
             else:
+                MA, Mh = self.kronecker_matrices(gamma)
                 opts = dict(permc_spec="NATURAL", diag_pivot_thresh=0.0,
                             options=dict(SymmetricMode=True))
                 self._lu[key] = (MA, spla.splu(MA, **opts), Mh, spla.splu(Mh, **opts))
             self.record.factorizations += 1
             self.record.wall_factorize += _time.perf_counter() - t0
         return self._lu[key]
+
+    def kronecker_matrices(self, gamma):
+        """The implicit A- and h-systems over all y-modes (mode-major unknowns), CSC."""
+        g, dt = self.grid, self.dt
+        I_k = sp.identity(g.nk, format="csc")
+        I_x = sp.identity(g.nx, format="csc")
+        MA = (sp.kron(I_k, gamma * I_x - dt * (self.Dxx + self.sigma * I_x))
+              + sp.diags(np.repeat(dt * g.ky**2, g.nx)))
+        Mh = (sp.kron(I_k, gamma * I_x + dt * self.c_h * self.Dup)
+              + sp.diags(np.repeat(dt * self.d1 * g.ky_d**2, g.nx)))
+        return MA.tocsc(), Mh.tocsc()
 
     def _band_factors(self, gamma):
         """The per-mode bands of the A- and h-matrices of ``_factors`` (chute): the LU
@@ -509,13 +513,21 @@ class ChuteSolver:
                   + (dt * self.d1 * g.ky_d**2)[None, :])
         sub1 = np.concatenate([[0.0], dt * self.c_h * Dup.diagonal(-1)])
         sub2 = np.concatenate([[0.0, 0.0], dt * self.c_h * Dup.diagonal(-2)])
-        return (m, w, sup, np.ascontiguousarray(diag_h), sub1, sub2)
+        return (m, w, sup, np.ascontiguousarray(diag_h), sub1, sub2, sub, diagA)
 
-    def _check_residual(self, M, x, rhs):
-        """Relative residual of the Kronecker system M x = rhs (x, rhs as (nx, nk))."""
-        b = np.ascontiguousarray(rhs.T).reshape(-1)
-        xv = np.ascontiguousarray(x.T).reshape(-1)
-        res = np.linalg.norm(M @ xv - b) / max(np.linalg.norm(b), 1e-300)
+    def _check_band_residual(self, bands, x, rhs, lower):
+        """Relative residual of the per-mode band systems (x, rhs as (nx, nk)): the
+        tridiagonal A-systems, or with ``lower`` the lower-banded h-systems."""
+        m, w, sup, diag_h, sub1, sub2, sub, diagA = bands
+        if lower:
+            r = diag_h * x
+            r[1:] += sub1[1:, None] * x[:-1]
+            r[2:] += sub2[2:, None] * x[:-2]
+        else:
+            r = diagA * x
+            r[1:] += sub[1:, None] * x[:-1]
+            r[:-1] += sup[:-1, None] * x[1:]
+        res = np.linalg.norm(r - rhs) / max(np.linalg.norm(rhs), 1e-300)
         self.record.max_solve_residual = max(self.record.max_solve_residual, float(res))
         if not res < 1e-8:
             raise RuntimeError(f"implicit solve failed: relative residual {res:.3e}")
@@ -613,7 +625,8 @@ class ChuteSolver:
             kernels.sbdf_rhs(self.Ahat, Aold, self.NA, NAold, dt, gamma, rhsA)
             kernels.sbdf_rhs(self.hhat, hold, self.Nh, Nhold, dt, gamma, rhsh)
             R_ex = 2.0 * self.R_out - Rold
-        MA, (m, w, sup, diag_h, sub1, sub2), Mh, _ = self._factors(gamma)
+        _, bands, _, _ = self._factors(gamma)
+        m, w, sup, diag_h, sub1, sub2 = bands[:6]
         A_in, F_in = self.inlet_data(t1)
         rhsA[:, 0] -= dt * self.sigma * self.A0
         rhsA[0] += dt * 2.0 * g.rfft(A_in) / g.dx**2
@@ -625,8 +638,8 @@ class ChuteSolver:
                              g.ky_d**2, g.dx, dt)
         kernels.lower_banded_solve(diag_h, sub1, sub2, rhsh, hhat1)
         if check:
-            self._check_residual(MA, Ahat1, rhsA)
-            self._check_residual(Mh, hhat1, rhsh)
+            self._check_band_residual(bands, Ahat1, rhsA, lower=False)
+            self._check_band_residual(bands, hhat1, rhsh, lower=True)
         self.record.wall_solve += _time.perf_counter() - t_s
         self._finish_step(gamma, Ahat1, hhat1, F_in, R_ex, t1, t0, t_s, check, Z)
 
