@@ -15,10 +15,11 @@ Weak residuals (test function φ):
 Crank–Nicolson.  The same residual works on a 1D column (``fullmodel.column``)
 with no velocity.
 
-Stabilization: optional SUPG with the classical
-τ = (h_K / 2|u|)(coth Pe - 1/Pe), Pe = |u| h_K / 2.  In the thin-layer regime
-the cell Péclet number |u| h_K / 2 is O(μ h² A h_K) ≪ 1, so the default is off;
-``cell_peclet`` reports the largest value for a run to check.
+Stabilization: optional SUPG with τ the doubly asymptotic form of the classical
+(h_u / 2|u|)(coth Pe - 1/Pe), Pe = |u| h_u / 2, h_u the cell length along u.  In the
+thin-layer regime the cell Péclet number |u| h_K / 2 is O(μ h² A h_K) ≪ 1, so the default
+is off; ``cell_peclet`` reports the largest value (with the cell diameter, an upper bound)
+for a run to check.
 """
 
 from __future__ import annotations
@@ -55,22 +56,27 @@ def steady_residual(rho, phi, delta, velocity=None, source=None):
     return F
 
 
-def supg_term(rho, rho_old, phi, delta, velocity, dt=None, theta=1.0):
-    """SUPG: τ (u·∇φ) × strong residual, added to the residual when requested."""
+def supg_term(rho, rho_old, phi, delta, velocity, dt=None, theta=1.0, source=None,
+              source_old=None):
+    """SUPG: τ (u·∇φ) × strong residual (sources included, so it is consistent)."""
     msh = phi.ufl_function_space().mesh
-    hK = ufl.CellDiameter(msh)
     speed = ufl.sqrt(ufl.dot(velocity, velocity) + 1e-30)
-    Pe = speed * hK / 2
-    # coth(Pe) - 1/Pe, written with exp to stay in UFL
-    xi = (ufl.exp(2 * Pe) + 1) / (ufl.exp(2 * Pe) - 1) - 1 / Pe
-    tau = hK / (2 * speed) * xi
+    # The cell's length along the streamline, |u| / |J⁻¹u|: the cells of a chute are
+    # much longer than high, and the cell diameter would not shrink under z-refinement.
+    K_u = ufl.dot(ufl.JacobianInverse(msh), velocity)
+    h_u = speed / ufl.sqrt(ufl.dot(K_u, K_u) + 1e-30)
+    Pe = speed * h_u / 2
+    # The doubly asymptotic form of (h/2|u|)(coth Pe - 1/Pe): h²/12 for Pe < 3, h/2|u|
+    # above.  The exact form cancels catastrophically where u → 0 (at the bottom).
+    tau = ufl.conditional(ufl.lt(Pe, 3), h_u**2 / 12, h_u / (2 * speed))
 
-    def strong(r):  # P1/P2: the second derivatives of P1 vanish cellwise
-        return ufl.dot(velocity, ufl.grad(r)) - ufl.div(ufl.grad(r)) - reaction(r, delta)
+    def strong(r, f):  # cellwise: the second derivatives of P1 vanish there
+        out = ufl.dot(velocity, ufl.grad(r)) - ufl.div(ufl.grad(r)) - reaction(r, delta)
+        return out if f is None else out - f
 
-    res = theta * strong(rho)
+    res = theta * strong(rho, source)
     if dt is not None:
-        res = (rho - rho_old) / dt + res + (1 - theta) * strong(rho_old)
+        res = (rho - rho_old) / dt + res + (1 - theta) * strong(rho_old, source_old)
     return tau * ufl.dot(velocity, ufl.grad(phi)) * res * ufl.dx
 
 
@@ -137,8 +143,9 @@ class OrderParameterProblem:
         if supg:
             if velocity is None:
                 raise ValueError("SUPG needs a velocity")
-            F_steady += supg_term(self.rho, None, phi, delta, velocity)
-            F_step += supg_term(self.rho, self.rho_old, phi, delta, velocity, self.dt, theta)
+            F_steady += supg_term(self.rho, None, phi, delta, velocity, source=source)
+            F_step += supg_term(self.rho, self.rho_old, phi, delta, velocity, self.dt, theta,
+                                source, source_old)
         kw = dict(rtol=rtol, atol=1e-13, max_it=max_it)
         self._steady = NewtonSolver(F_steady, self.rho, self.bcs, prefix=prefix + "steady_", **kw)
         self._step = NewtonSolver(F_step, self.rho, self.bcs, prefix=prefix + "step_", **kw)

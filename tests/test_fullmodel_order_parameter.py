@@ -94,7 +94,8 @@ def test_time_steps_converge_at_the_theta_scheme_order(theta, order):
     assert np.all(np.abs(rates - order) < 0.15), (errors, rates)
 
 
-def test_steady_manufactured_solution_converges_at_third_order_in_space():
+@pytest.mark.parametrize("supg", [False, True])
+def test_steady_manufactured_solution_converges_at_third_order_in_space(supg):
     delta, h = 1.3, 1.0
     errors, sizes = [], []
     for n in (2, 4, 8):
@@ -102,10 +103,10 @@ def test_steady_manufactured_solution_converges_at_third_order_in_space():
         msh = chute.msh
         X = ufl.SpatialCoordinate(msh)
         exact = 1 - 0.4 * ufl.sin(math.pi * X[2] / 2) * (1 + 0.3 * ufl.cos(math.pi * X[0] / 2))
-        velocity = ufl.as_vector([X[2], 0, 0])
+        velocity = ufl.as_vector([X[2], 0, 0.5 * X[2]])
         f = ufl.dot(velocity, ufl.grad(exact)) - ufl.div(ufl.grad(exact)) - reaction(exact, delta)
         problem = OrderParameterProblem(chute, Physics(delta0=delta), fem.Constant(msh, h),
-                                        velocity, source=f)
+                                        velocity, source=f, supg=supg)
         problem.set(lambda x: 1 - 0.4 * np.sin(np.pi * x[2] / 2))
         problem.solve_steady()
         errors.append(l2_error(problem.rho, exact, msh))
