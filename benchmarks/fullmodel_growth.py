@@ -225,25 +225,25 @@ def main(argv=None) -> int:
                         Lx=args.Lx, nx=args.nx, nz=args.nz, ny=args.ny, eps=args.eps,
                         t_end=args.t_end, fit=(0.25, 0.75), comm=comm)
                 for c in args.closures for k in args.ky]
-        if comm.rank == 0:
-            text = json.dumps({"spatial": rows}, indent=1)
-            if args.json:
-                with open(args.json, "w") as fh:
-                    fh.write(text + "\n")
-            else:
-                print(text)
+        _emit({"spatial": rows}, args.json, comm)
         return 0
     result = run(args.ky, args.closures, h0=args.h0, delta0=args.delta0,
                  alpha_y=args.alpha_y, nz=args.nz, ny=args.ny, amplitude=args.amplitude,
                  t_end=args.t_end, dt_max=args.dt_max, comm=comm)
-    if comm.rank == 0:
-        text = json.dumps(result, indent=1)
-        if args.json:
-            with open(args.json, "w") as fh:
-                fh.write(text + "\n")
-        else:
-            print(text)
+    _emit(result, args.json, comm)
     return 0
+
+
+def _emit(result, path, comm):
+    """Rank 0 writes the JSON to ``path`` (or stdout)."""
+    if comm.rank != 0:
+        return
+    text = json.dumps(result, indent=1)
+    if path:
+        with open(path, "w") as fh:
+            fh.write(text + "\n")
+    else:
+        print(text)
 
 
 if __name__ == "__main__":

@@ -142,8 +142,6 @@ class Case(Record):
 
     def validate(self) -> None:
         problems = []
-        if self.physics.delta0 >= 2.0:
-            problems.append("physics.delta0 must be < 2")
         if self.mesh.ends == "inflow" and self.physics.G <= 0:
             problems.append("mesh.ends = 'inflow' needs physics.G > 0 (no flux without it)")
         if self.mesh.ends == "walls" and self.initial.h0 <= 0:

@@ -2,7 +2,8 @@
 
 Units are the paper's: lengths and times scaled so that the order-parameter
 equation ∂t ρ + v·∇ρ = ∇²ρ + ρ(1-ρ)(ρ-δ) has unit diffusivity and unit rate;
-density ρ0 = 1.  Every output file carries ``Params.flat()`` as attributes.
+density ρ0 = 1.  The records are parts of a run's case (``fullmodel.case.Case``, which adds
+the mesh, inlet, time and output); every output file carries ``Case.flat()`` as attributes.
 """
 
 from __future__ import annotations
@@ -32,20 +33,10 @@ class Physics(Record):
                          "vanishes; driving is the body force -∇·((1-ρ)S)) or 'traction_free' "
                          "(the whole dynamic traction vanishes)", choices=CLOSURES)
 
-
-@dataclasses.dataclass(frozen=True)
-class Mesh(Record):
-    Lx: float = param(8.0, "chute length (downhill)", units="length", range=(0.0, None),
-                      open_low=True)
-    Ly: float = param(4.0, "chute width (across)", units="length", range=(0.0, None),
-                      open_low=True)
-    h0: float = param(1.0, "initial / flat layer thickness", units="length",
-                      range=(0.0, None), open_low=True)
-    nx: int = param(8, "cells along x", range=(1, None))
-    ny: int = param(4, "cells along y", range=(1, None))
-    nz: int = param(8, "layers in z", range=(1, None))
-    grading: float = param(1.0, "ratio of the top layer's thickness to the bottom layer's",
-                           range=(1.0, None))
+    def validate(self) -> None:
+        if self.delta0 >= 2.0:
+            raise ConfigError("delta0 must be < 2 (the quadratic coefficient 8(2-δ)/3π changes "
+                              "sign)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,14 +48,3 @@ class Solver(Record):
     newton_rtol: float = param(1e-10, "relative residual tolerance of Newton solves",
                                range=(1e-16, 1e-2))
     newton_max_it: int = param(50, "maximum Newton iterations", range=(1, 1000))
-
-
-@dataclasses.dataclass(frozen=True)
-class Params(Record):
-    physics: Physics = param(Physics(), "physical parameters")
-    mesh: Mesh = param(Mesh(), "chute mesh")
-    solver: Solver = param(Solver(), "solver settings")
-
-    def validate(self) -> None:
-        if self.physics.delta0 >= 2.0:
-            raise ConfigError("physics.delta0 must be < 2")

@@ -2,15 +2,15 @@
 
 import pytest
 
-from fullmodel.params import Params
+from fullmodel.case import Case
 from thinlayer.config import ConfigError
 from thinlayer.params import ThinLayerParams
 
 
 def test_unknown_and_out_of_range_keys_are_reported_together():
     with pytest.raises(ConfigError) as info:
-        Params.from_dict({"physics": {"etaa": 1.0, "delta0": 3.0, "closure": "free"},
-                          "mesh": {"nx": 0}})
+        Case.from_dict({"physics": {"etaa": 1.0, "delta0": 3.0, "closure": "free"},
+                        "mesh": {"nx": 0}})
     text = str(info.value)
     for fragment in ("etaa", "delta0", "closure", "mesh.nx"):
         assert fragment in text
@@ -20,11 +20,16 @@ def test_types_are_checked_and_round_trip_is_exact():
     with pytest.raises(ConfigError, match="expected a number"):
         ThinLayerParams.from_dict({"beta": "3.14"})
     with pytest.raises(ConfigError, match="expected an integer"):
-        Params.from_dict({"mesh": {"nz": 2.5}})
-    p = Params.from_dict({"physics": {"alpha_y": 0.04, "closure": "traction_free"}})
-    assert Params.from_dict(p.to_dict()) == p
+        Case.from_dict({"mesh": {"nz": 2.5}})
+    p = Case.from_dict({"physics": {"alpha_y": 0.04, "closure": "traction_free"}})
+    assert Case.from_dict(p.to_dict()) == p
     assert p.flat()["physics.closure"] == "traction_free"
-    assert "| `physics.eta` |" in Params.describe()
+    assert "| `physics.eta` |" in Case.describe()
+
+
+def test_nested_records_run_their_own_cross_field_checks():
+    with pytest.raises(ConfigError, match="physics: delta0 must be < 2"):
+        Case.from_dict({"physics": {"delta0": 2.0}})
 
 
 def test_toml_files_are_read_and_checked(tmp_path):

@@ -99,6 +99,10 @@ class Record:
                 errors += errs
                 if not errs:
                     kwargs[key] = hint(**sub)
+                    try:  # a nested record's own cross-field checks
+                        kwargs[key].validate()
+                    except ConfigError as exc:
+                        errors.append(f"{name}: {exc}")
                 continue
             value, errs = _check_value(name, value, fields[key], hint)
             errors += errs
