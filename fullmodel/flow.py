@@ -37,15 +37,30 @@ def _as_ufl(msh, field, V):
     return field
 
 
+def wall_bcs(V, chute: Chute, walls=("sides",)):
+    """v = 0 on the bottom; the normal velocity zero on each named smooth wall."""
+    unknown = set(walls) - set(WALLS)
+    if unknown:
+        raise ValueError(f"unknown wall(s) {sorted(unknown)}; choose from {WALLS}")
+    fdim = chute.msh.topology.dim - 1
+    zero3 = fem.Constant(chute.msh, PETSc.ScalarType((0.0, 0.0, 0.0)))
+    bcs = [fem.dirichletbc(zero3, fem.locate_dofs_topological(
+        V, fdim, chute.facets(Tags.BOTTOM)), V)]
+    for wall, tag_pair, component in (("sides", (Tags.SIDE_Y0, Tags.SIDE_Y1), 1),
+                                      ("ends", (Tags.INLET, Tags.OUTLET), 0)):
+        if wall in walls:
+            Vc = V.sub(component)
+            dofs = fem.locate_dofs_topological(Vc, fdim, chute.facets(*tag_pair))
+            bcs.append(fem.dirichletbc(PETSc.ScalarType(0), dofs, Vc))
+    return bcs
+
+
 class FlowProblem:
     """Stokes flow driven by (1 - ρ) S on a chute; ``solve()`` returns (u, p, record)."""
 
     def __init__(self, chute: Chute, rho, h, physics: Physics, *, walls=("sides",),
                  solver: str = "iterative", rtol: float = 1e-10, options=None,
                  prefix: str = "flow_"):
-        unknown = set(walls) - set(WALLS)
-        if unknown:
-            raise ValueError(f"unknown wall(s) {sorted(unknown)}; choose from {WALLS}")
         if solver not in SOLVERS:
             raise ValueError(f"unknown solver {solver!r}; choose from {sorted(SOLVERS)}")
         msh = chute.msh
@@ -55,24 +70,7 @@ class FlowProblem:
         self.rho = _as_ufl(msh, rho, Vs)
         self.h = h
         self.constants = StokesConstants(msh, physics)
-        fdim = msh.topology.dim - 1
-        tags = chute.facet_tags
-
-        def facets(*tag_values):
-            import numpy as np
-
-            return np.concatenate([tags.indices[tags.values == t] for t in tag_values])
-
-        zero3 = fem.Constant(msh, PETSc.ScalarType((0.0, 0.0, 0.0)))
-        bcs = [fem.dirichletbc(zero3, fem.locate_dofs_topological(self.V, fdim,
-                                                                    facets(Tags.BOTTOM)), self.V)]
-        for wall, tag_pair, component in (("sides", (Tags.SIDE_Y0, Tags.SIDE_Y1), 1),
-                                          ("ends", (Tags.INLET, Tags.OUTLET), 0)):
-            if wall in walls:
-                Vc = self.V.sub(component)
-                dofs = fem.locate_dofs_topological(Vc, fdim, facets(*tag_pair))
-                bcs.append(fem.dirichletbc(PETSc.ScalarType(0), dofs, Vc))
-        self.bcs = bcs
+        self.bcs = bcs = wall_bcs(self.V, chute, walls)
         a, L = stokes_forms(self.V, self.Q, self.rho, h, self.constants,
                             chute.ds()(Tags.SURFACE))
         method = SOLVERS[solver]

@@ -167,7 +167,7 @@ class Inlet:
         self.h0 = column.h
         msh = chute.msh
         fdim = msh.topology.dim - 1
-        facets = chute.facet_tags.indices[chute.facet_tags.values == Tags.INLET]
+        facets = chute.facets(Tags.INLET)
         self.rho_in = fem.Function(Vrho, name="rho_inlet")
         self.v_in = fem.Function(V, name="v_inlet")
         self._rho_dofs = fem.locate_dofs_topological(Vrho, fdim, facets)

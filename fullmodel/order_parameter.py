@@ -134,8 +134,7 @@ class OrderParameterProblem:
         c = lambda value: fem.Constant(msh, PETSc.ScalarType(value))  # noqa: E731
         self.delta0, self.beta, self.dt = c(physics.delta0), c(physics.beta), c(1.0)
         delta = control_parameter(self.delta0, self.beta, h)
-        bottom = chute.facet_tags.indices[chute.facet_tags.values == Tags.BOTTOM]
-        self.bcs = [solid_bottom_bc(self.V, bottom)]
+        self.bcs = [solid_bottom_bc(self.V, chute.facets(Tags.BOTTOM))]
         phi = ufl.TestFunction(self.V)
         F_steady = steady_residual(self.rho, phi, delta, velocity, source)
         F_step = transient_residual(self.rho, self.rho_old, phi, self.dt, delta, velocity,

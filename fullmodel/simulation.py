@@ -59,6 +59,7 @@ from thinlayer.logs import get_logger
 
 from .case import Case
 from .column import solve_column
+from .flow import wall_bcs
 from .inlet import Inlet, InletMode, InletNoise, inflow_column, p2_interpolate
 from .order_parameter import control_parameter, solid_bottom_bc, transient_residual
 from .solvers.newton import NewtonSolver
@@ -169,20 +170,9 @@ class Simulation:
         self.w_z = fem.Function(grid.V1, name="mesh_velocity_z")
         self._zeta_p1 = chute.zeta[grid.node_of_dof]
 
-        # Boundary conditions.
-        fdim = msh.topology.dim - 1
-        tags = chute.facet_tags
-
-        def facets(*values):
-            return np.concatenate([tags.indices[tags.values == v] for v in values])
-
-        zero3 = fem.Constant(msh, PETSc.ScalarType((0.0, 0.0, 0.0)))
-        v_bcs = [fem.dirichletbc(zero3, fem.locate_dofs_topological(
-            self.V, fdim, facets(Tags.BOTTOM)), self.V)]
-        Vy = self.V.sub(1)
-        v_bcs.append(fem.dirichletbc(PETSc.ScalarType(0), fem.locate_dofs_topological(
-            Vy, fdim, facets(Tags.SIDE_Y0, Tags.SIDE_Y1)), Vy))
-        rho_bcs = [solid_bottom_bc(self.Vrho, facets(Tags.BOTTOM))]
+        # Boundary conditions: smooth side walls; closed ends unless the chute has an inlet.
+        v_bcs = wall_bcs(self.V, chute, ("sides",) if m.ends == "inflow" else ("sides", "ends"))
+        rho_bcs = [solid_bottom_bc(self.Vrho, chute.facets(Tags.BOTTOM))]
         self.inlet = None
         if m.ends == "inflow":
             if case.inlet.forcing == "mode":
@@ -196,9 +186,6 @@ class Simulation:
             rho_bcs.append(self.inlet.rho_bc)
             fixed = grid.inlet.copy()
         else:
-            Vx = self.V.sub(0)
-            v_bcs.append(fem.dirichletbc(PETSc.ScalarType(0), fem.locate_dofs_topological(
-                Vx, fdim, facets(Tags.INLET, Tags.OUTLET)), Vx))
             fixed = np.zeros(grid.ncol, bool)
 
         # Stokes.

@@ -172,6 +172,11 @@ class Chute:
         """Exterior-facet measure; ``chute.ds()(Tags.SURFACE)`` is the free surface."""
         return ufl.Measure("ds", domain=self.msh, subdomain_data=self.facet_tags)
 
+    def facets(self, *tags: int) -> np.ndarray:
+        """Local indices of the facets carrying any of ``tags`` (e.g. ``Tags.BOTTOM``)."""
+        t = self.facet_tags
+        return np.concatenate([t.indices[t.values == tag] for tag in tags])
+
     def counts(self) -> dict[str, int]:
         """Global numbers of cells, vertices and tagged facets per boundary."""
         tdim = self.msh.topology.dim
