@@ -25,6 +25,13 @@ What it measures (results as JSON, default benchmarks/results/thinlayer_chute.js
    its step (and cost per time unit) from grid-scale noise, the fairer estimate.
    py-pde's numba compilation (about a minute per tolerance) is excluded (warm-up).
 
+Threads: both codes run on ONE core.  solver2d's kernels are serial and its transforms
+single-threaded (``thinlayer.kernels.RealFFT``: FFTW, one thread, or scipy.fft with
+``FFT_WORKERS = 1``); py-pde is told ``config["numba.multithreading"] = "never"`` (by
+default it compiles its stencils with ``parallel=True`` on grids of more than 256² points,
+i.e. on this one, and would use every core numba sees).  The JSON records both
+(``machine.threads``).  A two-core comparison would have to give both codes two cores.
+
 ``--short``: 200 x 32 cells, 100 steps of the full run, a 5-unit window, py-pde skipped.
 """
 
@@ -119,6 +126,30 @@ def rel_error(A, h, Aref, href, h0, A0):
     return float(max(eh, eA)), float(eh), float(eA)
 
 
+def pypde_single_thread() -> dict:
+    """py-pde's numba code on one thread (see the docstring); what it then reports."""
+    import numba
+    import pde
+    from pde.backends.numba import numba_backend
+
+    pde.config["numba.multithreading"] = "never"
+    return {"numba.multithreading": pde.config["numba.multithreading"],
+            "parallel_stencils": bool(numba_backend.use_multithreading()),
+            "numba_threads_available": numba.config.NUMBA_NUM_THREADS}
+
+
+def solver2d_threads() -> dict:
+    import numba
+
+    from thinlayer import kernels, solver2d
+
+    backend = "fftw" if (solver2d.FFT_BACKEND == "fftw" and kernels.fftw() is not None) \
+        else "scipy"
+    return {"fft_backend": backend, "fft_threads": 1 if backend == "fftw" else
+            solver2d.FFT_WORKERS, "numba_kernels": "serial (no prange)",
+            "numba_threads_available": numba.config.NUMBA_NUM_THREADS}
+
+
 def pypde_setup(p, state, dom):
     """The same equations and end conditions in py-pde (expression PDE, numba)."""
     import pde
@@ -208,9 +239,12 @@ def main(argv=None) -> int:
         args.window, args.dts, args.skip_pypde = 5.0, [1.0, 0.5], True
     p, dom = case.physics, case.domain
     state = stable_uniform_state(p)
+    threads = {"solver2d": solver2d_threads()}
+    if not args.skip_pypde:
+        threads["pypde"] = pypde_single_thread()
     result = {"benchmark": "thinlayer_chute", "short": args.short,
               "machine": {"python": platform.python_version(), "cores_used": 1,
-                          "node": platform.node()},
+                          "threads": threads, "node": platform.node()},
               "case": case.to_dict(), "uniform_state": {"h0": state.h0, "A0": state.A0}}
 
     if not args.skip_full:

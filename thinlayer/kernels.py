@@ -97,18 +97,20 @@ def sbdf_rhs(f, f_old, n, n_old, dt, gamma, out):
                              + dt * (2.0 * n[i, k] - n_old[i, k]))
 
 
+@numba.njit(cache=True)
 def tridiagonal_factors(sub, diag, sup):
     """LU factors (no pivoting) of the tridiagonal matrices T_k, one per column k of
     ``diag`` (nx, nk), with the common off-diagonals ``sub[i]`` = T[i, i-1] and
     ``sup[i]`` = T[i, i+1]: T = L U, L unit lower with L[i, i-1] = m[i], U upper with
     U[i, i] = w[i], U[i, i+1] = sup[i]."""
-    nx = diag.shape[0]
+    nx, nk = diag.shape
     m = np.zeros_like(diag)
     w = np.empty_like(diag)
     w[0] = diag[0]
     for i in range(1, nx):
-        m[i] = sub[i] / w[i - 1]
-        w[i] = diag[i] - m[i] * sup[i - 1]
+        for k in range(nk):
+            m[i, k] = sub[i] / w[i - 1, k]
+            w[i, k] = diag[i, k] - m[i, k] * sup[i - 1]
     return m, w
 
 
@@ -164,3 +166,362 @@ def add_coupling(rhs, Ahat, Fin_hat, c_A, K, d2, kyd2, dx, dt):
             rhs[i, k] = rhs[i, k] + dt * (-_cdiv(f_hi - f_lo[k], dx)
                                           + d2 * kyd2[k] * Ahat[i, k])
             f_lo[k] = f_hi
+
+
+# --- the fused step kernels (``ChuteSolver._step_fast``) ---------------------------------
+#
+# Complex (nx, nk) arrays enter as their float64 views (nx, 2 nk), real and imaginary parts
+# interleaved, and the per-mode coefficients come duplicated to (nx, 2 nk) (``interleave``):
+# every inner loop is then one contiguous real loop, which the compiler vectorizes.  The
+# divisions by the pivots and by dx become products with their reciprocals (round-off).
+
+
+def interleave(a):
+    """(..., nk) real coefficients → (..., 2 nk), each repeated for the real and the
+    imaginary part of its mode."""
+    return np.ascontiguousarray(np.repeat(np.asarray(a, dtype=float), 2, axis=-1))
+
+
+@numba.njit(cache=True)
+def _ddy_row(z, kyd, d):
+    """d = i k_y z for one row of modes (float64 views)."""
+    for k in range(kyd.size):
+        d[2 * k] = -(kyd[k] * z[2 * k + 1])
+        d[2 * k + 1] = kyd[k] * z[2 * k]
+
+
+@numba.njit(cache=True)
+def _sbdf_row(f, f_old, n, n_old, dt, gamma, b):
+    """b = f + dt n (gamma = 1, SBDF1), or 2f - f_old/2 + dt (2n - n_old) (SBDF2)."""
+    if gamma == 1.0:
+        for q in range(b.size):
+            b[q] = f[q] + dt * n[q]
+    else:
+        for q in range(b.size):
+            b[q] = 2.0 * f[q] - 0.5 * f_old[q] + dt * (2.0 * n[q] - n_old[q])
+
+
+@numba.njit(cache=True)
+def solve_amplitude(m2, winv2, sup, f, f_old, n, n_old, dt, gamma, c_mean, row0, out,
+                    rhs_out, keep_rhs):
+    """``sbdf_rhs`` + the mean-mode and inlet terms + ``tridiagonal_solve``, fused.
+    Complex arrays as float64 views (nx, 2 nk); m2, winv2 the factors m and 1/w of
+    ``tridiagonal_factors`` interleaved.
+
+    rhs = SBDF(f, f_old, n, n_old); rhs[:, 0] -= c_mean; rhs[0] += row0 (the inlet data);
+    out = T_k⁻¹ rhs per mode; rhs kept in ``rhs_out`` if ``keep_rhs`` (residual check)."""
+    nx, nq = f.shape
+    b = np.empty(nq)
+    for i in range(nx):
+        _sbdf_row(f[i], f_old[i], n[i], n_old[i], dt, gamma, b)
+        b[0] = b[0] - c_mean
+        if i == 0:
+            for q in range(nq):
+                b[q] = b[q] + row0[q]
+        if keep_rhs:
+            rhs_out[i, :] = b
+        if i == 0:
+            out[0, :] = b
+        else:
+            for q in range(nq):
+                out[i, q] = b[q] - m2[i, q] * out[i - 1, q]
+    for q in range(nq):
+        out[nx - 1, q] = out[nx - 1, q] * winv2[nx - 1, q]
+    for i in range(nx - 2, -1, -1):
+        s = sup[i]
+        for q in range(nq):
+            out[i, q] = (out[i, q] - s * out[i + 1, q]) * winv2[i, q]
+
+
+@numba.njit(cache=True)
+def solve_thickness(i0, i1, dinv2, sub1, sub2, f, f_old, n, n_old, dt, gamma, Ahat, fin,
+                    c_A, K, d2k2, inv_dx, kyd, out, dA, dh, d_row0, rhs_out, keep_rhs,
+                    F_prev, f_lo):
+    """Rows i0 ≤ i < i1 of ``sbdf_rhs`` + ``add_coupling`` + ``lower_banded_solve``, fused,
+    and the y-derivatives dA[i - d_row0] = i k_y Ahat[i], dh[i - d_row0] = i k_y out[i].
+    Complex arrays as float64 views (nx, 2 nk); dinv2 = 1/diag interleaved, d2k2 = d2 k_y²
+    interleaved, ``fin`` the inlet-face flux (2 nk).  Calls over consecutive row ranges
+    (from i0 = 0) carry the flux of the previous row and its face in F_prev, f_lo."""
+    nq = f.shape[1]
+    b = np.empty(nq)
+    F = np.empty(nq)
+    if i0 == 0:
+        f_lo[:] = fin
+    for i in range(i0, i1):
+        _sbdf_row(f[i], f_old[i], n[i], n_old[i], dt, gamma, b)
+        for q in range(nq):
+            F[q] = c_A * Ahat[i, q]
+        F[0] = F[0] + K
+        if i == 0:
+            for q in range(nq):
+                f_hi = 2.0 * F[q] - fin[q]
+                b[q] = b[q] + dt * (-((f_hi - f_lo[q]) * inv_dx) + d2k2[q] * Ahat[i, q])
+                f_lo[q] = f_hi
+        else:
+            for q in range(nq):
+                f_hi = 0.5 * (3.0 * F[q] - F_prev[q])
+                b[q] = b[q] + dt * (-((f_hi - f_lo[q]) * inv_dx) + d2k2[q] * Ahat[i, q])
+                f_lo[q] = f_hi
+        F_prev[:] = F
+        if keep_rhs:
+            rhs_out[i, :] = b
+        if i == 0:
+            for q in range(nq):
+                out[0, q] = b[q] * dinv2[0, q]
+        elif i == 1:
+            s1 = sub1[1]
+            for q in range(nq):
+                out[1, q] = (b[q] - s1 * out[0, q]) * dinv2[1, q]
+        else:
+            s1, s2 = sub1[i], sub2[i]
+            for q in range(nq):
+                out[i, q] = ((b[q] - s1 * out[i - 1, q]) - s2 * out[i - 2, q]) * dinv2[i, q]
+        _ddy_row(Ahat[i], kyd, dA[i - d_row0])
+        _ddy_row(out[i], kyd, dh[i - d_row0])
+
+
+@numba.njit(cache=True)
+def explicit_rows(lo, hi, A, h, Ay, hy, d_row0, A_in, inv_dx, delta0, beta, clin, cquad,
+                  ccub, mu, mubar, alpha1, alpha2, sigma, h0, A0, scale, out, rprev, face_lo):
+    """Rows lo ≤ i < hi of ``explicit_terms`` into out[:, i - lo], each multiplied by
+    ``scale`` (the 1/ny of the forward transform); Ay, hy hold row i at i - d_row0.
+    Calls over consecutive row ranges (from lo = 0) carry Rx of the previous row and its
+    face in rprev, face_lo; returns the unscaled mean outlet flux of Rx (once hi = nx)."""
+    nx, ny = A.shape
+    Kx0 = h0**3 * A0
+    ch = 3.0 * h0**2 * A0
+    cA = h0**3
+    h02 = h0**2
+    hxr = np.empty(ny)
+    axr = np.empty(ny)
+    if lo == 0:
+        rprev[:] = 0.0
+        face_lo[:] = 0.0          # the inlet face carries no remainder flux
+    for i in range(lo, hi):
+        if i == 0:
+            for j in range(ny):
+                hxr[j] = (-1.5 * h[0, j] + 2.0 * h[1, j] - 0.5 * h[2, j]) * inv_dx
+                axr[j] = (-4.0 / 3.0 * A_in[j] + A[0, j] + A[1, j] / 3.0) * inv_dx
+        elif i == nx - 1:
+            for j in range(ny):
+                hxr[j] = (1.5 * h[i, j] - 2.0 * h[i - 1, j] + 0.5 * h[i - 2, j]) * inv_dx
+                axr[j] = (1.5 * A[i, j] - 2.0 * A[i - 1, j] + 0.5 * A[i - 2, j]) * inv_dx
+        else:
+            for j in range(ny):
+                hxr[j] = 0.5 * (h[i + 1, j] - h[i - 1, j]) * inv_dx
+                axr[j] = 0.5 * (A[i + 1, j] - A[i - 1, j]) * inv_dx
+        # linear-upwind face x_{i+1/2}: 2 Rx_0 at the first, (3 Rx_i - Rx_{i-1})/2 after
+        c_new, c_old = (2.0, 0.0) if i == 0 else (1.5, 0.5)
+        r_i = i - lo
+        d_i = i - d_row0
+        for j in range(ny):
+            a = A[i, j]
+            hh = h[i, j]
+            ay = Ay[d_i, j]
+            hyy = hy[d_i, j]
+            d = delta0 - beta * hxr[j]
+            lam = d - 1.0 - clin / (hh * hh)
+            na = a * (lam + a * (cquad * (2.0 - d) - ccub * a))
+            na = na - sigma * (a - A0)
+            na = na + (-mubar * hh * hh * a * axr[j])
+            out[0, r_i, j] = na * scale
+            out[2, r_i, j] = (hh * hh * (alpha2 * hh * ay - alpha1 * a * hyy)
+                              - h02 * (alpha2 * h0 * ay - alpha1 * A0 * hyy)) * scale
+            r = mu * (hh * hh * hh) * a - mu * (Kx0 + ch * (hh - h0) + cA * (a - A0))
+            f_hi = c_new * r - c_old * rprev[j]
+            out[1, r_i, j] = -((f_hi - face_lo[j]) * inv_dx) * scale
+            face_lo[j] = f_hi
+            rprev[j] = r
+    r_out = 0.0
+    for j in range(ny):
+        r_out += face_lo[j]
+    return r_out / ny
+
+
+@numba.njit(cache=True)
+def mass_tendency(nhx, ry, kyd):
+    """nhx -= i k_y ry in place: N_h = N_hx - ∂y Ry in modes (float64 views (rows, 2 nk))."""
+    nx, nq = nhx.shape
+    for i in range(nx):
+        for k in range(nq // 2):
+            nhx[i, 2 * k] = nhx[i, 2 * k] + kyd[k] * ry[i, 2 * k + 1]
+            nhx[i, 2 * k + 1] = nhx[i, 2 * k + 1] - kyd[k] * ry[i, 2 * k]
+
+
+# --- batched real FFTs along the last axis --------------------------------------------------
+
+def aligned_empty(shape, dtype=np.float64, align=64):
+    """An uninitialized C-contiguous array whose data start on an ``align``-byte boundary
+    (FFTW executes a plan on new arrays only at the alignment it was planned with)."""
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape)) * dtype.itemsize
+    buf = np.empty(nbytes + align, dtype=np.uint8)
+    offset = (-buf.ctypes.data) % align
+    return buf[offset:offset + nbytes].view(dtype).reshape(shape)
+
+
+def _load_fftw():
+    """The double-precision FFTW 3 library through ctypes, or None if it is not installed."""
+    import ctypes
+    import ctypes.util
+
+    for name in ("libfftw3.so.3", ctypes.util.find_library("fftw3")):
+        if not name:
+            continue
+        try:
+            lib = ctypes.CDLL(name)
+        except OSError:
+            continue
+        vp, ci = ctypes.c_void_p, ctypes.c_int
+        many = [ci, ctypes.POINTER(ci), ci, vp, vp, ci, ci, vp, vp, ci, ci, ctypes.c_uint]
+        for fn in (lib.fftw_plan_many_dft_r2c, lib.fftw_plan_many_dft_c2r):
+            fn.restype, fn.argtypes = vp, many
+        lib.fftw_execute_dft_r2c.argtypes = [vp, vp, vp]
+        lib.fftw_execute_dft_c2r.argtypes = [vp, vp, vp]
+        lib.fftw_destroy_plan.argtypes = [vp]
+        return lib
+    return None
+
+
+_FFTW = None
+_FFTW_LOADED = False
+FFTW_ESTIMATE = 1 << 6          # deterministic plans (no timing): bitwise reproducible runs
+FFTW_PRESERVE_INPUT = 1 << 4
+
+
+def fftw():
+    global _FFTW, _FFTW_LOADED
+    if not _FFTW_LOADED:
+        _FFTW, _FFTW_LOADED = _load_fftw(), True
+    return _FFTW
+
+
+class RealFFT:
+    """Unnormalized real transforms along the last axis of arrays of one shape:
+
+        forward(x, X):  X_k = Σ_j x_j e^{-2πi jk/n}   (x real (..., n), X (..., n//2 + 1))
+        inverse(X, x):  x_j = Σ_k' X_k e^{+2πi jk/n}  (the Hermitian sum: ``irfft`` with
+                        norm="forward"; X is not modified)
+
+    With FFTW (``backend="fftw"``, if libfftw3 is installed) the plans are made once, with
+    FFTW_ESTIMATE (no timing, so the same plan and bits every run), and executed on any
+    arrays from ``aligned_empty`` of the planned shapes; ``backend="scipy"`` (or no
+    FFTW) uses ``scipy.fft`` and copies into the outputs."""
+
+    def __init__(self, shape, backend="fftw", workers=1):
+        import ctypes
+
+        self.shape = tuple(shape)
+        self.n = self.shape[-1]
+        self.spectral_shape = self.shape[:-1] + (self.n // 2 + 1,)
+        self.workers = workers
+        lib = fftw() if backend == "fftw" else None
+        self.backend = "fftw" if lib is not None else "scipy"
+        self._lib = lib
+        if lib is None:
+            return
+        howmany = int(np.prod(self.shape[:-1]))
+        nk = self.n // 2 + 1
+        x, X = aligned_empty(self.shape), aligned_empty(self.spectral_shape, np.complex128)
+        n = (ctypes.c_int * 1)(self.n)
+        self._fwd = lib.fftw_plan_many_dft_r2c(1, n, howmany, x.ctypes.data, None, 1, self.n,
+                                               X.ctypes.data, None, 1, nk, FFTW_ESTIMATE)
+        self._inv = lib.fftw_plan_many_dft_c2r(1, n, howmany, X.ctypes.data, None, 1, nk,
+                                               x.ctypes.data, None, 1, self.n,
+                                               FFTW_ESTIMATE | FFTW_PRESERVE_INPUT)
+        if not (self._fwd and self._inv):
+            raise RuntimeError(f"FFTW could not plan the transforms of shape {self.shape}")
+
+    def __del__(self):
+        lib = getattr(self, "_lib", None)
+        if lib is not None:
+            lib.fftw_destroy_plan(self._fwd)
+            lib.fftw_destroy_plan(self._inv)
+
+    def empty_real(self):
+        return aligned_empty(self.shape)
+
+    def empty_spectral(self):
+        return aligned_empty(self.spectral_shape, np.complex128)
+
+    def _check(self, a, shape, dtype):
+        if not (a.shape == shape and a.dtype == dtype and a.flags.c_contiguous
+                and a.ctypes.data % 64 == 0):
+            raise ValueError(f"RealFFT: need a 64-byte aligned C-contiguous {dtype} array "
+                             f"of shape {shape} (aligned_empty), got {a.dtype} {a.shape}")
+
+    def forward(self, x, X):
+        self._check(x, self.shape, np.float64)
+        self._check(X, self.spectral_shape, np.complex128)
+        if self._lib is None:
+            import scipy.fft as sfft
+            X[...] = sfft.rfft(x, axis=-1, workers=self.workers)
+        else:
+            self._lib.fftw_execute_dft_r2c(self._fwd, x.ctypes.data, X.ctypes.data)
+        return X
+
+    def inverse(self, X, x):
+        self._check(X, self.spectral_shape, np.complex128)
+        self._check(x, self.shape, np.float64)
+        if self._lib is None:
+            import scipy.fft as sfft
+            x[...] = sfft.irfft(X, n=self.n, axis=-1, norm="forward", workers=self.workers)
+        else:
+            self._lib.fftw_execute_dft_c2r(self._inv, X.ctypes.data, x.ctypes.data)
+        return x
+
+
+class RowTransforms:
+    """FFTW transforms of length n over loops of rows, planned on demand (FFTW_ESTIMATE)
+    for each loop shape and executed on array addresses (64-byte aligned, as the planning
+    ones): ``r2c(loops, src, dst)`` / ``c2r(loops, src, dst)`` with ``loops`` a tuple of
+    (count, input stride, output stride), the strides in elements of the input/output
+    arrays; unnormalized, as ``RealFFT``.  Requires libfftw3 (``fftw()``)."""
+
+    def __init__(self, n):
+        import ctypes
+
+        class Iodim(ctypes.Structure):
+            _fields_ = [("n", ctypes.c_int), ("is_", ctypes.c_int), ("os_", ctypes.c_int)]
+
+        lib = fftw()
+        if lib is None:
+            raise RuntimeError("RowTransforms needs libfftw3")
+        vp, ci, dims = ctypes.c_void_p, ctypes.c_int, ctypes.POINTER(Iodim)
+        for fn in (lib.fftw_plan_guru_dft_r2c, lib.fftw_plan_guru_dft_c2r):
+            fn.restype, fn.argtypes = vp, [ci, dims, ci, dims, vp, vp, ctypes.c_uint]
+        self._lib, self._Iodim, self.n = lib, Iodim, n
+        self._plans: dict = {}
+
+    def _plan(self, kind, loops, src, dst):
+        key = (kind, loops)
+        plan = self._plans.get(key)
+        if plan is None:
+            Iodim = self._Iodim
+            dim = (Iodim * 1)(Iodim(self.n, 1, 1))
+            how = (Iodim * len(loops))(*(Iodim(*lp) for lp in loops))
+            if kind == "r2c":
+                plan = self._lib.fftw_plan_guru_dft_r2c(1, dim, len(loops), how, src, dst,
+                                                        FFTW_ESTIMATE)
+            else:
+                plan = self._lib.fftw_plan_guru_dft_c2r(1, dim, len(loops), how, src, dst,
+                                                        FFTW_ESTIMATE | FFTW_PRESERVE_INPUT)
+            if not plan:
+                raise RuntimeError(f"FFTW could not plan {kind} n = {self.n} over {loops}")
+            self._plans[key] = plan
+        return plan
+
+    def r2c(self, loops, src, dst):
+        if src % 64 or dst % 64:
+            raise ValueError("RowTransforms: addresses must be 64-byte aligned")
+        self._lib.fftw_execute_dft_r2c(self._plan("r2c", loops, src, dst), src, dst)
+
+    def c2r(self, loops, src, dst):
+        if src % 64 or dst % 64:
+            raise ValueError("RowTransforms: addresses must be 64-byte aligned")
+        self._lib.fftw_execute_dft_c2r(self._plan("c2r", loops, src, dst), src, dst)
+
+    def __del__(self):
+        lib = getattr(self, "_lib", None)
+        for plan in getattr(self, "_plans", {}).values():
+            lib.fftw_destroy_plan(plan)

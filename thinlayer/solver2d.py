@@ -27,11 +27,16 @@ Discretization
   (lower-triangular banded per y-mode, the upwind operator).  Each is one sparse matrix
   over all y-modes, factorized once per step size (SuperLU, natural order, no fill).
 
-Fast path (``fast=True``, the default on a chute): the same scheme with the explicit terms
-fused into one compiled loop and the per-mode band solves done directly (LU of the
-tridiagonal A-matrices once per step size, forward substitution for h), in
-``thinlayer.kernels``; equal to the numpy/SuperLU reference path to round-off
-(``tests/test_thinlayer_fast.py``).  A periodic box always takes the reference path.
+Fast path (``fast=True``, the default on a chute): the same scheme in ``thinlayer.kernels``,
+per step two band solves and two batched transforms.  The SBDF right-hand sides, the inlet
+and mean-mode terms and the A → h coupling are folded into the per-mode band solves (LU of
+the tridiagonal A-matrices once per step size, forward substitution for h), which also
+write i k_y Â, i k_y ĥ; one inverse transform of (Â, ĥ, ∂yÂ, ∂yĥ) gives the grid fields,
+one compiled loop the explicit terms (N_A, N_hx, Ry), one forward transform their modes.
+The transforms are FFTW's (libfftw3 through ctypes, one thread, FFTW_ESTIMATE plans so
+runs are bitwise reproducible) when it is installed, else scipy.fft (``FFT_BACKEND``).
+Equal to the numpy/SuperLU reference path to round-off (``tests/test_thinlayer_fast.py``,
+``tests/test_thinlayer_fast_kernels.py``).  A periodic box always takes the reference path.
 
 Time step: the linearized waves are implicit, so dt is limited by the explicit remainder
 only: its wave speed is 3μ(h² A - h0² A0)-sized, i.e. small while the pattern amplitude is
@@ -64,6 +69,13 @@ from .logs import get_logger
 log = get_logger(__name__)
 
 FFT_WORKERS = 1
+#: the fast path's batched transforms: "fftw" (libfftw3 through ctypes, if installed) or
+#: "scipy"; both are checked against scipy.fft in tests/test_thinlayer_fast_kernels.py.
+FFT_BACKEND = "fftw"
+#: With FFTW, the fast step runs the h-solve, the inverse transform, the explicit terms and
+#: the forward transform chunk by chunk of this many x-rows (rounded to the alignment
+#: quantum), so that a chunk's intermediates stay in cache; 0: whole-field passes.
+CHUNK_ROWS = 64
 
 
 @dataclasses.dataclass(frozen=True)
@@ -215,6 +227,11 @@ def ddx(f, dx, periodic, f_in=None):
     return out / dx
 
 
+def _real_view(z):
+    """A complex (nx, nk) array as its float64 view (nx, 2 nk), for the fused kernels."""
+    return np.ascontiguousarray(z).view(np.float64)
+
+
 class Grid:
     """Cell centres x_i = (i + 1/2) dx, points y_j = j dy, and the y-wavenumbers."""
 
@@ -358,6 +375,17 @@ class ChuteSolver:
         self.Dup = upwind_divergence_matrix(g.nx, g.dx, g.periodic)
         self.fast = bool(fast) and not g.periodic
         self._ikyd = 1j * g.ky_d
+        if self.fast:
+            # Batched transforms of the step: (Â, ĥ, ∂yÂ, ∂yĥ) → grid, (N_A, N_hx, Ry) → modes.
+            self._fft_inverse = kernels.RealFFT((4, g.nx, g.ny), FFT_BACKEND, FFT_WORKERS)
+            self._fft_forward = kernels.RealFFT((3, g.nx, g.ny), FFT_BACKEND, FFT_WORKERS)
+            self._terms = self._fft_forward.empty_real()   # scratch of the explicit kernel
+            self._d2k2 = kernels.interleave(self.d2 * g.ky_d**2)
+            self._carry = [np.zeros(2 * g.nk), np.zeros(2 * g.nk), np.zeros(g.ny),
+                           np.zeros(g.ny)]
+            self._rows = None
+            if self._fft_inverse.backend == "fftw" and CHUNK_ROWS:
+                self._setup_row_pipeline()
         self.t = 0.0
         self.mass0 = None
         self.set_fields(np.full((g.nx, g.ny), A0), np.full((g.nx, g.ny), h0))
@@ -432,20 +460,20 @@ class ChuteSolver:
         return NAh, Nhxh - 1j * g.ky_d * Ryh, R_out
 
     def _explicit_hat_fast(self, A, h, Ay, hy, t):
-        """``_explicit_hat`` with the fused kernel ``kernels.explicit_terms``."""
+        """``_explicit_hat`` with the fused kernel ``kernels.explicit_rows`` and one batched
+        forward transform; N_A and N_h are views of one new (3, nx, nk) array."""
         g, p, c = self.grid, self.p, self.c
         A_in, _ = self.inlet_data(t)
-        out = np.empty((3, g.nx, g.ny))
-        R_out = kernels.explicit_terms(
-            np.ascontiguousarray(A), np.ascontiguousarray(h), np.ascontiguousarray(Ay),
-            np.ascontiguousarray(hy), np.ascontiguousarray(A_in, dtype=float), g.dx,
+        terms = self._terms
+        _, _, rprev, face_lo = self._carry
+        R_out = kernels.explicit_rows(
+            0, g.nx, A, h, Ay, hy, 0, np.ascontiguousarray(A_in, dtype=float), 1.0 / g.dx,
             float(p.delta0), float(p.beta), float(c.linear), float(c.quadratic),
             float(c.cubic), float(c.mu), float(c.mubar), float(c.alpha1), float(c.alpha2),
-            float(self.sigma), self.h0, self.A0, out)
-        NAh, Nhxh, Ryh = g.rfft(out)
-        Ryh *= -self._ikyd
-        Ryh += Nhxh
-        return NAh, Ryh, float(R_out)
+            float(self.sigma), self.h0, self.A0, 1.0 / g.ny, terms, rprev, face_lo)
+        W = self._fft_forward.forward(terms, self._fft_forward.empty_spectral())
+        kernels.mass_tendency(W[1].view(np.float64), W[2].view(np.float64), g.ky_d)
+        return W[0], W[1], float(R_out)
 
     def implicit_part(self, Ahat, hhat, t):
         """(L_A, L_h) in y-modes: the implicit linear operator with the inlet data at t."""
@@ -513,12 +541,15 @@ class ChuteSolver:
                   + (dt * self.d1 * g.ky_d**2)[None, :])
         sub1 = np.concatenate([[0.0], dt * self.c_h * Dup.diagonal(-1)])
         sub2 = np.concatenate([[0.0, 0.0], dt * self.c_h * Dup.diagonal(-2)])
-        return (m, w, sup, np.ascontiguousarray(diag_h), sub1, sub2, sub, diagA)
+        # The fused kernels' forms: m, 1/w, 1/diag_h interleaved to (nx, 2 nk).
+        fused = (kernels.interleave(m), kernels.interleave(1.0 / w),
+                 kernels.interleave(1.0 / diag_h))
+        return (m, w, sup, np.ascontiguousarray(diag_h), sub1, sub2, sub, diagA) + fused
 
     def _check_band_residual(self, bands, x, rhs, lower):
         """Relative residual of the per-mode band systems (x, rhs as (nx, nk)): the
         tridiagonal A-systems, or with ``lower`` the lower-banded h-systems."""
-        m, w, sup, diag_h, sub1, sub2, sub, diagA = bands
+        m, w, sup, diag_h, sub1, sub2, sub, diagA = bands[:8]
         if lower:
             r = diag_h * x
             r[1:] += sub1[1:, None] * x[:-1]
@@ -574,8 +605,10 @@ class ChuteSolver:
         self.record.wall_solve += _time.perf_counter() - t_s
         self._finish_step(gamma, Ahat1, hhat1, F_in, R_ex, t1, t0, t_s, check)
 
-    def _finish_step(self, gamma, Ahat1, hhat1, F_in, R_ex, t1, t0, t_s, check, Z=None):
-        """The mass bookkeeping, the new state and its explicit terms after the solves."""
+    def _finish_step(self, gamma, Ahat1, hhat1, F_in, R_ex, t1, t0, t_s, check, Z=None,
+                     done=None):
+        """The mass bookkeeping, the new state and its explicit terms after the solves
+        (``done``: the new fields, explicit terms and their wall time from ``_pipeline``)."""
         g, dt = self.grid, self.dt
         # Net inflow of this step, as the scheme integrates it (mean mode of the faces).
         if not g.periodic:
@@ -592,14 +625,16 @@ class ChuteSolver:
         self._prev = (self.Ahat, self.hhat, self.NA, self.Nh, self.R_out)
         self.Ahat, self.hhat, self.t = Ahat1, hhat1, t1
         t_e = _time.perf_counter()
-        if Z is None:
+        if done is not None:
+            self.A, self.h, self.NA, self.Nh, self.R_out, wall = done
+            t_e -= wall
+        elif Z is None:
             self.A, self.h = g.irfft(np.stack([Ahat1, hhat1]))
             self.NA, self.Nh, self.R_out = self._explicit_hat(self.A, self.h, self.t)
         else:
             # Z = (Â, ĥ, ∂yÂ, ∂yĥ): one batched inverse transform for fields and ∂y.
-            np.multiply(Z[0], self._ikyd, out=Z[2])
-            np.multiply(Z[1], self._ikyd, out=Z[3])
-            self.A, self.h, Ay, hy = g.irfft(Z)
+            self.A, self.h, Ay, hy = self._fft_inverse.inverse(
+                Z, self._fft_inverse.empty_real())
             self.NA, self.Nh, self.R_out = self._explicit_hat_fast(self.A, self.h, Ay, hy,
                                                                    self.t)
         self.record.wall_explicit += (_time.perf_counter() - t_e) + (t_s - t0)
@@ -607,41 +642,118 @@ class ChuteSolver:
         if check:
             self.check_fields()
 
+    def _setup_row_pipeline(self):
+        """Buffers and transforms of the chunked fast step (``_pipeline``)."""
+        g = self.grid
+        nk, ny = g.nk, g.ny
+        # The row quantum: R rows of reals and of modes span whole 64-byte lines, so that
+        # every chunk starts at the alignment the transforms were planned for.
+        R = 1
+        while (R * ny * 8) % 64 or (R * nk * 16) % 64:
+            R += 1
+        ch = max(2 * R, (CHUNK_ROWS // R) * R)
+        self._rows = dict(R=R, ch=ch, rows_q=ch + R)
+        self._row_fft = kernels.RowTransforms(ny)
+        self._D = kernels.aligned_empty((2, ch, nk), np.complex128)      # i k_y (Â, ĥ)
+        self._Pd = kernels.aligned_empty((2, ch + R, ny))                # (∂yA, ∂yh)
+        self._Qc = kernels.aligned_empty((3, ch + R, ny))                # (N_A, N_hx, Ry)
+        self._Ryc = kernels.aligned_empty((ch + R, nk), np.complex128)   # Ry in modes
+
+    def _pipeline(self, Z, P, W, A_in, solve_args, rhsh, check):
+        """Rows of the h-solve (into Z[1]), the inverse transform (into P), the explicit
+        terms and their forward transform (into W, with N_h = N_hx - ∂y Ry), chunk by
+        chunk; the explicit terms of a row need the fields of the next one, so they lag
+        the solve by R rows.  Returns the mean outlet flux of Rx."""
+        g, p, c = self.grid, self.p, self.c
+        nx, nk, ny = g.nx, g.nk, g.ny
+        R, ch, rows_q = self._rows["R"], self._rows["ch"], self._rows["rows_q"]
+        fft, D, Pd, Qc, Ryc = self._row_fft, self._D, self._Pd, self._Qc, self._Ryc
+        Zr, Dr, Wr = Z.view(np.float64), D.view(np.float64), W.view(np.float64)
+        Ryr = Ryc.view(np.float64)
+        F_prev, f_lo, rprev, face_lo = self._carry
+        zb, pb, wb, db = Z.ctypes.data, P.ctypes.data, W.ctypes.data, D.ctypes.data
+        pdb, qb, ryb = Pd.ctypes.data, Qc.ctypes.data, Ryc.ctypes.data
+        consts = (1.0 / g.dx, float(p.delta0), float(p.beta), float(c.linear),
+                  float(c.quadratic), float(c.cubic), float(c.mu), float(c.mubar),
+                  float(c.alpha1), float(c.alpha2), float(self.sigma), self.h0, self.A0,
+                  1.0 / ny)
+        A_in = np.ascontiguousarray(A_in, dtype=float)
+        R_out = 0.0
+        for i0 in range(0, nx, ch):
+            i1 = min(i0 + ch, nx)
+            n = i1 - i0
+            kernels.solve_thickness(i0, i1, *solve_args, Zr[1], Dr[0], Dr[1], i0,
+                                    rhsh, check, F_prev, f_lo)
+            # (Â, ĥ) rows → (A, h); i k_y (Â, ĥ) → (∂yA, ∂yh) after the R rows kept.
+            fft.c2r(((2, nx * nk, nx * ny), (n, nk, ny)), zb + 16 * nk * i0,
+                    pb + 8 * ny * i0)
+            fft.c2r(((2, ch * nk, rows_q * ny), (n, nk, ny)), db, pdb + 8 * ny * R)
+            lo = max(i0 - R, 0)
+            hi = nx if i1 == nx else i1 - R
+            m = hi - lo
+            R_out = kernels.explicit_rows(lo, hi, P[0], P[1], Pd[0], Pd[1], i0 - R, A_in,
+                                          *consts, Qc, rprev, face_lo)
+            fft.r2c(((2, rows_q * ny, nx * nk), (m, ny, nk)), qb, wb + 16 * nk * lo)
+            fft.r2c(((m, ny, nk),), qb + 16 * rows_q * ny, ryb)
+            kernels.mass_tendency(Wr[1, lo:hi], Ryr[:m], g.ky_d)
+            Pd[:, :R] = Pd[:, n:n + R]
+        return R_out
+
     def _step_fast(self, check):
-        """``step`` with the kernels of ``thinlayer.kernels`` (chute only)."""
+        """``step`` with the fused kernels of ``thinlayer.kernels`` (chute only): the SBDF
+        right-hand sides, the inlet terms, the coupling and ∂y are folded into the two band
+        solves, which write (Â, ĥ, ∂yÂ, ∂yĥ) straight into the input of the inverse
+        transform; with FFTW, everything after the A-solve runs row chunk by row chunk
+        (``_pipeline``)."""
         g, dt = self.grid, self.dt
         t0 = _time.perf_counter()
         t1 = self.t + dt
-        rhsA = np.empty_like(self.Ahat)
-        rhsh = np.empty_like(self.hhat)
         if self._prev is None:
             gamma = 1.0
-            kernels.sbdf_rhs(self.Ahat, self.Ahat, self.NA, self.NA, dt, gamma, rhsA)
-            kernels.sbdf_rhs(self.hhat, self.hhat, self.Nh, self.Nh, dt, gamma, rhsh)
+            Aold, hold, NAold, Nhold = self.Ahat, self.hhat, self.NA, self.Nh
             R_ex = self.R_out
         else:
             Aold, hold, NAold, Nhold, Rold = self._prev
             gamma = 1.5
-            kernels.sbdf_rhs(self.Ahat, Aold, self.NA, NAold, dt, gamma, rhsA)
-            kernels.sbdf_rhs(self.hhat, hold, self.Nh, Nhold, dt, gamma, rhsh)
             R_ex = 2.0 * self.R_out - Rold
         _, bands, _, _ = self._factors(gamma)
-        m, w, sup, diag_h, sub1, sub2 = bands[:6]
+        sup, sub1, sub2 = bands[2], bands[4], bands[5]
+        m2, winv2, dinv2 = bands[8:]
         A_in, F_in = self.inlet_data(t1)
-        rhsA[:, 0] -= dt * self.sigma * self.A0
-        rhsA[0] += dt * 2.0 * g.rfft(A_in) / g.dx**2
+        row0 = dt * 2.0 * g.rfft(A_in) / g.dx**2
+        Fin_hat = g.rfft(F_in)
         t_s = _time.perf_counter()
-        Z = np.empty((4, g.nx, g.nk), dtype=complex)
+        nz = 2 if self._rows else 4
+        Z = kernels.aligned_empty((nz, g.nx, g.nk), np.complex128)
+        Zr = Z.view(np.float64)
+        rhsA = np.empty_like(Z[0]) if check else Z[0]
+        rhsh = np.empty_like(Z[1]) if check else Z[1]
+        kernels.solve_amplitude(m2, winv2, sup, _real_view(self.Ahat), _real_view(Aold),
+                                _real_view(self.NA), _real_view(NAold), dt, gamma,
+                                dt * self.sigma * self.A0, row0.view(np.float64),
+                                Zr[0], rhsA.view(np.float64), check)
+        solve_args = (dinv2, sub1, sub2, _real_view(self.hhat), _real_view(hold),
+                      _real_view(self.Nh), _real_view(Nhold), dt, gamma, Zr[0],
+                      Fin_hat.view(np.float64), self.c_A, self.K, self._d2k2, 1.0 / g.dx,
+                      g.ky_d)
+        done = None
+        if self._rows:
+            t_e = _time.perf_counter()
+            P = kernels.aligned_empty((2, g.nx, g.ny))
+            W = kernels.aligned_empty((2, g.nx, g.nk), np.complex128)
+            R_out = self._pipeline(Z, P, W, A_in, solve_args, rhsh.view(np.float64), check)
+            done = (P[0], P[1], W[0], W[1], R_out, _time.perf_counter() - t_e)
+        else:
+            F_prev, f_lo = self._carry[:2]
+            kernels.solve_thickness(0, g.nx, *solve_args, Zr[1], Zr[2], Zr[3], 0,
+                                    rhsh.view(np.float64), check, F_prev, f_lo)
         Ahat1, hhat1 = Z[0], Z[1]
-        kernels.tridiagonal_solve(m, w, sup, rhsA, Ahat1)
-        kernels.add_coupling(rhsh, Ahat1, g.rfft(F_in), self.c_A, self.K, self.d2,
-                             g.ky_d**2, g.dx, dt)
-        kernels.lower_banded_solve(diag_h, sub1, sub2, rhsh, hhat1)
         if check:
+            bands = self._factors(gamma)[1]
             self._check_band_residual(bands, Ahat1, rhsA, lower=False)
             self._check_band_residual(bands, hhat1, rhsh, lower=True)
-        self.record.wall_solve += _time.perf_counter() - t_s
-        self._finish_step(gamma, Ahat1, hhat1, F_in, R_ex, t1, t0, t_s, check, Z)
+        self.record.wall_solve += _time.perf_counter() - t_s - (done[5] if done else 0.0)
+        self._finish_step(gamma, Ahat1, hhat1, F_in, R_ex, t1, t0, t_s, check, Z, done)
 
     def check_fields(self):
         """Raise if the fields are not finite or the layer has emptied somewhere (h ≤ 0)."""
