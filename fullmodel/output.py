@@ -158,7 +158,7 @@ class RunOutput:
         if self.restart and series.exists():
             self._series = h5py.File(series, "a", libver="latest")
             self._truncate(sim.t, sim.step_count)
-            self._snapshots = len(list(d.glob("fields_*.xdmf")))
+            self._snapshots = self._drop_snapshots_after(sim.t)
         else:
             for old in d.glob("fields_*"):
                 old.unlink()
@@ -203,6 +203,22 @@ class RunOutput:
         steps = f["steps"]
         keep = int(np.count_nonzero(steps[:, 0] <= step)) if steps.shape[0] else 0
         steps.resize(keep, axis=0)
+
+    def _drop_snapshots_after(self, t: float) -> int:
+        """On restart: remove the XDMF snapshots from the checkpoint's time on (a crashed
+        run's tail; the continued run writes its own, starting with one at ``t``);
+        returns the number of snapshots kept."""
+        import re
+
+        kept = 0
+        for xdmf in sorted(self.directory.glob("fields_*.xdmf")):
+            found = re.search(r'<Time Value="([^"]+)"', xdmf.read_text())
+            if found is None or float(found.group(1)) >= t - 1e-12 * max(1.0, abs(t)):
+                xdmf.unlink()
+                xdmf.with_suffix(".h5").unlink(missing_ok=True)
+            else:
+                kept += 1
+        return kept
 
     @staticmethod
     def _append(dataset, row) -> None:

@@ -178,3 +178,33 @@ def test_sweep_runs_each_case_into_its_own_folder_with_a_summary_table(tmp_path,
     assert main(["run", str(bad)]) == 2
     assert "sweep case 1" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_restart_replaces_the_snapshots_written_after_the_checkpoint(tmp_path):
+    """A run restarted from an earlier checkpoint (as after a crash) keeps the XDMF
+    snapshots up to the checkpoint and rewrites the later ones: one snapshot per time."""
+    import re
+    import shutil
+
+    from fullmodel.simulation import run_case
+
+    out = tmp_path / "out"
+    case = Case.from_dict({"mesh": {"Lx": 12.0, "Ly": 6.0, "nx": 3, "ny": 2, "nz": 2},
+                           "inlet": {"J0": 2.0, "eps": 0.05, "seed": 5},
+                           "time": {"t_end": 1.0, "dt_initial": 0.25, "dt_max": 0.25},
+                           "solver": {"stokes": "direct"},
+                           "output": {"directory": str(out), "xdmf_interval": 0.5}})
+    assert run_case(case, comm=MPI.COMM_SELF)[0] == 0
+    shutil.copy(out / "checkpoint.h5", tmp_path / "checkpoint_t1.h5")
+    longer = case.replace(time=case.time.replace(t_end=2.0))
+    assert run_case(longer, restart=True, comm=MPI.COMM_SELF)[0] == 0
+
+    def times():
+        return [float(re.search(r'<Time Value="([^"]+)"', p.read_text()).group(1))
+                for p in sorted(out.glob("fields_*.xdmf"))]
+
+    assert times() == pytest.approx([0.0, 0.5, 1.0, 1.5, 2.0])
+    shutil.copy(tmp_path / "checkpoint_t1.h5", out / "checkpoint.h5")  # back to t = 1
+    assert run_case(longer, restart=True, comm=MPI.COMM_SELF)[0] == 0
+    assert times() == pytest.approx([0.0, 0.5, 1.0, 1.5, 2.0])
+    assert len(list(out.glob("fields_*.h5"))) == 5

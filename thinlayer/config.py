@@ -139,6 +139,7 @@ class Record:
 
     def replace(self, **changes):
         """A copy with some fields changed, validated like ``from_dict``."""
+        changes = {k: v.to_dict() if isinstance(v, Record) else v for k, v in changes.items()}
         return type(self).from_dict({**self.to_dict(), **changes})
 
     def to_dict(self) -> dict:
