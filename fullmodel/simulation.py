@@ -577,7 +577,10 @@ class Simulation:
                 "Jx": g.as_grid(self.fluxes.Jx), "Jy": g.as_grid(self.fluxes.Jy)}
 
 
-def _run_one(case, *, restart, overwrite, comm) -> tuple[int, dict | None, str | None]:
+def run_case(case, *, restart=False, overwrite=False,
+             comm=MPI.COMM_WORLD) -> tuple[int, dict | None, str | None]:
+    """Run a validated case into ``case.output.directory`` (``fullmodel.output``):
+    (exit code 0 or 1, the summary, the error message or None)."""
     from .output import RunOutput
 
     writer = RunOutput(case.output.directory, overwrite=overwrite, restart=restart)
@@ -673,7 +676,7 @@ def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=No
         return 2
     status, summaries = 0, []
     for k, values, case in selected:
-        code, summary, error = _run_one(case, restart=restart, overwrite=overwrite, comm=comm)
+        code, summary, error = run_case(case, restart=restart, overwrite=overwrite, comm=comm)
         if error and comm.rank == 0:
             print(f"python -m fullmodel run: {error}", file=sys.stderr)
         status = max(status, code)

@@ -1,5 +1,5 @@
 """The transverse growth rate λ(ky) of an x-uniform layer, full model against the
-reduced dispersion relation (benchmarks/fullmodel_growth.py), both closures.
+reduced dispersion relation (fullmodel.growth), both closures.
 
 State: δ0 = 1.7, h0 = 1.9 (A0 = 0.396 full, 0.395 reduced), αy = 0.5, G = 0.
 Measured (nz = 6, 12 cells per half wavelength; nz 4 → 8 changes λ by < 5 %):
@@ -14,16 +14,11 @@ The difference shrinks as ky → 0 (by 3.7 from ky = 0.2 to 0.1; O(ky²) correct
 give 4), as the long-wave theory requires.
 """
 
-import pathlib
-import sys
-
 import pytest
 
-sys.path.insert(0, str(pathlib.Path(__file__).parents[1] / "benchmarks"))
-
-from fullmodel_growth import measure, reduced  # noqa: E402
-
-from thinlayer.steady import amplitude_roots  # noqa: E402
+from fullmodel.growth import reduced_transverse_growth as reduced
+from fullmodel.growth import transverse_growth as measure
+from thinlayer.steady import amplitude_roots
 
 H0, DELTA, ALPHA_Y = 1.9, 1.7, 0.5
 
