@@ -84,6 +84,10 @@ def full_run(case, n_steps=None) -> dict:
         "s_per_step_explicit": (rec["wall_explicit"] - rec0["wall_explicit"]) / steps,
         "s_per_step_implicit_solves": (rec["wall_solve"] - rec0["wall_solve"]) / steps,
         "s_factorizations": rec["wall_factorize"],
+        "timing_regions": "implicit_solves: the A-solve (and, without the row pipeline, the "
+                          "h-solve); explicit: transforms + explicit terms, and with the row "
+                          "pipeline (FFTW) the h-solve interleaved with them",
+        "row_pipeline": solver._rows,
         "max_linear_solve_residual": rec["max_solve_residual"],
         "mass_defect_relative": solver.mass_defect() / solver.mass0,
         "max_abs_h_minus_h0": float(np.max(np.abs(solver.h - solver.h0))),

@@ -66,7 +66,7 @@ def test_fused_solves_equal_unfused_kernels(gamma):
     row0, fin = _random_modes(rng, g.nk), _random_modes(rng, g.nk)
     bands = s._factors(gamma)[1]
     m, w, sup, diag_h, sub1, sub2 = bands[:6]
-    m2, winv2, dinv2 = bands[8:]
+    w_inv, d_inv = bands[8:]
     c_mean = 0.37
 
     # Unfused: the kernels of the previous fast path.
@@ -84,7 +84,7 @@ def test_fused_solves_equal_unfused_kernels(gamma):
 
     v = np.ascontiguousarray
     out, rhs = (np.full(shape, np.nan, complex) for _ in range(2))
-    kernels.solve_amplitude(m2, winv2, sup, v(f).view(float), v(f_old).view(float),
+    kernels.solve_amplitude(m, w_inv, sup, v(f).view(float), v(f_old).view(float),
                             v(n).view(float), v(n_old).view(float), dt, gamma, c_mean,
                             row0.view(float), out.view(float), rhs.view(float), True)
     assert np.abs(out - xA).max() < 1e-14 * np.abs(xA).max()
@@ -95,7 +95,7 @@ def test_fused_solves_equal_unfused_kernels(gamma):
         out, dA, dh, rhs = (np.full(shape, np.nan, complex) for _ in range(4))
         carry = np.zeros(2 * g.nk), np.zeros(2 * g.nk)
         for i0, i1 in zip(cuts[:-1], cuts[1:], strict=True):
-            kernels.solve_thickness(i0, i1, dinv2, sub1, sub2, v(f).view(float),
+            kernels.solve_thickness(i0, i1, d_inv, sub1, sub2, v(f).view(float),
                                     v(f_old).view(float), v(n).view(float),
                                     v(n_old).view(float), dt, gamma, Ahat.view(float),
                                     fin.view(float), s.c_A, s.K, s._d2k2, 1.0 / g.dx, g.ky_d,

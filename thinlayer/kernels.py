@@ -171,9 +171,9 @@ def add_coupling(rhs, Ahat, Fin_hat, c_A, K, d2, kyd2, dx, dt):
 # --- the fused step kernels (``ChuteSolver._step_fast``) ---------------------------------
 #
 # Complex (nx, nk) arrays enter as their float64 views (nx, 2 nk), real and imaginary parts
-# interleaved, and the per-mode coefficients come duplicated to (nx, 2 nk) (``interleave``):
-# every inner loop is then one contiguous real loop, which the compiler vectorizes.  The
-# divisions by the pivots and by dx become products with their reciprocals (round-off).
+# interleaved: a real coefficient per mode then scales both parts (complex × real without the
+# zero products), and the inner loops are contiguous.  The divisions by the pivots and by dx
+# become products with their reciprocals (round-off).
 
 
 def interleave(a):
@@ -202,15 +202,16 @@ def _sbdf_row(f, f_old, n, n_old, dt, gamma, b):
 
 
 @numba.njit(cache=True)
-def solve_amplitude(m2, winv2, sup, f, f_old, n, n_old, dt, gamma, c_mean, row0, out,
+def solve_amplitude(m, w_inv, sup, f, f_old, n, n_old, dt, gamma, c_mean, row0, out,
                     rhs_out, keep_rhs):
     """``sbdf_rhs`` + the mean-mode and inlet terms + ``tridiagonal_solve``, fused.
-    Complex arrays as float64 views (nx, 2 nk); m2, winv2 the factors m and 1/w of
-    ``tridiagonal_factors`` interleaved.
+    Complex arrays as float64 views (nx, 2 nk); m and w_inv = 1/w from
+    ``tridiagonal_factors`` (nx, nk).
 
     rhs = SBDF(f, f_old, n, n_old); rhs[:, 0] -= c_mean; rhs[0] += row0 (the inlet data);
     out = T_k⁻¹ rhs per mode; rhs kept in ``rhs_out`` if ``keep_rhs`` (residual check)."""
     nx, nq = f.shape
+    nk = nq // 2
     b = np.empty(nq)
     for i in range(nx):
         _sbdf_row(f[i], f_old[i], n[i], n_old[i], dt, gamma, b)
@@ -223,59 +224,69 @@ def solve_amplitude(m2, winv2, sup, f, f_old, n, n_old, dt, gamma, c_mean, row0,
         if i == 0:
             out[0, :] = b
         else:
-            for q in range(nq):
-                out[i, q] = b[q] - m2[i, q] * out[i - 1, q]
-    for q in range(nq):
-        out[nx - 1, q] = out[nx - 1, q] * winv2[nx - 1, q]
+            for k in range(nk):
+                mk = m[i, k]
+                out[i, 2 * k] = b[2 * k] - mk * out[i - 1, 2 * k]
+                out[i, 2 * k + 1] = b[2 * k + 1] - mk * out[i - 1, 2 * k + 1]
+    for k in range(nk):
+        wk = w_inv[nx - 1, k]
+        out[nx - 1, 2 * k] = out[nx - 1, 2 * k] * wk
+        out[nx - 1, 2 * k + 1] = out[nx - 1, 2 * k + 1] * wk
     for i in range(nx - 2, -1, -1):
         s = sup[i]
-        for q in range(nq):
-            out[i, q] = (out[i, q] - s * out[i + 1, q]) * winv2[i, q]
+        for k in range(nk):
+            wk = w_inv[i, k]
+            out[i, 2 * k] = (out[i, 2 * k] - s * out[i + 1, 2 * k]) * wk
+            out[i, 2 * k + 1] = (out[i, 2 * k + 1] - s * out[i + 1, 2 * k + 1]) * wk
 
 
 @numba.njit(cache=True)
-def solve_thickness(i0, i1, dinv2, sub1, sub2, f, f_old, n, n_old, dt, gamma, Ahat, fin,
+def solve_thickness(i0, i1, d_inv, sub1, sub2, f, f_old, n, n_old, dt, gamma, Ahat, fin,
                     c_A, K, d2k2, inv_dx, kyd, out, dA, dh, d_row0, rhs_out, keep_rhs,
                     F_prev, f_lo):
     """Rows i0 ≤ i < i1 of ``sbdf_rhs`` + ``add_coupling`` + ``lower_banded_solve``, fused,
     and the y-derivatives dA[i - d_row0] = i k_y Ahat[i], dh[i - d_row0] = i k_y out[i].
-    Complex arrays as float64 views (nx, 2 nk); dinv2 = 1/diag interleaved, d2k2 = d2 k_y²
+    Complex arrays as float64 views (nx, 2 nk); d_inv = 1/diag (nx, nk), d2k2 = d2 k_y²
     interleaved, ``fin`` the inlet-face flux (2 nk).  Calls over consecutive row ranges
     (from i0 = 0) carry the flux of the previous row and its face in F_prev, f_lo."""
     nq = f.shape[1]
+    nk = nq // 2
     b = np.empty(nq)
-    F = np.empty(nq)
     if i0 == 0:
         f_lo[:] = fin
     for i in range(i0, i1):
         _sbdf_row(f[i], f_old[i], n[i], n_old[i], dt, gamma, b)
+        # linear-upwind face x_{i+1/2} of c_A Â + K δ_k0: 2F_0 - F_in at the first,
+        # (3F_i - F_{i-1})/2 = 1.5 F_i - 0.5 F_{i-1} (the same rounding) after
+        c_new, c_old = (2.0, 1.0) if i == 0 else (1.5, 0.5)
+        prev = fin if i == 0 else F_prev
         for q in range(nq):
-            F[q] = c_A * Ahat[i, q]
-        F[0] = F[0] + K
-        if i == 0:
-            for q in range(nq):
-                f_hi = 2.0 * F[q] - fin[q]
-                b[q] = b[q] + dt * (-((f_hi - f_lo[q]) * inv_dx) + d2k2[q] * Ahat[i, q])
-                f_lo[q] = f_hi
-        else:
-            for q in range(nq):
-                f_hi = 0.5 * (3.0 * F[q] - F_prev[q])
-                b[q] = b[q] + dt * (-((f_hi - f_lo[q]) * inv_dx) + d2k2[q] * Ahat[i, q])
-                f_lo[q] = f_hi
-        F_prev[:] = F
+            F = c_A * Ahat[i, q]
+            if q == 0:
+                F = F + K
+            f_hi = c_new * F - c_old * prev[q]
+            b[q] = b[q] + dt * (-((f_hi - f_lo[q]) * inv_dx) + d2k2[q] * Ahat[i, q])
+            f_lo[q] = f_hi
+            F_prev[q] = F
         if keep_rhs:
             rhs_out[i, :] = b
         if i == 0:
-            for q in range(nq):
-                out[0, q] = b[q] * dinv2[0, q]
+            for k in range(nk):
+                out[0, 2 * k] = b[2 * k] * d_inv[0, k]
+                out[0, 2 * k + 1] = b[2 * k + 1] * d_inv[0, k]
         elif i == 1:
             s1 = sub1[1]
-            for q in range(nq):
-                out[1, q] = (b[q] - s1 * out[0, q]) * dinv2[1, q]
+            for k in range(nk):
+                out[1, 2 * k] = (b[2 * k] - s1 * out[0, 2 * k]) * d_inv[1, k]
+                out[1, 2 * k + 1] = (b[2 * k + 1] - s1 * out[0, 2 * k + 1]) * d_inv[1, k]
         else:
             s1, s2 = sub1[i], sub2[i]
-            for q in range(nq):
-                out[i, q] = ((b[q] - s1 * out[i - 1, q]) - s2 * out[i - 2, q]) * dinv2[i, q]
+            for k in range(nk):
+                dk = d_inv[i, k]
+                out[i, 2 * k] = ((b[2 * k] - s1 * out[i - 1, 2 * k])
+                                 - s2 * out[i - 2, 2 * k]) * dk
+                out[i, 2 * k + 1] = ((b[2 * k + 1] - s1 * out[i - 1, 2 * k + 1])
+                                     - s2 * out[i - 2, 2 * k + 1]) * dk
         _ddy_row(Ahat[i], kyd, dA[i - d_row0])
         _ddy_row(out[i], kyd, dh[i - d_row0])
 
@@ -348,6 +359,33 @@ def mass_tendency(nhx, ry, kyd):
             nhx[i, 2 * k + 1] = nhx[i, 2 * k + 1] - kyd[k] * ry[i, 2 * k]
 
 
+@numba.njit(cache=True)
+def band_residual(diag, sub1, sub2, sup, x, rhs):
+    """(‖M x - rhs‖², ‖rhs‖²) summed over the modes, for the per-mode band matrices
+    M_k = diag(diag[:, k]) + sub1 (first subdiagonal) + sub2 (second) + sup (first
+    superdiagonal), the off-diagonals common to all modes (row-indexed as in
+    ``_band_factors``); x, rhs as float64 views (nx, 2 nk)."""
+    nx, nq = x.shape
+    r2 = 0.0
+    b2 = 0.0
+    for i in range(nx):
+        s1 = sub1[i] if i >= 1 else 0.0
+        s2 = sub2[i] if i >= 2 else 0.0
+        su = sup[i] if i < nx - 1 else 0.0
+        for q in range(nq):
+            r = diag[i, q // 2] * x[i, q]
+            if i >= 1:
+                r += s1 * x[i - 1, q]
+            if i >= 2:
+                r += s2 * x[i - 2, q]
+            if i < nx - 1:
+                r += su * x[i + 1, q]
+            r -= rhs[i, q]
+            r2 += r * r
+            b2 += rhs[i, q] * rhs[i, q]
+    return r2, b2
+
+
 # --- batched real FFTs along the last axis --------------------------------------------------
 
 def aligned_empty(shape, dtype=np.float64, align=64):
@@ -387,6 +425,7 @@ _FFTW = None
 _FFTW_LOADED = False
 FFTW_ESTIMATE = 1 << 6          # deterministic plans (no timing): bitwise reproducible runs
 FFTW_PRESERVE_INPUT = 1 << 4
+FFTW_DESTROY_INPUT = 1
 
 
 def fftw():
@@ -493,8 +532,8 @@ class RowTransforms:
         self._lib, self._Iodim, self.n = lib, Iodim, n
         self._plans: dict = {}
 
-    def _plan(self, kind, loops, src, dst):
-        key = (kind, loops)
+    def _plan(self, kind, loops, src, dst, preserve=True):
+        key = (kind, loops, preserve)
         plan = self._plans.get(key)
         if plan is None:
             Iodim = self._Iodim
@@ -504,8 +543,8 @@ class RowTransforms:
                 plan = self._lib.fftw_plan_guru_dft_r2c(1, dim, len(loops), how, src, dst,
                                                         FFTW_ESTIMATE)
             else:
-                plan = self._lib.fftw_plan_guru_dft_c2r(1, dim, len(loops), how, src, dst,
-                                                        FFTW_ESTIMATE | FFTW_PRESERVE_INPUT)
+                flags = FFTW_ESTIMATE | (FFTW_PRESERVE_INPUT if preserve else FFTW_DESTROY_INPUT)
+                plan = self._lib.fftw_plan_guru_dft_c2r(1, dim, len(loops), how, src, dst, flags)
             if not plan:
                 raise RuntimeError(f"FFTW could not plan {kind} n = {self.n} over {loops}")
             self._plans[key] = plan
@@ -516,10 +555,11 @@ class RowTransforms:
             raise ValueError("RowTransforms: addresses must be 64-byte aligned")
         self._lib.fftw_execute_dft_r2c(self._plan("r2c", loops, src, dst), src, dst)
 
-    def c2r(self, loops, src, dst):
+    def c2r(self, loops, src, dst, preserve=True):
+        """``preserve=False``: the input is scratch, FFTW may overwrite it."""
         if src % 64 or dst % 64:
             raise ValueError("RowTransforms: addresses must be 64-byte aligned")
-        self._lib.fftw_execute_dft_c2r(self._plan("c2r", loops, src, dst), src, dst)
+        self._lib.fftw_execute_dft_c2r(self._plan("c2r", loops, src, dst, preserve), src, dst)
 
     def __del__(self):
         lib = getattr(self, "_lib", None)

@@ -541,24 +541,22 @@ class ChuteSolver:
                   + (dt * self.d1 * g.ky_d**2)[None, :])
         sub1 = np.concatenate([[0.0], dt * self.c_h * Dup.diagonal(-1)])
         sub2 = np.concatenate([[0.0, 0.0], dt * self.c_h * Dup.diagonal(-2)])
-        # The fused kernels' forms: m, 1/w, 1/diag_h interleaved to (nx, 2 nk).
-        fused = (kernels.interleave(m), kernels.interleave(1.0 / w),
-                 kernels.interleave(1.0 / diag_h))
+        # The fused kernels multiply by the reciprocal pivots.
+        fused = (np.ascontiguousarray(1.0 / w), np.ascontiguousarray(1.0 / diag_h))
         return (m, w, sup, np.ascontiguousarray(diag_h), sub1, sub2, sub, diagA) + fused
 
     def _check_band_residual(self, bands, x, rhs, lower):
         """Relative residual of the per-mode band systems (x, rhs as (nx, nk)): the
         tridiagonal A-systems, or with ``lower`` the lower-banded h-systems."""
         m, w, sup, diag_h, sub1, sub2, sub, diagA = bands[:8]
+        zero = np.zeros_like(sup)
         if lower:
-            r = diag_h * x
-            r[1:] += sub1[1:, None] * x[:-1]
-            r[2:] += sub2[2:, None] * x[:-2]
+            r2, b2 = kernels.band_residual(diag_h, sub1, sub2, zero, _real_view(x),
+                                           _real_view(rhs))
         else:
-            r = diagA * x
-            r[1:] += sub[1:, None] * x[:-1]
-            r[:-1] += sup[:-1, None] * x[1:]
-        res = np.linalg.norm(r - rhs) / max(np.linalg.norm(rhs), 1e-300)
+            r2, b2 = kernels.band_residual(diagA, sub, zero, sup, _real_view(x),
+                                           _real_view(rhs))
+        res = math.sqrt(r2) / max(math.sqrt(b2), 1e-300)
         self.record.max_solve_residual = max(self.record.max_solve_residual, float(res))
         if not res < 1e-8:
             raise RuntimeError(f"implicit solve failed: relative residual {res:.3e}")
@@ -687,7 +685,8 @@ class ChuteSolver:
             # (Â, ĥ) rows → (A, h); i k_y (Â, ĥ) → (∂yA, ∂yh) after the R rows kept.
             fft.c2r(((2, nx * nk, nx * ny), (n, nk, ny)), zb + 16 * nk * i0,
                     pb + 8 * ny * i0)
-            fft.c2r(((2, ch * nk, rows_q * ny), (n, nk, ny)), db, pdb + 8 * ny * R)
+            fft.c2r(((2, ch * nk, rows_q * ny), (n, nk, ny)), db, pdb + 8 * ny * R,
+                    preserve=False)
             lo = max(i0 - R, 0)
             hi = nx if i1 == nx else i1 - R
             m = hi - lo
@@ -718,7 +717,7 @@ class ChuteSolver:
             R_ex = 2.0 * self.R_out - Rold
         _, bands, _, _ = self._factors(gamma)
         sup, sub1, sub2 = bands[2], bands[4], bands[5]
-        m2, winv2, dinv2 = bands[8:]
+        m, w_inv, d_inv = bands[0], bands[8], bands[9]
         A_in, F_in = self.inlet_data(t1)
         row0 = dt * 2.0 * g.rfft(A_in) / g.dx**2
         Fin_hat = g.rfft(F_in)
@@ -728,11 +727,11 @@ class ChuteSolver:
         Zr = Z.view(np.float64)
         rhsA = np.empty_like(Z[0]) if check else Z[0]
         rhsh = np.empty_like(Z[1]) if check else Z[1]
-        kernels.solve_amplitude(m2, winv2, sup, _real_view(self.Ahat), _real_view(Aold),
+        kernels.solve_amplitude(m, w_inv, sup, _real_view(self.Ahat), _real_view(Aold),
                                 _real_view(self.NA), _real_view(NAold), dt, gamma,
                                 dt * self.sigma * self.A0, row0.view(np.float64),
                                 Zr[0], rhsA.view(np.float64), check)
-        solve_args = (dinv2, sub1, sub2, _real_view(self.hhat), _real_view(hold),
+        solve_args = (d_inv, sub1, sub2, _real_view(self.hhat), _real_view(hold),
                       _real_view(self.Nh), _real_view(Nhold), dt, gamma, Zr[0],
                       Fin_hat.view(np.float64), self.c_A, self.K, self._d2k2, 1.0 / g.dx,
                       g.ky_d)
