@@ -13,13 +13,18 @@ What it measures (results as JSON, default benchmarks/results/thinlayer_chute.js
    clean inlet, on the same grid.  Reference: ``solver2d`` on 4x the cells in x (Fourier
    in y is already exact for the bump) with dt = 0.05.  Error = relative L2 distance
    to the reference of the perturbation (h - h0, A - A0), the larger of the two.
-   ``solver2d`` runs with dt in ``--dts``; py-pde (0.52, expression PDE, numba backend,
-   second-order central differences, adaptive Runge-Kutta) with tolerances
-   ``--tolerances`` on the same grid and the same physics and inlet/outlet conditions.
+   ``solver2d`` runs with dt in ``--dts`` (T_w/dt steps: the octaves 4 … 0.25 and, between
+   1 and 0.5, dt = 0.8 and 2/3, so that "the largest dt at py-pde's accuracy" is not
+   rounded down by a factor of 2 while py-pde's adaptive step lands where it likes); py-pde
+   (0.52, expression PDE, numba backend, second-order central differences, adaptive
+   Runge-Kutta) with tolerances ``--tolerances`` on the same grid and the same physics and
+   inlet/outlet conditions.
 3. ``comparison``: equal accuracy = py-pde at the loosest tolerance whose error is within
    10 % of its error floor on this grid (its spatial error); solver2d at the largest dt
-   whose error is not larger than that.  The speed ratio is py-pde's wall time over
-   solver2d's for the same window, and per simulated time unit for the whole run.  A
+   whose error is not larger than that (``solver2d_choice``; ``octave_ladder`` repeats the
+   choice among the octaves 4, 2, 1, 0.5, 0.25 alone, the ladder of earlier results).  The
+   speed ratio is py-pde's wall time over solver2d's for the same window, and per simulated
+   time unit for the whole run (solver2d's measured time per step over its chosen dt).  A
    smooth window lets py-pde's adaptive Runge-Kutta take steps beyond its stability limit
    for grid-scale content, which the noisy run always has; ``pypde_rough_run`` measures
    its step (and cost per time unit) from grid-scale noise, the fairer estimate.
@@ -39,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import pathlib
 import platform
 import resource
@@ -229,7 +235,8 @@ def main(argv=None) -> int:
     ap.add_argument("--case", default=str(ROOT / "thinlayer/cases/paper_fig3.toml"))
     ap.add_argument("--window", type=float, default=8.0,
                     help="accuracy window T_w (a multiple of every dt)")
-    ap.add_argument("--dts", type=float, nargs="+", default=[4.0, 2.0, 1.0, 0.5, 0.25])
+    ap.add_argument("--dts", type=float, nargs="+",
+                    default=[4.0, 2.0, 1.0, 0.8, 2.0 / 3.0, 0.5, 0.25])
     ap.add_argument("--tolerances", type=float, nargs="+", default=[1e-3, 1e-4, 1e-5, 1e-6])
     ap.add_argument("--rough-window", type=float, default=40.0,
                     help="py-pde run from grid-scale noise, to see its long-run time step")
@@ -290,16 +297,27 @@ def main(argv=None) -> int:
         acc["pypde"] = runs
         floor = min(r["error"] for r in runs)
         chosen = next(r for r in runs if r["error"] <= 1.1 * floor)
-        ok = [m for m in mine if m["error"] <= chosen["error"]]
-        mine_choice = max(ok, key=lambda m: m["dt"]) if ok else min(mine, key=lambda m: m["error"])
+        def choose(candidates):
+            ok = [m for m in candidates if m["error"] <= chosen["error"]]
+            best = max(ok, key=lambda m: m["dt"]) if ok else min(candidates,
+                                                                 key=lambda m: m["error"])
+            return best, bool(ok)
+
+        mine_choice, reached = choose(mine)
         ratio = chosen["wall_s"] / mine_choice["wall_s"]
+        octaves = [m for m in mine if math.log2(m["dt"]).is_integer()]
         comp = {
             "pypde_choice": chosen, "solver2d_choice": mine_choice,
-            "equal_accuracy_reached": bool(ok),
+            "equal_accuracy_reached": reached,
             "speed_ratio_window": ratio,
             "rule": "py-pde: loosest tolerance within 10% of its error floor; solver2d: "
                     "largest dt with error <= py-pde's",
         }
+        if octaves:
+            octave_choice, octave_ok = choose(octaves)
+            comp["octave_ladder"] = {
+                "solver2d_choice": octave_choice, "equal_accuracy_reached": octave_ok,
+                "speed_ratio_window": chosen["wall_s"] / octave_choice["wall_s"]}
         rough = pypde_rough_run(eq, fields, args.rough_window, chosen["tolerance"])
         comp["pypde_rough_run"] = rough
         log.info("py-pde from grid-scale noise, tol %g: %.3f s per time unit, mean dt %.3g",
@@ -314,6 +332,10 @@ def main(argv=None) -> int:
                                         ("rough_start", rough["s_per_time_unit"])):
                 comp[f"pypde_estimated_full_run_s_{label}"] = per_unit_pde * case.time.t_end
                 comp[f"speed_ratio_full_run_{label}"] = per_unit_pde / per_unit_mine
+                if "octave_ladder" in comp:
+                    per_unit_oct = fr["s_per_step"] / comp["octave_ladder"]["solver2d_choice"]["dt"]
+                    comp["octave_ladder"][f"speed_ratio_full_run_{label}"] = (per_unit_pde
+                                                                            / per_unit_oct)
         acc["comparison"] = comp
     else:
         acc["pypde"] = None

@@ -47,6 +47,33 @@ def test_real_fft_matches_scipy(backend, n):
         fft.forward(misaligned, fft.empty_spectral())
 
 
+@pytest.mark.parametrize("n", [12, 15])
+def test_packed_complex_transforms_carry_two_real_fields(n):
+    """``pack_row`` + one inverse complex FFT give a + i b and ∂y a + i ∂y b; one forward
+    complex FFT of N_hx + i Ry + ``unpack_mass_tendency`` give N_hx^ - i k_y Ry^."""
+    rng = np.random.default_rng(n)
+    ky = 2 * np.pi * np.fft.rfftfreq(n, 0.7)
+    kyd = ky.copy()
+    if n % 2 == 0:
+        kyd[-1] = 0.0
+    a, b = rng.standard_normal((2, 5, n))
+    ah, bh = (sfft.rfft(f, axis=-1, norm="forward") for f in (a, b))
+    z, dz = np.empty((5, n), complex), np.empty((5, n), complex)
+    for i in range(5):
+        kernels.pack_row(ah[i].view(float), bh[i].view(float), kyd, z[i].view(float),
+                         dz[i].view(float))
+    inv = sfft.ifft(z, axis=-1, norm="forward")
+    dinv = sfft.ifft(dz, axis=-1, norm="forward")
+    ddy = [sfft.irfft(1j * kyd * f, n=n, axis=-1, norm="forward") for f in (ah, bh)]
+    assert np.abs(inv.real - a).max() < 1e-14 and np.abs(inv.imag - b).max() < 1e-14
+    assert np.abs(dinv.real - ddy[0]).max() < 1e-13 and np.abs(dinv.imag - ddy[1]).max() < 1e-13
+    Y = np.ascontiguousarray(sfft.fft(a + 1j * b, axis=-1))
+    out = np.empty((5, n // 2 + 1), complex)
+    kernels.unpack_mass_tendency(Y.view(float), kyd, out.view(float))
+    ref = sfft.rfft(a, axis=-1) - 1j * kyd * sfft.rfft(b, axis=-1)
+    assert np.abs(out - ref).max() < 1e-13 * np.abs(ref).max()
+
+
 def _solver(nx=40, ny=12, dt=0.5):
     return ChuteSolver(BAND, Domain(Lx=40, Ly=14, nx=nx, ny=ny), Inlet(eps=0.05, seed=5),
                        dt=dt)
@@ -100,7 +127,8 @@ def test_fused_solves_equal_unfused_kernels(gamma):
                                     v(n_old).view(float), dt, gamma, Ahat.view(float),
                                     fin.view(float), s.c_A, s.K, s._d2k2, 1.0 / g.dx, g.ky_d,
                                     out.view(float), dA[i0:].view(float),
-                                    dh[i0:].view(float), i0, rhs.view(float), True, *carry)
+                                    dh[i0:].view(float), i0, rhs.view(float), True, *carry,
+                                    False)
         scale = np.abs(xh).max()
         assert np.abs(out - xh).max() < 1e-14 * scale
         assert np.abs(dh - 1j * g.ky_d * xh).max() < 1e-14 * scale * g.ky.max()
@@ -125,7 +153,7 @@ def test_explicit_rows_equal_explicit_terms():
         for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
             part = np.empty((3, hi - lo, g.ny))
             r_out = kernels.explicit_rows(lo, hi, A, h, Ay[lo:], hy[lo:], lo, A_in,
-                                          1.0 / g.dx, *args, 1.0 / g.ny, part, *carry)
+                                          1.0 / g.dx, *args, 1.0 / g.ny, *part, *carry)
             out[:, lo:hi] = part
         for a, b in zip(out, ref, strict=True):
             assert np.abs(a * g.ny - b).max() < 1e-14 * np.abs(b).max()

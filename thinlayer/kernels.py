@@ -243,12 +243,14 @@ def solve_amplitude(m, w_inv, sup, f, f_old, n, n_old, dt, gamma, c_mean, row0, 
 @numba.njit(cache=True)
 def solve_thickness(i0, i1, d_inv, sub1, sub2, f, f_old, n, n_old, dt, gamma, Ahat, fin,
                     c_A, K, d2k2, inv_dx, kyd, out, dA, dh, d_row0, rhs_out, keep_rhs,
-                    F_prev, f_lo):
+                    F_prev, f_lo, packed):
     """Rows i0 ≤ i < i1 of ``sbdf_rhs`` + ``add_coupling`` + ``lower_banded_solve``, fused,
-    and the y-derivatives dA[i - d_row0] = i k_y Ahat[i], dh[i - d_row0] = i k_y out[i].
-    Complex arrays as float64 views (nx, 2 nk); d_inv = 1/diag (nx, nk), d2k2 = d2 k_y²
-    interleaved, ``fin`` the inlet-face flux (2 nk).  Calls over consecutive row ranges
-    (from i0 = 0) carry the flux of the previous row and its face in F_prev, f_lo."""
+    and the y-derivatives dA[i - d_row0] = i k_y Ahat[i], dh[i - d_row0] = i k_y out[i]
+    (or, with ``packed``, the full spectra (ny) of Â + i ĥ in dA and of ∂yÂ + i ∂yĥ in dh:
+    ``pack_row``).  Complex arrays as float64 views (nx, 2 nk); d_inv = 1/diag (nx, nk),
+    d2k2 = d2 k_y² interleaved, ``fin`` the inlet-face flux (2 nk).  Calls over
+    consecutive row ranges (from i0 = 0) carry the flux of the previous row and its face
+    in F_prev, f_lo."""
     nq = f.shape[1]
     nk = nq // 2
     b = np.empty(nq)
@@ -287,15 +289,65 @@ def solve_thickness(i0, i1, d_inv, sub1, sub2, f, f_old, n, n_old, dt, gamma, Ah
                                  - s2 * out[i - 2, 2 * k]) * dk
                 out[i, 2 * k + 1] = ((b[2 * k + 1] - s1 * out[i - 1, 2 * k + 1])
                                      - s2 * out[i - 2, 2 * k + 1]) * dk
-        _ddy_row(Ahat[i], kyd, dA[i - d_row0])
-        _ddy_row(out[i], kyd, dh[i - d_row0])
+        if packed:
+            pack_row(Ahat[i], out[i], kyd, dA[i - d_row0], dh[i - d_row0])
+        else:
+            _ddy_row(Ahat[i], kyd, dA[i - d_row0])
+            _ddy_row(out[i], kyd, dh[i - d_row0])
+
+
+@numba.njit(cache=True)
+def pack_row(a, b, kyd, z, dz):
+    """Two real fields by their half spectra a, b (float64 views (2 nk)) → the full spectra
+    (float64 views (2 ny)) of the complex fields a + i b (z) and ∂y a + i ∂y b (dz), for one
+    inverse complex transform each.  The imaginary parts of the mean and (even ny) the
+    Nyquist mode are dropped, as the real inverse transform ignores them."""
+    nk = kyd.size
+    ny = z.size // 2
+    for k in range(nk):
+        ar, ai, br, bi = a[2 * k], a[2 * k + 1], b[2 * k], b[2 * k + 1]
+        if k == 0 or 2 * k == ny:
+            ai = 0.0
+            bi = 0.0
+        z[2 * k] = ar - bi
+        z[2 * k + 1] = ai + br
+        # i k (a + i b): ∂y a = (-k ai, k ar), ∂y b = (-k bi, k br)
+        dar, dai, dbr, dbi = -(kyd[k] * ai), kyd[k] * ar, -(kyd[k] * bi), kyd[k] * br
+        dz[2 * k] = dar - dbi
+        dz[2 * k + 1] = dai + dbr
+        if k > 0 and 2 * k < ny:
+            m = ny - k       # the negative frequency: conj(â) + i conj(b̂)
+            z[2 * m] = ar + bi
+            z[2 * m + 1] = br - ai
+            dz[2 * m] = dar + dbi
+            dz[2 * m + 1] = dbr - dai
+
+
+@numba.njit(cache=True)
+def unpack_mass_tendency(Y, kyd, out):
+    """Y (float64 view (rows, 2 ny)): the spectra of N_hx + i Ry (real fields) → N_h = N̂_hx
+    - i k_y R̂y into out (float64 view (rows, 2 nk)): with Y_-k = Y[(ny - k) mod ny],
+    N̂_hx = (Y_k + conj Y_-k)/2, R̂y = (Y_k - conj Y_-k)/2i, so
+    N_h = ((1 - k) Y_k + (1 + k) conj Y_-k)/2."""
+    rows = Y.shape[0]
+    ny = Y.shape[1] // 2
+    nk = kyd.size
+    for i in range(rows):
+        for k in range(nk):
+            m = (ny - k) % ny
+            kk = kyd[k]
+            yr, yi, mr, mi = Y[i, 2 * k], Y[i, 2 * k + 1], Y[i, 2 * m], Y[i, 2 * m + 1]
+            out[i, 2 * k] = 0.5 * ((1.0 - kk) * yr + (1.0 + kk) * mr)
+            out[i, 2 * k + 1] = 0.5 * ((1.0 - kk) * yi - (1.0 + kk) * mi)
 
 
 @numba.njit(cache=True)
 def explicit_rows(lo, hi, A, h, Ay, hy, d_row0, A_in, inv_dx, delta0, beta, clin, cquad,
-                  ccub, mu, mubar, alpha1, alpha2, sigma, h0, A0, scale, out, rprev, face_lo):
-    """Rows lo ≤ i < hi of ``explicit_terms`` into out[:, i - lo], each multiplied by
-    ``scale`` (the 1/ny of the forward transform); Ay, hy hold row i at i - d_row0.
+                  ccub, mu, mubar, alpha1, alpha2, sigma, h0, A0, scale, out0, out1, out2,
+                  rprev, face_lo):
+    """Rows lo ≤ i < hi of ``explicit_terms`` (N_A, N_hx, Ry) into out0, out1, out2 at row
+    i - lo, each multiplied by ``scale`` (the 1/ny of the forward transform); Ay, hy hold
+    row i at i - d_row0; any of the arrays may be strided views.
     Calls over consecutive row ranges (from lo = 0) carry Rx of the previous row and its
     face in rprev, face_lo; returns the unscaled mean outlet flux of Rx (once hi = nx)."""
     nx, ny = A.shape
@@ -335,12 +387,12 @@ def explicit_rows(lo, hi, A, h, Ay, hy, d_row0, A_in, inv_dx, delta0, beta, clin
             na = a * (lam + a * (cquad * (2.0 - d) - ccub * a))
             na = na - sigma * (a - A0)
             na = na + (-mubar * hh * hh * a * axr[j])
-            out[0, r_i, j] = na * scale
-            out[2, r_i, j] = (hh * hh * (alpha2 * hh * ay - alpha1 * a * hyy)
-                              - h02 * (alpha2 * h0 * ay - alpha1 * A0 * hyy)) * scale
+            out0[r_i, j] = na * scale
+            out2[r_i, j] = (hh * hh * (alpha2 * hh * ay - alpha1 * a * hyy)
+                            - h02 * (alpha2 * h0 * ay - alpha1 * A0 * hyy)) * scale
             r = mu * (hh * hh * hh) * a - mu * (Kx0 + ch * (hh - h0) + cA * (a - A0))
             f_hi = c_new * r - c_old * rprev[j]
-            out[1, r_i, j] = -((f_hi - face_lo[j]) * inv_dx) * scale
+            out1[r_i, j] = -((f_hi - face_lo[j]) * inv_dx) * scale
             face_lo[j] = f_hi
             rprev[j] = r
     r_out = 0.0
@@ -529,11 +581,16 @@ class RowTransforms:
         vp, ci, dims = ctypes.c_void_p, ctypes.c_int, ctypes.POINTER(Iodim)
         for fn in (lib.fftw_plan_guru_dft_r2c, lib.fftw_plan_guru_dft_c2r):
             fn.restype, fn.argtypes = vp, [ci, dims, ci, dims, vp, vp, ctypes.c_uint]
+        lib.fftw_plan_guru_dft.restype = vp
+        lib.fftw_plan_guru_dft.argtypes = [ci, dims, ci, dims, vp, vp, ci, ctypes.c_uint]
+        lib.fftw_execute_dft.argtypes = [vp, vp, vp]
         self._lib, self._Iodim, self.n = lib, Iodim, n
         self._plans: dict = {}
 
-    def _plan(self, kind, loops, src, dst, preserve=True):
-        key = (kind, loops, preserve)
+    def _plan(self, kind, loops, src, dst, option=None):
+        """The plan of ``kind`` over ``loops``; ``option``: the sign of a c2c, whether a c2r
+        keeps its input.  In-place and out-of-place plans are distinct."""
+        key = (kind, loops, option, src == dst)
         plan = self._plans.get(key)
         if plan is None:
             Iodim = self._Iodim
@@ -542,18 +599,27 @@ class RowTransforms:
             if kind == "r2c":
                 plan = self._lib.fftw_plan_guru_dft_r2c(1, dim, len(loops), how, src, dst,
                                                         FFTW_ESTIMATE)
+            elif kind == "c2c":
+                plan = self._lib.fftw_plan_guru_dft(1, dim, len(loops), how, src, dst,
+                                                    option, FFTW_ESTIMATE)
             else:
-                flags = FFTW_ESTIMATE | (FFTW_PRESERVE_INPUT if preserve else FFTW_DESTROY_INPUT)
+                flags = FFTW_ESTIMATE | (FFTW_PRESERVE_INPUT if option else FFTW_DESTROY_INPUT)
                 plan = self._lib.fftw_plan_guru_dft_c2r(1, dim, len(loops), how, src, dst, flags)
             if not plan:
                 raise RuntimeError(f"FFTW could not plan {kind} n = {self.n} over {loops}")
             self._plans[key] = plan
         return plan
 
+    def c2c(self, loops, src, dst, sign):
+        """Complex transforms, e^{sign 2πi jk/n} (sign -1: forward, +1: inverse)."""
+        if src % 64 or dst % 64:
+            raise ValueError("RowTransforms: addresses must be 64-byte aligned")
+        self._lib.fftw_execute_dft(self._plan("c2c", loops, src, dst, sign), src, dst)
+
     def r2c(self, loops, src, dst):
         if src % 64 or dst % 64:
             raise ValueError("RowTransforms: addresses must be 64-byte aligned")
-        self._lib.fftw_execute_dft_r2c(self._plan("r2c", loops, src, dst), src, dst)
+        self._lib.fftw_execute_dft_r2c(self._plan("r2c", loops, src, dst, None), src, dst)
 
     def c2r(self, loops, src, dst, preserve=True):
         """``preserve=False``: the input is scratch, FFTW may overwrite it."""

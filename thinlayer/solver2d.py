@@ -470,7 +470,8 @@ class ChuteSolver:
             0, g.nx, A, h, Ay, hy, 0, np.ascontiguousarray(A_in, dtype=float), 1.0 / g.dx,
             float(p.delta0), float(p.beta), float(c.linear), float(c.quadratic),
             float(c.cubic), float(c.mu), float(c.mubar), float(c.alpha1), float(c.alpha2),
-            float(self.sigma), self.h0, self.A0, 1.0 / g.ny, terms, rprev, face_lo)
+            float(self.sigma), self.h0, self.A0, 1.0 / g.ny, terms[0], terms[1], terms[2],
+            rprev, face_lo)
         W = self._fft_forward.forward(terms, self._fft_forward.empty_spectral())
         kernels.mass_tendency(W[1].view(np.float64), W[2].view(np.float64), g.ky_d)
         return W[0], W[1], float(R_out)
@@ -644,33 +645,40 @@ class ChuteSolver:
         """Buffers and transforms of the chunked fast step (``_pipeline``)."""
         g = self.grid
         nk, ny = g.nk, g.ny
-        # The row quantum: R rows of reals and of modes span whole 64-byte lines, so that
-        # every chunk starts at the alignment the transforms were planned for.
+        # The row quantum: R rows of reals, half and full spectra span whole 64-byte lines,
+        # so that every chunk starts at the alignment the transforms were planned for.
         R = 1
         while (R * ny * 8) % 64 or (R * nk * 16) % 64:
             R += 1
         ch = max(2 * R, (CHUNK_ROWS // R) * R)
-        self._rows = dict(R=R, ch=ch, rows_q=ch + R)
+        self._rows = {"R": R, "ch": ch}
         self._row_fft = kernels.RowTransforms(ny)
-        self._D = kernels.aligned_empty((2, ch, nk), np.complex128)      # i k_y (Â, ĥ)
-        self._Pd = kernels.aligned_empty((2, ch + R, ny))                # (∂yA, ∂yh)
-        self._Qc = kernels.aligned_empty((3, ch + R, ny))                # (N_A, N_hx, Ry)
-        self._Ryc = kernels.aligned_empty((ch + R, nk), np.complex128)   # Ry in modes
+        c16 = np.complex128
+        self._Zp = kernels.aligned_empty((2, ch, ny), c16)   # spectra of Â + iĥ, ∂y(Â + iĥ)
+        self._Dz = kernels.aligned_empty((ch + R, ny), c16)  # ∂yA + i ∂yh, R rows kept
+        self._Q1 = kernels.aligned_empty((ch + R, ny))       # N_A / ny
+        self._Q2 = kernels.aligned_empty((ch + R, ny), c16)  # (N_hx + i Ry) / ny
+        Dzr, Q2r = self._Dz.view(np.float64), self._Q2.view(np.float64)
+        self._views = (Dzr[:, 0::2], Dzr[:, 1::2], Q2r[:, 0::2], Q2r[:, 1::2], Q2r)
 
     def _pipeline(self, Z, P, W, A_in, solve_args, rhsh, check):
-        """Rows of the h-solve (into Z[1]), the inverse transform (into P), the explicit
-        terms and their forward transform (into W, with N_h = N_hx - ∂y Ry), chunk by
-        chunk; the explicit terms of a row need the fields of the next one, so they lag
-        the solve by R rows.  Returns the mean outlet flux of Rx."""
+        """Rows of the h-solve (into Z[1]), the inverse transforms (A + i h into P), the
+        explicit terms and their forward transforms (N_A, N_h into W), chunk by chunk.
+        Two real fields travel as one complex one (A + i h, ∂yA + i ∂yh, N_hx + i Ry): one
+        complex transform costs less than two real ones.  The explicit terms of a row need
+        the fields of the next one, so they lag the solve by R rows.  Returns the mean
+        outlet flux of Rx."""
         g, p, c = self.grid, self.p, self.c
         nx, nk, ny = g.nx, g.nk, g.ny
-        R, ch, rows_q = self._rows["R"], self._rows["ch"], self._rows["rows_q"]
-        fft, D, Pd, Qc, Ryc = self._row_fft, self._D, self._Pd, self._Qc, self._Ryc
-        Zr, Dr, Wr = Z.view(np.float64), D.view(np.float64), W.view(np.float64)
-        Ryr = Ryc.view(np.float64)
+        R, ch = self._rows["R"], self._rows["ch"]
+        fft, Zp, Dz, Q1, Q2 = self._row_fft, self._Zp, self._Dz, self._Q1, self._Q2
+        Ay, hy, Nhx, Ry, Q2r = self._views
+        Zr, Zpr, Wr = Z.view(np.float64), Zp.view(np.float64), W.view(np.float64)
+        Pr = P.view(np.float64)
+        A, h = Pr[:, 0::2], Pr[:, 1::2]
         F_prev, f_lo, rprev, face_lo = self._carry
-        zb, pb, wb, db = Z.ctypes.data, P.ctypes.data, W.ctypes.data, D.ctypes.data
-        pdb, qb, ryb = Pd.ctypes.data, Qc.ctypes.data, Ryc.ctypes.data
+        pb, wb, zpb = P.ctypes.data, W.ctypes.data, Zp.ctypes.data
+        dzb, q1b, q2b = Dz.ctypes.data, Q1.ctypes.data, Q2.ctypes.data
         consts = (1.0 / g.dx, float(p.delta0), float(p.beta), float(c.linear),
                   float(c.quadratic), float(c.cubic), float(c.mu), float(c.mubar),
                   float(c.alpha1), float(c.alpha2), float(self.sigma), self.h0, self.A0,
@@ -680,22 +688,19 @@ class ChuteSolver:
         for i0 in range(0, nx, ch):
             i1 = min(i0 + ch, nx)
             n = i1 - i0
-            kernels.solve_thickness(i0, i1, *solve_args, Zr[1], Dr[0], Dr[1], i0,
-                                    rhsh, check, F_prev, f_lo)
-            # (Â, ĥ) rows → (A, h); i k_y (Â, ĥ) → (∂yA, ∂yh) after the R rows kept.
-            fft.c2r(((2, nx * nk, nx * ny), (n, nk, ny)), zb + 16 * nk * i0,
-                    pb + 8 * ny * i0)
-            fft.c2r(((2, ch * nk, rows_q * ny), (n, nk, ny)), db, pdb + 8 * ny * R,
-                    preserve=False)
+            kernels.solve_thickness(i0, i1, *solve_args, Zr[1], Zpr[0], Zpr[1], i0,
+                                    rhsh, check, F_prev, f_lo, True)
+            fft.c2c(((n, ny, ny),), zpb, pb + 16 * ny * i0, 1)
+            fft.c2c(((n, ny, ny),), zpb + 16 * ch * ny, dzb + 16 * ny * R, 1)
             lo = max(i0 - R, 0)
             hi = nx if i1 == nx else i1 - R
             m = hi - lo
-            R_out = kernels.explicit_rows(lo, hi, P[0], P[1], Pd[0], Pd[1], i0 - R, A_in,
-                                          *consts, Qc, rprev, face_lo)
-            fft.r2c(((2, rows_q * ny, nx * nk), (m, ny, nk)), qb, wb + 16 * nk * lo)
-            fft.r2c(((m, ny, nk),), qb + 16 * rows_q * ny, ryb)
-            kernels.mass_tendency(Wr[1, lo:hi], Ryr[:m], g.ky_d)
-            Pd[:, :R] = Pd[:, n:n + R]
+            R_out = kernels.explicit_rows(lo, hi, A, h, Ay, hy, i0 - R, A_in, *consts,
+                                          Q1, Nhx, Ry, rprev, face_lo)
+            fft.r2c(((m, ny, nk),), q1b, wb + 16 * nk * lo)
+            fft.c2c(((m, ny, ny),), q2b, q2b, -1)
+            kernels.unpack_mass_tendency(Q2r[:m], g.ky_d, Wr[1, lo:hi])
+            Dz[:R] = Dz[n:n + R]
         return R_out
 
     def _step_fast(self, check):
@@ -738,14 +743,14 @@ class ChuteSolver:
         done = None
         if self._rows:
             t_e = _time.perf_counter()
-            P = kernels.aligned_empty((2, g.nx, g.ny))
+            P = kernels.aligned_empty((g.nx, g.ny), np.complex128)      # A + i h
             W = kernels.aligned_empty((2, g.nx, g.nk), np.complex128)
             R_out = self._pipeline(Z, P, W, A_in, solve_args, rhsh.view(np.float64), check)
-            done = (P[0], P[1], W[0], W[1], R_out, _time.perf_counter() - t_e)
+            done = (P.real, P.imag, W[0], W[1], R_out, _time.perf_counter() - t_e)
         else:
             F_prev, f_lo = self._carry[:2]
             kernels.solve_thickness(0, g.nx, *solve_args, Zr[1], Zr[2], Zr[3], 0,
-                                    rhsh.view(np.float64), check, F_prev, f_lo)
+                                    rhsh.view(np.float64), check, F_prev, f_lo, False)
         Ahat1, hhat1 = Z[0], Z[1]
         if check:
             bands = self._factors(gamma)[1]
