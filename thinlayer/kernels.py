@@ -4,6 +4,16 @@ Each kernel is a fused loop over the grid that does what a chain of numpy expres
 ``thinlayer.solver2d`` / ``thinlayer.equations`` does, without the temporaries; the
 numpy code stays the readable reference and ``tests/test_thinlayer_fast.py`` checks the
 two against each other to round-off.  All kernels are serial and deterministic.
+
+* one kernel per term group (``explicit_terms``, ``sbdf_rhs``, ``tridiagonal_solve``,
+  ``lower_banded_solve``, ``add_coupling``): the unfused forms, kept as the references of
+  the fused ones (``tests/test_thinlayer_fast_kernels.py``);
+* the fused step kernels (``solve_amplitude``, ``solve_thickness``, ``explicit_rows``,
+  ``pack_row``, ``unpack_mass_tendency``, ``mass_tendency``), which ``ChuteSolver`` calls;
+* the transforms: ``RealFFT`` (batched real FFTs, FFTW or scipy.fft) and
+  ``RowTransforms`` (FFTW plans over row ranges, for the row pipeline), FFTW through
+  ctypes from the system's libfftw3, one thread, FFTW_ESTIMATE plans (no timing: the same
+  plan, hence the same bits, on every run).
 """
 
 from __future__ import annotations
@@ -300,27 +310,35 @@ def solve_thickness(i0, i1, d_inv, sub1, sub2, f, f_old, n, n_old, dt, gamma, Ah
 def pack_row(a, b, kyd, z, dz):
     """Two real fields by their half spectra a, b (float64 views (2 nk)) → the full spectra
     (float64 views (2 ny)) of the complex fields a + i b (z) and ∂y a + i ∂y b (dz), for one
-    inverse complex transform each.  The imaginary parts of the mean and (even ny) the
-    Nyquist mode are dropped, as the real inverse transform ignores them."""
+    inverse complex transform each: z_k = â_k + i b̂_k, z_-k = conj(â_k) + i conj(b̂_k).  The
+    imaginary parts of the mean and (even ny) the Nyquist mode are dropped, as the real
+    inverse transform ignores them; k_y = 0 there, so their ∂y vanish."""
     nk = kyd.size
     ny = z.size // 2
-    for k in range(nk):
-        ar, ai, br, bi = a[2 * k], a[2 * k + 1], b[2 * k], b[2 * k + 1]
-        if k == 0 or 2 * k == ny:
-            ai = 0.0
-            bi = 0.0
+    top = nk - 1 if ny % 2 else nk - 2        # the last mode with a distinct -k
+    z[0] = a[0]
+    z[1] = b[0]
+    dz[0] = 0.0
+    dz[1] = 0.0
+    if ny % 2 == 0:
+        q = 2 * (nk - 1)
+        z[q] = a[q]
+        z[q + 1] = b[q]
+        dz[q] = 0.0
+        dz[q + 1] = 0.0
+    for k in range(1, top + 1):
+        ar, ai, br, bi, kk = a[2 * k], a[2 * k + 1], b[2 * k], b[2 * k + 1], kyd[k]
         z[2 * k] = ar - bi
         z[2 * k + 1] = ai + br
-        # i k (a + i b): ∂y a = (-k ai, k ar), ∂y b = (-k bi, k br)
-        dar, dai, dbr, dbi = -(kyd[k] * ai), kyd[k] * ar, -(kyd[k] * bi), kyd[k] * br
-        dz[2 * k] = dar - dbi
-        dz[2 * k + 1] = dai + dbr
-        if k > 0 and 2 * k < ny:
-            m = ny - k       # the negative frequency: conj(â) + i conj(b̂)
-            z[2 * m] = ar + bi
-            z[2 * m + 1] = br - ai
-            dz[2 * m] = dar + dbi
-            dz[2 * m + 1] = dbr - dai
+        dz[2 * k] = -(kk * ai) - kk * br
+        dz[2 * k + 1] = kk * ar - kk * bi
+    for k in range(1, top + 1):
+        ar, ai, br, bi, kk = a[2 * k], a[2 * k + 1], b[2 * k], b[2 * k + 1], kyd[k]
+        m = ny - k
+        z[2 * m] = ar + bi
+        z[2 * m + 1] = br - ai
+        dz[2 * m] = -(kk * ai) + kk * br
+        dz[2 * m + 1] = -(kk * bi) - kk * ar
 
 
 @numba.njit(cache=True)
@@ -565,9 +583,10 @@ class RealFFT:
 class RowTransforms:
     """FFTW transforms of length n over loops of rows, planned on demand (FFTW_ESTIMATE)
     for each loop shape and executed on array addresses (64-byte aligned, as the planning
-    ones): ``r2c(loops, src, dst)`` / ``c2r(loops, src, dst)`` with ``loops`` a tuple of
-    (count, input stride, output stride), the strides in elements of the input/output
-    arrays; unnormalized, as ``RealFFT``.  Requires libfftw3 (``fftw()``)."""
+    ones): ``r2c(loops, src, dst)``, ``c2r(loops, src, dst)``, ``c2c(loops, src, dst,
+    sign)`` with ``loops`` a tuple of (count, input stride, output stride), the strides in
+    elements of the input/output arrays; unnormalized, as ``RealFFT``.  Requires libfftw3
+    (``fftw()``)."""
 
     def __init__(self, n):
         import ctypes

@@ -28,15 +28,20 @@ Discretization
   over all y-modes, factorized once per step size (SuperLU, natural order, no fill).
 
 Fast path (``fast=True``, the default on a chute): the same scheme in ``thinlayer.kernels``,
-per step two band solves and two batched transforms.  The SBDF right-hand sides, the inlet
-and mean-mode terms and the A → h coupling are folded into the per-mode band solves (LU of
-the tridiagonal A-matrices once per step size, forward substitution for h), which also
-write i k_y Â, i k_y ĥ; one inverse transform of (Â, ĥ, ∂yÂ, ∂yĥ) gives the grid fields,
-one compiled loop the explicit terms (N_A, N_hx, Ry), one forward transform their modes.
-The transforms are FFTW's (libfftw3 through ctypes, one thread, FFTW_ESTIMATE plans so
-runs are bitwise reproducible) when it is installed, else scipy.fft (``FFT_BACKEND``).
-Equal to the numpy/SuperLU reference path to round-off (``tests/test_thinlayer_fast.py``,
-``tests/test_thinlayer_fast_kernels.py``).  A periodic box always takes the reference path.
+per step two band solves, four transforms of pairs of fields and one forward transform.  The
+SBDF right-hand sides, the inlet and mean-mode terms and the A → h coupling are folded
+into the per-mode band solves (LU of the tridiagonal A-matrices once per step size,
+forward substitution for h).  With FFTW (libfftw3 through ctypes, one thread,
+FFTW_ESTIMATE plans so runs are bitwise reproducible) everything after the A-solve runs
+in chunks of ``CHUNK_ROWS`` x-rows whose intermediates stay in cache: the h-solve of the
+rows, the inverse transforms of A + i h and ∂yA + i ∂yh (two real fields per complex
+transform: cheaper than two real ones), the explicit terms (one compiled loop), and the
+forward transforms of N_A (real) and N_hx + i Ry (complex, unpacked into N_h).  Then
+``A``, ``h`` are the real and imaginary parts of one complex array (strided views).
+Without FFTW (or ``CHUNK_ROWS = 0``): whole-field passes with batched real transforms
+(``FFT_BACKEND``).  All equal the numpy/SuperLU reference path to round-off
+(``tests/test_thinlayer_fast.py``, ``tests/test_thinlayer_fast_kernels.py``).  A periodic
+box always takes the reference path.
 
 Time step: the linearized waves are implicit, so dt is limited by the explicit remainder
 only: its wave speed is 3μ(h² A - h0² A0)-sized, i.e. small while the pattern amplitude is
