@@ -28,7 +28,10 @@ What it measures (results as JSON, default benchmarks/results/thinlayer_chute.js
    smooth window lets py-pde's adaptive Runge-Kutta take steps beyond its stability limit
    for grid-scale content, which the noisy run always has; ``pypde_rough_run`` measures
    its step (and cost per time unit) from grid-scale noise, the fairer estimate.
-   py-pde's numba compilation (about a minute per tolerance) is excluded (warm-up).
+   py-pde's numba compilation (about a minute per tolerance) is excluded (warm-up).  Every
+   window runs ``--repeats`` times for both codes and ``wall_s`` is the fastest run (a
+   fraction of a second to two seconds each: one run is at the mercy of the machine;
+   ``wall_s_runs`` lists them all).
 
 Threads: both codes run on ONE core.  solver2d's kernels are serial and its transforms
 single-threaded (``thinlayer.kernels.RealFFT``: FFTW, one thread, or scipy.fft with
@@ -110,12 +113,17 @@ def bump(x, y, Lx, Ly, h0, A0):
     return A0 * (1 + 0.05 * g * np.sin(k * Y)), h0 * (1 + 0.05 * g * (1 + np.cos(k * Y)))
 
 
-def mine_window(p, dom, dt, T):
-    s = ChuteSolver(p, dom, Inlet(eps=0.0), dt=dt)
-    s.set_fields(*bump(s.grid.x, s.grid.y, dom.Lx, dom.Ly, s.h0, s.A0))
-    t0 = time.perf_counter()
-    s.advance(T, log_interval=1e9)
-    return s.A.copy(), s.h.copy(), time.perf_counter() - t0, s
+def mine_window(p, dom, dt, T, repeats=1):
+    """solver2d over the window, ``repeats`` times from a new solver (the solver's set-up
+    untimed, its factorizations timed); the fields of the last run and every wall time."""
+    walls = []
+    for _ in range(repeats):
+        s = ChuteSolver(p, dom, Inlet(eps=0.0), dt=dt)
+        s.set_fields(*bump(s.grid.x, s.grid.y, dom.Lx, dom.Ly, s.h0, s.A0))
+        t0 = time.perf_counter()
+        s.advance(T, log_interval=1e9)
+        walls.append(time.perf_counter() - t0)
+    return s.A.copy(), s.h.copy(), walls, s
 
 
 def restrict_x(f, r):
@@ -187,7 +195,10 @@ def pypde_setup(p, state, dom):
     return eq, fields
 
 
-def pypde_window(eq, fields, T, tol):
+def pypde_window(eq, fields, T, tol, repeats=1):
+    """py-pde over the window after its compilation; the fields, steps and dt statistics of
+    the first run, the wall times of ``repeats`` runs (each later run starts from the step
+    size the previous one ended with, as a reused stepper does: if anything, a help)."""
     import pde
 
     solver = pde.RungeKuttaSolver(eq, backend="numba", adaptive=True, tolerance=tol)
@@ -199,11 +210,16 @@ def pypde_window(eq, fields, T, tol):
     state = fields.copy()
     t1 = time.perf_counter()
     stepper(state, 0.0, T)
-    wall = time.perf_counter() - t1
+    walls = [time.perf_counter() - t1]
     st = solver.info.get("dt_statistics")
     dt_stats = {k: float(v) for k, v in st.to_dict().items()} if hasattr(st, "to_dict") else {}
-    return (state.data[0].copy(), state.data[1].copy(), wall, compile_s, dt_stats,
-            int(solver.info.get("steps", 0)))
+    steps = int(solver.info.get("steps", 0))
+    for _ in range(repeats - 1):
+        again = fields.copy()
+        t1 = time.perf_counter()
+        stepper(again, 0.0, T)
+        walls.append(time.perf_counter() - t1)
+    return (state.data[0].copy(), state.data[1].copy(), walls, compile_s, dt_stats, steps)
 
 
 def pypde_rough_run(eq, fields, T, tol, seed=1):
@@ -240,6 +256,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tolerances", type=float, nargs="+", default=[1e-3, 1e-4, 1e-5, 1e-6])
     ap.add_argument("--rough-window", type=float, default=40.0,
                     help="py-pde run from grid-scale noise, to see its long-run time step")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="runs of every window (both codes); wall_s is the fastest")
     ap.add_argument("--skip-full", action="store_true", help="skip the whole paper run")
     ap.add_argument("--skip-pypde", action="store_true")
     args = ap.parse_args(argv)
@@ -247,7 +265,7 @@ def main(argv=None) -> int:
     case = load_case(args.case)
     if args.short:
         case = case.shortened()
-        args.window, args.dts, args.skip_pypde = 5.0, [1.0, 0.5], True
+        args.window, args.dts, args.skip_pypde, args.repeats = 5.0, [1.0, 0.5], True, 1
     p, dom = case.physics, case.domain
     state = stable_uniform_state(p)
     threads = {"solver2d": solver2d_threads()}
@@ -269,13 +287,15 @@ def main(argv=None) -> int:
     T = args.window
     ref_dom = Domain.from_dict({**dom.to_dict(), "nx": 4 * dom.nx})
     log.info("reference: %d x %d, dt = 0.05, T = %g", ref_dom.nx, ref_dom.ny, T)
-    Aref_f, href_f, wall_ref, _ = mine_window(p, ref_dom, 0.05, T)
+    Aref_f, href_f, (wall_ref,), _ = mine_window(p, ref_dom, 0.05, T)
     Aref, href = restrict_x(Aref_f, 4), restrict_x(href_f, 4)
     mine = []
     for dt in args.dts:
-        A, h, wall, _ = mine_window(p, dom, dt, T)
+        A, h, walls, _ = mine_window(p, dom, dt, T, args.repeats)
         err, eh, eA = rel_error(A, h, Aref, href, state.h0, state.A0)
-        mine.append({"dt": dt, "error": err, "error_h": eh, "error_A": eA, "wall_s": wall})
+        wall = min(walls)
+        mine.append({"dt": dt, "error": err, "error_h": eh, "error_A": eA, "wall_s": wall,
+                     "wall_s_runs": walls})
         log.info("solver2d dt = %g: error %.3e, %.2f s", dt, err, wall)
     acc = {"window": T, "grid": [dom.nx, dom.ny],
            "reference": {"grid": [ref_dom.nx, ref_dom.ny], "dt": 0.05, "wall_s": wall_ref},
@@ -287,16 +307,19 @@ def main(argv=None) -> int:
         Aref_p, href_p = shift_y(Aref, dom.ny, 0.5), shift_y(href, dom.ny, 0.5)
         runs = []
         for tol in args.tolerances:
-            A, h, wall, comp, dts, steps = pypde_window(eq, fields, T, tol)
+            A, h, walls, comp, dts, steps = pypde_window(eq, fields, T, tol, args.repeats)
+            wall = min(walls)
             err, eh, eA = rel_error(A, h, Aref_p, href_p, state.h0, state.A0)
             runs.append({"tolerance": tol, "error": err, "error_h": eh, "error_A": eA,
-                         "wall_s": wall, "compile_s_excluded": comp, "steps": steps,
+                         "wall_s": wall, "wall_s_runs": walls,
+                         "compile_s_excluded": comp, "steps": steps,
                          "dt_statistics": dts})
             log.info("py-pde tol = %g: error %.3e, %.2f s (+ %.0f s compile)", tol, err, wall,
                      comp)
         acc["pypde"] = runs
         floor = min(r["error"] for r in runs)
         chosen = next(r for r in runs if r["error"] <= 1.1 * floor)
+
         def choose(candidates):
             ok = [m for m in candidates if m["error"] <= chosen["error"]]
             best = max(ok, key=lambda m: m["dt"]) if ok else min(candidates,

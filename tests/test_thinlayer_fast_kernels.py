@@ -128,7 +128,7 @@ def test_fused_solves_equal_unfused_kernels(gamma):
                                     fin.view(float), s.c_A, s.K, s._d2k2, 1.0 / g.dx, g.ky_d,
                                     out.view(float), dA[i0:].view(float),
                                     dh[i0:].view(float), i0, rhs.view(float), True, *carry,
-                                    False)
+                                    False, rhs.view(float), False)
         scale = np.abs(xh).max()
         assert np.abs(out - xh).max() < 1e-14 * scale
         assert np.abs(dh - 1j * g.ky_d * xh).max() < 1e-14 * scale * g.ky.max()
@@ -186,3 +186,20 @@ def test_solver_runs_agree_across_transforms_and_row_chunks(monkeypatch, nx, ny)
         assert abs(s.R_out - ref.R_out) < 1e-12 * abs(ref.R_out)
         assert abs(s.transfer - ref.transfer) < 1e-12 * abs(ref.transfer)
         assert abs(s.mass_defect()) < 1e-11 * s.mass()
+
+
+def test_set_fields_restarts_the_fast_step_cleanly():
+    """After ``set_fields`` the fast path forgets everything carried between steps (the
+    SBDF history, the h-combination prepared by the row pipeline): the same steps as a new
+    solver started from those fields, bit for bit."""
+    rng = np.random.default_rng(12)
+    used, fresh = _solver(nx=42), _solver(nx=42)
+    A1 = used.A * (1 + 0.05 * rng.standard_normal(used.A.shape))
+    h1 = used.h * (1 + 0.05 * rng.standard_normal(used.h.shape))
+    used.set_fields(h1 * 0 + used.A0 * 1.02, h1)
+    used.advance(2.0)
+    for s in (used, fresh):
+        s.set_fields(A1, h1, t=3.0)
+        s.advance(6.0)
+    assert np.array_equal(used.A, fresh.A) and np.array_equal(used.h, fresh.h)
+    assert np.array_equal(used.Nh, fresh.Nh)

@@ -253,21 +253,25 @@ def solve_amplitude(m, w_inv, sup, f, f_old, n, n_old, dt, gamma, c_mean, row0, 
 @numba.njit(cache=True)
 def solve_thickness(i0, i1, d_inv, sub1, sub2, f, f_old, n, n_old, dt, gamma, Ahat, fin,
                     c_A, K, d2k2, inv_dx, kyd, out, dA, dh, d_row0, rhs_out, keep_rhs,
-                    F_prev, f_lo, packed):
+                    F_prev, f_lo, packed, pre, use_pre):
     """Rows i0 ≤ i < i1 of ``sbdf_rhs`` + ``add_coupling`` + ``lower_banded_solve``, fused,
     and the y-derivatives dA[i - d_row0] = i k_y Ahat[i], dh[i - d_row0] = i k_y out[i]
     (or, with ``packed``, the full spectra (ny) of Â + i ĥ in dA and of ∂yÂ + i ∂yĥ in dh:
     ``pack_row``).  Complex arrays as float64 views (nx, 2 nk); d_inv = 1/diag (nx, nk),
     d2k2 = d2 k_y² interleaved, ``fin`` the inlet-face flux (2 nk).  Calls over
     consecutive row ranges (from i0 = 0) carry the flux of the previous row and its face
-    in F_prev, f_lo."""
+    in F_prev, f_lo.  ``use_pre``: the SBDF combination of f, f_old, n, n_old is given,
+    ``pre`` (``sbdf2_rows`` of the previous step)."""
     nq = f.shape[1]
     nk = nq // 2
     b = np.empty(nq)
     if i0 == 0:
         f_lo[:] = fin
     for i in range(i0, i1):
-        _sbdf_row(f[i], f_old[i], n[i], n_old[i], dt, gamma, b)
+        if use_pre:
+            b[:] = pre[i]
+        else:
+            _sbdf_row(f[i], f_old[i], n[i], n_old[i], dt, gamma, b)
         # linear-upwind face x_{i+1/2} of c_A Â + K δ_k0: 2F_0 - F_in at the first,
         # (3F_i - F_{i-1})/2 = 1.5 F_i - 0.5 F_{i-1} (the same rounding) after
         c_new, c_old = (2.0, 1.0) if i == 0 else (1.5, 0.5)
@@ -304,6 +308,14 @@ def solve_thickness(i0, i1, d_inv, sub1, sub2, f, f_old, n, n_old, dt, gamma, Ah
         else:
             _ddy_row(Ahat[i], kyd, dA[i - d_row0])
             _ddy_row(out[i], kyd, dh[i - d_row0])
+
+
+@numba.njit(cache=True)
+def sbdf2_rows(lo, hi, f, f_old, n, n_old, dt, out):
+    """Rows lo ≤ i < hi of the SBDF2 combination 2f - f_old/2 + dt (2n - n_old) (float64
+    views), as ``sbdf_rhs`` forms it."""
+    for i in range(lo, hi):
+        _sbdf_row(f[i], f_old[i], n[i], n_old[i], dt, 1.5, out[i])
 
 
 @numba.njit(cache=True)
@@ -580,15 +592,14 @@ class RealFFT:
         return x
 
 
-class RowTransforms:
-    """FFTW transforms of length n over loops of rows, planned on demand (FFTW_ESTIMATE)
-    for each loop shape and executed on array addresses (64-byte aligned, as the planning
-    ones): ``r2c(loops, src, dst)``, ``c2r(loops, src, dst)``, ``c2c(loops, src, dst,
-    sign)`` with ``loops`` a tuple of (count, input stride, output stride), the strides in
-    elements of the input/output arrays; unnormalized, as ``RealFFT``.  Requires libfftw3
-    (``fftw()``)."""
+_GURU = None
+_ROW_PLANS: dict = {}   # FFTW plans of RowTransforms, shared by all solvers of the process
 
-    def __init__(self, n):
+
+def _guru():
+    """libfftw3 with the prototypes of the guru planners (set once), and its iodim type."""
+    global _GURU
+    if _GURU is None:
         import ctypes
 
         class Iodim(ctypes.Structure):
@@ -603,14 +614,28 @@ class RowTransforms:
         lib.fftw_plan_guru_dft.restype = vp
         lib.fftw_plan_guru_dft.argtypes = [ci, dims, ci, dims, vp, vp, ci, ctypes.c_uint]
         lib.fftw_execute_dft.argtypes = [vp, vp, vp]
-        self._lib, self._Iodim, self.n = lib, Iodim, n
-        self._plans: dict = {}
+        _GURU = lib, Iodim
+    return _GURU
+
+
+class RowTransforms:
+    """FFTW transforms of length n over loops of rows, planned on demand (FFTW_ESTIMATE)
+    for each loop shape and executed on array addresses (64-byte aligned, as the planning
+    ones): ``r2c(loops, src, dst)``, ``c2r(loops, src, dst)``, ``c2c(loops, src, dst,
+    sign)`` with ``loops`` a tuple of (count, input stride, output stride), the strides in
+    elements of the input/output arrays; unnormalized, as ``RealFFT``.  The plans are
+    kept for the whole process (like scipy.fft's plan cache): a new solver of the same
+    grid plans nothing.  Requires libfftw3 (``fftw()``)."""
+
+    def __init__(self, n):
+        self._lib, self._Iodim = _guru()
+        self.n = n
 
     def _plan(self, kind, loops, src, dst, option=None):
         """The plan of ``kind`` over ``loops``; ``option``: the sign of a c2c, whether a c2r
         keeps its input.  In-place and out-of-place plans are distinct."""
-        key = (kind, loops, option, src == dst)
-        plan = self._plans.get(key)
+        key = (self.n, kind, loops, option, src == dst)
+        plan = _ROW_PLANS.get(key)
         if plan is None:
             Iodim = self._Iodim
             dim = (Iodim * 1)(Iodim(self.n, 1, 1))
@@ -626,7 +651,7 @@ class RowTransforms:
                 plan = self._lib.fftw_plan_guru_dft_c2r(1, dim, len(loops), how, src, dst, flags)
             if not plan:
                 raise RuntimeError(f"FFTW could not plan {kind} n = {self.n} over {loops}")
-            self._plans[key] = plan
+            _ROW_PLANS[key] = plan
         return plan
 
     def c2c(self, loops, src, dst, sign):
@@ -646,7 +671,3 @@ class RowTransforms:
             raise ValueError("RowTransforms: addresses must be 64-byte aligned")
         self._lib.fftw_execute_dft_c2r(self._plan("c2r", loops, src, dst, preserve), src, dst)
 
-    def __del__(self):
-        lib = getattr(self, "_lib", None)
-        for plan in getattr(self, "_plans", {}).values():
-            lib.fftw_destroy_plan(plan)
