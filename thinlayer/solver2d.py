@@ -344,7 +344,8 @@ class StepRecord:
 
 
 class ChuteSolver:
-    """A(x, y, t), h(x, y, t) of the thin-layer model; fields are arrays (nx, ny).
+    """A(x, y, t), h(x, y, t) of the thin-layer model; fields are arrays (nx, ny), new ones
+    every step (after a step of the row pipeline, strided views of one complex array).
 
     ``params``: ``ThinLayerParams``; ``state``: the uniform state (h0, A0) (by default
     ``thinlayer.steady.stable_uniform_state(params)``); ``coeffs``: by default
