@@ -128,7 +128,7 @@ def test_fused_solves_equal_unfused_kernels(gamma):
                                     fin.view(float), s.c_A, s.K, s._d2k2, 1.0 / g.dx, g.ky_d,
                                     out.view(float), dA[i0:].view(float),
                                     dh[i0:].view(float), i0, rhs.view(float), True, *carry,
-                                    False, rhs.view(float), False)
+                                    False)
         scale = np.abs(xh).max()
         assert np.abs(out - xh).max() < 1e-14 * scale
         assert np.abs(dh - 1j * g.ky_d * xh).max() < 1e-14 * scale * g.ky.max()
@@ -190,7 +190,7 @@ def test_solver_runs_agree_across_transforms_and_row_chunks(monkeypatch, nx, ny)
 
 def test_set_fields_restarts_the_fast_step_cleanly():
     """After ``set_fields`` the fast path forgets everything carried between steps (the
-    SBDF history, the h-combination prepared by the row pipeline): the same steps as a new
+    SBDF history, the face fluxes carried from chunk to chunk): the same steps as a new
     solver started from those fields, bit for bit."""
     rng = np.random.default_rng(12)
     used, fresh = _solver(nx=42), _solver(nx=42)

@@ -253,25 +253,21 @@ def solve_amplitude(m, w_inv, sup, f, f_old, n, n_old, dt, gamma, c_mean, row0, 
 @numba.njit(cache=True)
 def solve_thickness(i0, i1, d_inv, sub1, sub2, f, f_old, n, n_old, dt, gamma, Ahat, fin,
                     c_A, K, d2k2, inv_dx, kyd, out, dA, dh, d_row0, rhs_out, keep_rhs,
-                    F_prev, f_lo, packed, pre, use_pre):
+                    F_prev, f_lo, packed):
     """Rows i0 ≤ i < i1 of ``sbdf_rhs`` + ``add_coupling`` + ``lower_banded_solve``, fused,
     and the y-derivatives dA[i - d_row0] = i k_y Ahat[i], dh[i - d_row0] = i k_y out[i]
     (or, with ``packed``, the full spectra (ny) of Â + i ĥ in dA and of ∂yÂ + i ∂yĥ in dh:
     ``pack_row``).  Complex arrays as float64 views (nx, 2 nk); d_inv = 1/diag (nx, nk),
     d2k2 = d2 k_y² interleaved, ``fin`` the inlet-face flux (2 nk).  Calls over
     consecutive row ranges (from i0 = 0) carry the flux of the previous row and its face
-    in F_prev, f_lo.  ``use_pre``: the SBDF combination of f, f_old, n, n_old is given,
-    ``pre`` (``sbdf2_rows`` of the previous step)."""
+    in F_prev, f_lo."""
     nq = f.shape[1]
     nk = nq // 2
     b = np.empty(nq)
     if i0 == 0:
         f_lo[:] = fin
     for i in range(i0, i1):
-        if use_pre:
-            b[:] = pre[i]
-        else:
-            _sbdf_row(f[i], f_old[i], n[i], n_old[i], dt, gamma, b)
+        _sbdf_row(f[i], f_old[i], n[i], n_old[i], dt, gamma, b)
         # linear-upwind face x_{i+1/2} of c_A Â + K δ_k0: 2F_0 - F_in at the first,
         # (3F_i - F_{i-1})/2 = 1.5 F_i - 0.5 F_{i-1} (the same rounding) after
         c_new, c_old = (2.0, 1.0) if i == 0 else (1.5, 0.5)
@@ -308,14 +304,6 @@ def solve_thickness(i0, i1, d_inv, sub1, sub2, f, f_old, n, n_old, dt, gamma, Ah
         else:
             _ddy_row(Ahat[i], kyd, dA[i - d_row0])
             _ddy_row(out[i], kyd, dh[i - d_row0])
-
-
-@numba.njit(cache=True)
-def sbdf2_rows(lo, hi, f, f_old, n, n_old, dt, out):
-    """Rows lo ≤ i < hi of the SBDF2 combination 2f - f_old/2 + dt (2n - n_old) (float64
-    views), as ``sbdf_rhs`` forms it."""
-    for i in range(lo, hi):
-        _sbdf_row(f[i], f_old[i], n[i], n_old[i], dt, 1.5, out[i])
 
 
 @numba.njit(cache=True)

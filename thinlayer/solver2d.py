@@ -80,7 +80,7 @@ FFT_BACKEND = "fftw"
 #: With FFTW, the fast step runs the h-solve, the inverse transform, the explicit terms and
 #: the forward transform chunk by chunk of this many x-rows (rounded to the alignment
 #: quantum), so that a chunk's intermediates stay in cache; 0: whole-field passes.
-CHUNK_ROWS = 64
+CHUNK_ROWS = 32
 
 
 @dataclasses.dataclass(frozen=True)
@@ -405,7 +405,6 @@ class ChuteSolver:
         self.t = float(t)
         self.Ahat, self.hhat = g.rfft(self.A), g.rfft(self.h)
         self._prev = None
-        self._sbdf_h = None
         self.NA, self.Nh, self.R_out = self._explicit_hat(self.A, self.h, self.t)
         self.mass0 = self.mass()
         self.transfer = 0.0          # ∫ net inflow dt, in the scheme's own quadrature
@@ -668,17 +667,16 @@ class ChuteSolver:
         Dzr, Q2r = self._Dz.view(np.float64), self._Q2.view(np.float64)
         self._views = (Dzr[:, 0::2], Dzr[:, 1::2], Q2r[:, 0::2], Q2r[:, 1::2], Q2r)
 
-    def _pipeline(self, Z, P, W, S, A_in, solve_args, rhsh, check):
+    def _pipeline(self, Z, P, W, A_in, solve_args, rhsh, check):
         """Rows of the h-solve (into Z[1]), the inverse transforms (A + i h into P), the
         explicit terms and their forward transforms (N_A, N_h into W), chunk by chunk.
         Two real fields travel as one complex one (A + i h, ∂yA + i ∂yh, N_hx + i Ry): one
         complex transform costs less than two real ones.  The explicit terms of a row need
         the fields of the next one, so they lag the solve by R rows.  Returns the mean
-        outlet flux of Rx.  S receives the next step's SBDF2 combination for h."""
+        outlet flux of Rx."""
         g, p, c = self.grid, self.p, self.c
         nx, nk, ny = g.nx, g.nk, g.ny
         R, ch = self._rows["R"], self._rows["ch"]
-        h_now, Nh_now, Sr = solve_args[3], solve_args[5], S.view(np.float64)
         fft, Zp, Dz, Q1, Q2 = self._row_fft, self._Zp, self._Dz, self._Q1, self._Q2
         Ay, hy, Nhx, Ry, Q2r = self._views
         Zr, Zpr, Wr = Z.view(np.float64), Zp.view(np.float64), W.view(np.float64)
@@ -692,13 +690,12 @@ class ChuteSolver:
                   float(c.alpha1), float(c.alpha2), float(self.sigma), self.h0, self.A0,
                   1.0 / ny)
         A_in = np.ascontiguousarray(A_in, dtype=float)
-        pre = (self._sbdf_h.view(np.float64), True) if self._uses_sbdf_h() else (Sr, False)
         R_out = 0.0
         for i0 in range(0, nx, ch):
             i1 = min(i0 + ch, nx)
             n = i1 - i0
             kernels.solve_thickness(i0, i1, *solve_args, Zr[1], Zpr[0], Zpr[1], i0,
-                                    rhsh, check, F_prev, f_lo, True, *pre)
+                                    rhsh, check, F_prev, f_lo, True)
             fft.c2c(((n, ny, ny),), zpb, pb + 16 * ny * i0, 1)
             fft.c2c(((n, ny, ny),), zpb + 16 * ch * ny, dzb + 16 * ny * R, 1)
             lo = max(i0 - R, 0)
@@ -709,15 +706,8 @@ class ChuteSolver:
             fft.r2c(((m, ny, nk),), q1b, wb + 16 * nk * lo)
             fft.c2c(((m, ny, ny),), q2b, q2b, -1)
             kernels.unpack_mass_tendency(Q2r[:m], g.ky_d, Wr[1, lo:hi])
-            # The next step's SBDF2 combination for h, while its four terms are in cache.
-            kernels.sbdf2_rows(lo, hi, Zr[1], h_now, Wr[1], Nh_now, self.dt, Sr)
             Dz[:R] = Dz[n:n + R]
         return R_out
-
-    def _uses_sbdf_h(self):
-        """Whether this step takes h's SBDF2 combination from the previous step's pipeline
-        (``_sbdf_h``, valid until ``set_fields``)."""
-        return self._prev is not None and self._sbdf_h is not None
 
     def _step_fast(self, check):
         """``step`` with the fused kernels of ``thinlayer.kernels`` (chute only): the SBDF
@@ -761,16 +751,12 @@ class ChuteSolver:
             t_e = _time.perf_counter()
             P = kernels.aligned_empty((g.nx, g.ny), np.complex128)      # A + i h
             W = kernels.aligned_empty((2, g.nx, g.nk), np.complex128)
-            S = kernels.aligned_empty((g.nx, g.nk), np.complex128)
-            R_out = self._pipeline(Z, P, W, S, A_in, solve_args, rhsh.view(np.float64),
-                                   check)
-            self._sbdf_h = S
+            R_out = self._pipeline(Z, P, W, A_in, solve_args, rhsh.view(np.float64), check)
             done = (P.real, P.imag, W[0], W[1], R_out, _time.perf_counter() - t_e)
         else:
             F_prev, f_lo = self._carry[:2]
             kernels.solve_thickness(0, g.nx, *solve_args, Zr[1], Zr[2], Zr[3], 0,
-                                    rhsh.view(np.float64), check, F_prev, f_lo, False,
-                                    Zr[1], False)
+                                    rhsh.view(np.float64), check, F_prev, f_lo, False)
         Ahat1, hhat1 = Z[0], Z[1]
         if check:
             bands = self._factors(gamma)[1]
