@@ -18,12 +18,26 @@ full column's A0.  Under ``traction_free`` the full model's α1 is the paper's m
     python benchmarks/fullmodel_growth.py --ky 0.1 0.2 0.3 --json out.json
     mpirun -n 2 python benchmarks/fullmodel_growth.py ...
 
-``--spatial`` (experimental): the downstream growth of a steady inlet mode cos(k0 y)
-in a chute, against the reduced spatial growth rate -Im kx*.  At δ0 = 1.7, h0 = 1.9
-(k0 = 0.3, Lx = 60) it is not a clean measurement: that state is longitudinally
-unstable (reduced C = 26 > 0, temporal growth 0.11 at kx = 0.45), large waves form in
-the downstream half (h from 0.25 h0 to 1.4 h0 by t = 50) and the fitted rate (0.072
-against the reduced 0.058) is contaminated by them.  A state with C < 0 is needed.
+``--spatial``: the downstream growth of a steady inlet mode cos(k0 y) in a chute
+(``fullmodel.growth.spatial_growth``), against the reduced spatial growth rate -Im kx*
+and the reduced solver on the same chute.  The point must be longitudinally stable:
+with β = 0 the reduced model has C > 0 (and growth at finite kx) on the whole stable
+branch (at δ0 = 1.7, h0 = 1.9, G = 1 the waves grew to 0.25 h0 … 1.4 h0 by t = 50);
+β = 3.14 and G = 0.2 (μ = 0.0241) give C < 0 above J_C.  Results
+(``benchmarks/results/fullmodel_growth_spatial.json``, δ0 = 1.5, αy = 0.5, J0 = 0.2068,
+h0 = 2.33, k0 = 0.215 (k0 h0 = 0.5), Lx = 80, ε = 2e-4, t = 300, 2 ranks):
+
+| mesh (nx × ny × nz) | κ, fit over x/Lx in [0.4, 0.9] | two-exponential fit κ1, κ2 | wall |
+|---|---|---|---|
+| 80 × 8 × 4 | 0.0494 | 0.0540, -0.0052 | 1021 s |
+| 40 × 8 × 4 | 0.0504 | 0.0573, +0.0087 | 494 s |
+
+Reduced: κ = 0.0600 (0.0610 at the full model's h0, A0); the reduced solver on the same
+chute measures 0.06005 with a constant local rate from x ≈ 5 on.  The full model's local
+rate rises from 0.02 (x = 10) to 0.053 (x = 70): its inlet (flux and 1 - ρ modulated)
+also excites a second, nearly neutral spatial mode that the reduced A-forcing does not.
+The stationary response is 15-18 % below the reduced rate at k0 h0 = 0.5, the size of
+the O((k h0)²) corrections of the transverse rates.
 
 Writes a JSON object (stdout, or --json FILE): parameters, and per closure and ky the
 measured λ, the fit's residual, the reduced λ's, steps and seconds.

@@ -1,0 +1,296 @@
+"""The computations behind the validation report, one function per section.
+
+Each returns a JSON-ready dict; ``compute_all`` runs them under MPI (every rank takes
+part in the 3D solves; the 1D columns and the thin-layer run are repeated on every rank
+or done on rank 0) and writes ``DATA/<section>.json`` on rank 0 with the report config,
+the number of ranks and the wall time.  The chute runs go to ``OUT/fullmodel`` (the
+full model's run folder, ``fullmodel.output``) and ``OUT/thinlayer``
+(``thinlayer.runcase``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import time
+
+import numpy as np
+from mpi4py import MPI
+
+from thinlayer import stability, steady
+from thinlayer.coefficients import ansatz_integrals
+from thinlayer.logs import get_logger
+
+from .config import ReportConfig, thin_layer_params
+
+log = get_logger(__name__)
+
+SECTIONS = ("columns", "coefficients", "growth", "spatial", "chute")
+FORMAT = 2  # of the data files; the renderer refuses others (recompute them)
+
+
+# --- 1 and 3: flat-layer columns --------------------------------------------------------
+
+def columns(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
+    """ρ(z) of full columns against the ansatz, A0(h0) of both models, the full model's
+    fold flux J_fold(δ) and the reduced phase diagram (rank-local 1D solves)."""
+    from thinlayer import phase
+
+    from ..column import solve_column
+    from ..validation import column_sweep
+
+    P, C = cfg.point, cfg.columns
+    sweep = column_sweep(deltas=C.deltas, h_factors=C.h_factors, n=C.cells)
+    for row in sweep["rows"]:  # the sweep is at G = η = 1; fluxes scale with G/η
+        row["G"], row["eta"] = 1.0, 1.0
+
+    # ρ(z) at the operating δ0 for three thicknesses of the upper branch.
+    h_c = math.pi / (2 * math.sqrt(P.delta0 - 1))
+    profiles = []
+    for f in (1.05, 1.5, 3.0):
+        c = solve_column(f * h_c, P.delta0, G=P.G, eta=P.eta, n=C.cells)
+        zeta = c.z / c.h
+        profiles.append({"h": c.h, "h_over_hc": f, "A": c.A, "zeta": zeta.tolist(),
+                         "rho": c.rho.tolist(),
+                         "ansatz": (1 - c.A * np.sin(np.pi * zeta / 2)).tolist(),
+                         "ansatz_misfit": c.ansatz_misfit})
+
+    # The full model's fold: the upper branch followed down in h until it ends.
+    p = thin_layer_params(P)
+    mine = []
+    for delta in C.fold_deltas[comm.rank::comm.size]:  # 1D solves: the ranks share δ's
+        red = steady.fold(delta, p.flux_coeff)
+        if red is None:
+            mine.append({"delta0": delta, "J_fold_full": None, "J_fold_reduced": None})
+            continue
+        last = _follow_upper_branch(1.5 * red.h, delta, P, C.cells)
+        mine.append({"delta0": delta, "J_fold_full": last.Jx, "h_fold_full": last.h,
+                     "A_fold_full": last.A, "J_fold_reduced": red.J0, "h_fold_reduced": red.h,
+                     "A_fold_reduced": red.A})
+    folds = sorted((f for part in comm.allgather(mine) for f in part),
+                   key=lambda f: f["delta0"])
+
+    # A0(h0) curves of the reduced cubic (dense) for the plot.
+    curves = []
+    for delta in C.deltas:
+        hc = math.pi / (2 * math.sqrt(delta - 1)) if delta > 1 else 1.0
+        hs = np.linspace(0.5 * hc, 3.2 * hc, 200)
+        roots = [[A for A in steady.amplitude_roots(h, delta) if A > 0] for h in hs]
+        curves.append({"delta0": delta, "h": hs.tolist(),
+                       "A_upper": [max(r) if r else None for r in roots],
+                       "A_lower": [min(r) if len(r) > 1 else None for r in roots]})
+    diagram = phase.phase_diagram(p, n_delta=C.phase_points, n_J=C.phase_points)
+    return {"sweep": sweep, "profiles": profiles, "folds": folds, "reduced_curves": curves,
+            "phase_diagram": diagram}
+
+
+def _follow_upper_branch(h_start, delta, P, cells, rel_step=0.03, rel_tol=1e-4):
+    """The last upper-branch column before the fold, by continuation downward in h with
+    step halving; a step that fails or lands on the lower branch is retried shorter."""
+    from ..column import ColumnError, solve_column
+
+    last = solve_column(h_start, delta, G=P.G, eta=P.eta, n=cells)
+    dh = rel_step * h_start
+    while dh > rel_tol * last.h:
+        h = last.h - dh
+        try:
+            c = solve_column(h, delta, G=P.G, eta=P.eta, n=cells, A_guess=last.A)
+            if c.A < 0.8 * last.A:  # a big drop: is it the lower branch?
+                low = solve_column(h, delta, G=P.G, eta=P.eta, n=cells, branch="lower")
+                if abs(low.A - c.A) < 1e-6 * c.A:
+                    raise ColumnError("landed on the lower branch")
+        except ColumnError:
+            dh /= 2
+            continue
+        last = c
+    return last
+
+
+# --- 2: flux coefficients ---------------------------------------------------------------
+
+def coefficients(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
+    from ..coefficients import measure_all
+
+    C = cfg.coefficients
+    out = measure_all(C.nz, k=C.k, ny=C.ny, levels=C.levels, comm=comm)
+    ref = ansatz_integrals()
+    out["alpha1"]["traction_free_derived"] = ref.alpha1 - 0.5
+    return out
+
+
+# --- 4: growth rates --------------------------------------------------------------------
+
+def _operating_state(cfg):
+    from ..inlet import inflow_column
+
+    P = cfg.point
+    col = inflow_column(P.J0, P.delta0, G=P.G, eta=P.eta, n=cfg.columns.cells)
+    red = steady.stable_uniform_state(thin_layer_params(P))
+    return col, red
+
+
+def growth(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
+    """λ(ky) at the full model's inlet thickness h0, both closures; the reduced curve."""
+    from ..growth import reduced_transverse_growth, transverse_growth
+
+    P, Gr = cfg.point, cfg.growth
+    col, red = _operating_state(cfg)
+    A_red = max(steady.amplitude_roots(col.h, P.delta0))
+    ky_dense = np.linspace(0.0, 1.2 * max(Gr.ky), 61)[1:]
+    out = {"h0": col.h, "A0_full": col.A, "A0_reduced_at_h0": A_red, "closures": {}}
+    for closure in ("paper", "traction_free"):
+        shift = -0.5 if closure == "traction_free" else 0.0
+        rows = []
+        for ky in Gr.ky:
+            full = transverse_growth(ky, closure, h0=col.h, delta0=P.delta0,
+                                     alpha_y=P.alpha_y / P.eta, nz=Gr.nz, ny=Gr.ny,
+                                     amplitude=Gr.amplitude, t_end=Gr.t_end, dt_max=2.0,
+                                     comm=comm)
+            full.pop("history")
+            rows.append({"ky": ky, "ky_h0": ky * col.h, "lambda_full": full["lambda"],
+                         "lambda_full_change": full["lambda_change"],
+                         "sign_kept": full["sign_kept"], "steps": full["steps"],
+                         "lambda_reduced": reduced_transverse_growth(
+                             ky, h0=col.h, A0=A_red, delta0=P.delta0,
+                             alpha_y=P.alpha_y / P.eta, alpha1_shift=shift)})
+            log.info("growth %s ky=%g: full %.5g, reduced %.5g", closure, ky,
+                     rows[-1]["lambda_full"], rows[-1]["lambda_reduced"])
+        curve = [reduced_transverse_growth(k, h0=col.h, A0=A_red, delta0=P.delta0,
+                                           alpha_y=P.alpha_y / P.eta, alpha1_shift=shift)
+                 for k in ky_dense]
+        out["closures"][closure] = {"rows": rows, "reduced_curve": {"ky": ky_dense.tolist(),
+                                                                    "lambda": curve}}
+    return out
+
+
+def spatial(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
+    """κ of a forced inlet mode in the full model's chute; the reduced κ(k0) curve."""
+    from ..growth import reduced_forced_profile, spatial_growth
+
+    P, S = cfg.point, cfg.spatial
+    res = spatial_growth(S.k0, "paper", J0=P.J0, G=P.G, beta=P.beta, delta0=P.delta0,
+                         alpha_y=P.alpha_y / P.eta, Lx=S.Lx, nx=S.nx, ny=S.ny, nz=S.nz,
+                         eps=S.eps, t_end=S.t_end, fit=tuple(S.fit), solver=cfg.stokes,
+                         directory=str(pathlib.Path(out_dir) / "spatial"), comm=comm)
+    p = thin_layer_params(P)
+    red = steady.stable_uniform_state(p)
+    band = stability.ky_band(p, red)
+    top = band if band is not None and np.isfinite(band) else 2 * S.k0
+    k0s = np.linspace(0.05, 0.95, 19) * top
+    res["reduced_curve"] = {"k0": k0s.tolist(),
+                            "kappa": stability.spatial_growth(p, red, k0s).tolist()}
+    res["absolute_growth_reduced"] = stability.absolute_growth(p, red, S.k0)
+    res["reduced_solver"] = reduced_forced_profile(S.k0, p, Lx=S.Lx, eps=S.eps,
+                                                   t_end=S.t_end, fit=tuple(S.fit))
+    return res
+
+
+# --- 5: the pattern chute, both models ----------------------------------------------------
+
+def full_chute_case(cfg: ReportConfig, directory) -> dict:
+    """The full model's case (``fullmodel.case.Case`` dict) of the report's chute."""
+    P, Ch = cfg.point, cfg.chute
+    return {
+        "mesh": {"Lx": Ch.Lx, "Ly": Ch.Ly, "nx": Ch.nx, "ny": Ch.ny, "nz": Ch.nz,
+                 "ends": "inflow", "sides": "walls"},
+        "physics": {"G": P.G, "eta": P.eta, "alpha_y": P.alpha_y, "delta0": P.delta0,
+                    "beta": P.beta, "closure": "paper"},
+        "inlet": {"J0": P.J0, "eps": Ch.eps, "seed": Ch.seed, "modes": 8,
+                  "correlation_time": 2.0},
+        "time": {"t_end": Ch.t_end, "dt_initial": 0.2, "dt_max": 2.0},
+        "solver": {"stokes": cfg.stokes},
+        "output": {"directory": str(directory), "xdmf_interval": Ch.t_end,
+                   "series_interval": Ch.t_end / 48, "checkpoint_interval": 50,
+                   "log_interval": 10},
+    }
+
+
+def thin_chute_case(cfg: ReportConfig, directory, A0: float) -> dict:
+    """The reduced model's case (``thinlayer.runcase.Case`` dict) of the same chute."""
+    Ch = cfg.chute
+    p = thin_layer_params(cfg.point)
+    nx = max(4, round(Ch.Lx / Ch.thin_dx))
+    t_end = Ch.thin_dt * round(Ch.t_end / Ch.thin_dt)
+    return {"physics": p.to_dict(),
+            "domain": {"Lx": Ch.Lx, "Ly": Ch.Ly, "nx": nx, "ny": Ch.thin_ny,
+                       "x_boundary": "chute"},
+            "inlet": {"eps": min(1.0, Ch.eps * A0), "seed": Ch.seed, "correlation_time": 2.0},
+            "time": {"t_end": t_end, "dt": Ch.thin_dt,
+                     "output_interval": Ch.thin_dt * max(1, round(t_end / 48 / Ch.thin_dt)),
+                     "log_interval": 10.0},
+            "output": {"dir": str(directory), "snapshots": True, "plots": True}}
+
+
+def chute(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
+    from thinlayer import runcase
+
+    from ..case import Case
+    from ..simulation import run_case
+
+    out_dir = pathlib.Path(out_dir)
+    full_case = Case.from_dict(full_chute_case(cfg, out_dir / "fullmodel"))
+    code, summary, error = run_case(full_case, overwrite=True, comm=comm)
+    if code != 0:
+        raise RuntimeError(f"the full model's chute run failed: {error}")
+    thin = None
+    if comm.rank == 0:
+        red = steady.stable_uniform_state(thin_layer_params(cfg.point))
+        case = runcase.Case.from_dict(thin_chute_case(cfg, out_dir / "thinlayer", red.A0))
+        thin = runcase.run(case, out_dir / "thinlayer")
+        thin = {k: thin[k] for k in ("uniform_state", "linear_theory", "completed", "error",
+                                     "t_reached", "far_end", "timing")}
+    thin = comm.bcast(thin, root=0)
+    return {"fullmodel": {"directory": "fullmodel", "summary": summary},
+            "thinlayer": {"directory": "thinlayer", "summary": thin}}
+
+
+# --- driver --------------------------------------------------------------------------------
+
+def compute_all(cfg: ReportConfig, out_dir, sections=SECTIONS, comm=MPI.COMM_WORLD) -> list:
+    """Run ``sections`` and write ``OUT/data/<section>.json`` (rank 0)."""
+    out_dir = pathlib.Path(out_dir)
+    data = out_dir / "data"
+    if comm.rank == 0:
+        data.mkdir(parents=True, exist_ok=True)
+        (out_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
+    comm.Barrier()
+    written = []
+    for name in sections:
+        t0 = time.perf_counter()
+        log.info("report section %s ...", name)
+        if name == "columns":
+            result = columns(cfg, comm)
+        elif name == "coefficients":
+            result = coefficients(cfg, comm)
+        elif name == "growth":
+            result = growth(cfg, comm)
+        elif name == "spatial":
+            result = spatial(cfg, out_dir, comm)
+        elif name == "chute":
+            result = chute(cfg, out_dir, comm)
+        else:
+            raise ValueError(f"unknown section {name!r}; sections: {', '.join(SECTIONS)}")
+        wall = time.perf_counter() - t0
+        log.info("report section %s done in %.1f s", name, wall)
+        if comm.rank == 0:
+            path = data / f"{name}.json"
+            tmp = path.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps({"section": name, "format": FORMAT,
+                                       "config": cfg.to_dict(),
+                                       "ranks": comm.size, "wall_s": wall, "result": result},
+                                      indent=1, default=_jsonable))
+            tmp.replace(path)
+            written.append(path)
+        comm.Barrier()
+    return written
+
+
+def _jsonable(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, complex):
+        return [o.real, o.imag]
+    return str(o)

@@ -1,0 +1,596 @@
+"""The validation report from a results folder: ``report.md``, its PNGs, ``report.json``.
+
+Reads ``OUT/config.json``, ``OUT/data/<section>.json`` (``compute``), the full model's
+chute run ``OUT/fullmodel/series.h5`` and the thin-layer run ``OUT/thinlayer/``; no
+dolfinx.  Before drawing anything it checks what it was given — missing sections or
+runs, results made with another configuration, chute runs whose parameters are not the
+report's — and raises ``ReportInputError`` listing every problem.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+
+import numpy as np
+
+from thinlayer import stability, steady
+from thinlayer.params import ThinLayerParams
+
+from .compute import FORMAT, SECTIONS
+from .config import ReportConfig, thin_layer_params
+
+
+class ReportInputError(ValueError):
+    """The results folder cannot make a correct report (the message lists why)."""
+
+
+def _flat(d: dict, prefix="") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _differences(a: dict, b: dict) -> list[str]:
+    fa, fb = _flat(a), _flat(b)
+    return [f"{k}: {fa.get(k)!r} vs {fb.get(k)!r}" for k in sorted(set(fa) | set(fb))
+            if fa.get(k) != fb.get(k)]
+
+
+def _close(a, b, rtol=1e-9) -> bool:
+    return abs(float(a) - float(b)) <= rtol * max(abs(float(a)), abs(float(b)), 1e-300)
+
+
+def load_inputs(out_dir) -> dict:
+    """Everything the report needs, checked; raises ReportInputError."""
+    import h5py
+
+    out = pathlib.Path(out_dir)
+    problems: list[str] = []
+    if not (out / "config.json").exists():
+        raise ReportInputError(f"{out}: no config.json — not a report results folder (run "
+                               f"'python -m fullmodel.report compute' first)")
+    cfg_dict = json.loads((out / "config.json").read_text())
+    cfg = ReportConfig.from_dict(cfg_dict)
+    data = {}
+    for name in SECTIONS:
+        path = out / "data" / f"{name}.json"
+        if not path.exists():
+            problems.append(f"missing section: {path}")
+            continue
+        d = json.loads(path.read_text())
+        if d.get("format") != FORMAT:
+            problems.append(f"{path} has data format {d.get('format')}, this code reads "
+                            f"{FORMAT}: recompute it")
+            continue
+        diff = _differences(d.get("config", {}), cfg.to_dict())
+        if diff:
+            problems.append(f"{path} was made with another configuration: "
+                            + "; ".join(diff[:6]) + (" …" if len(diff) > 6 else ""))
+        data[name] = d
+
+    P, Ch = cfg.point, cfg.chute
+    series = out / "fullmodel" / "series.h5"
+    full = None
+    if not series.exists():
+        problems.append(f"missing full-model chute run: {series}")
+    else:
+        with h5py.File(series, "r", swmr=True) as f:
+            a = dict(f.attrs)
+            if f["fields/time"].shape[0] == 0:
+                problems.append(f"{series}: no records")
+            else:
+                full = {"t": float(f["fields/time"][-1]), "h": f["fields/h"][-1],
+                        "A": f["fields/A"][-1], "x": np.asarray(f["fields"].attrs["x"]),
+                        "y": np.asarray(f["fields"].attrs["y"]), "attrs": a,
+                        "times": f["fields/time"][:], "h_series": f["fields/h"][:]}
+        expect = {"physics.delta0": P.delta0, "physics.G": P.G, "physics.eta": P.eta,
+                  "physics.alpha_y": P.alpha_y, "physics.beta": P.beta, "inlet.J0": P.J0,
+                  "mesh.Lx": Ch.Lx, "mesh.Ly": Ch.Ly, "inlet.eps": Ch.eps}
+        bad = [f"{k} = {a.get(k)!r} (report: {v!r})" for k, v in expect.items()
+               if k not in a or not _close(a[k], v)]
+        if bad:
+            problems.append(f"{series} is not the report's chute: " + "; ".join(bad))
+        if full is not None and not _close(full["t"], Ch.t_end, 1e-6):
+            problems.append(f"{series} ends at t = {full['t']:.6g}, not chute.t_end = "
+                            f"{Ch.t_end:g} (an unfinished run?)")
+
+    thin_dir = out / "thinlayer"
+    thin = None
+    if not (thin_dir / "summary.json").exists() or not (thin_dir / "fields.h5").exists():
+        problems.append(f"missing thin-layer chute run: {thin_dir}/summary.json, fields.h5")
+    else:
+        s = json.loads((thin_dir / "summary.json").read_text())
+        want = thin_layer_params(P).to_dict()
+        diff = _differences(s["case"]["physics"], want)
+        if diff:
+            problems.append(f"{thin_dir} has other physics than the report's point: "
+                            + "; ".join(diff))
+        dom = s["case"]["domain"]
+        if not (_close(dom["Lx"], Ch.Lx) and _close(dom["Ly"], Ch.Ly)):
+            problems.append(f"{thin_dir} is a {dom['Lx']} × {dom['Ly']} chute, the report's "
+                            f"is {Ch.Lx} × {Ch.Ly}")
+        if not s.get("completed", False):
+            problems.append(f"{thin_dir}: the run did not complete ({s.get('error')})")
+        with h5py.File(thin_dir / "fields.h5", "r") as f:
+            thin = {"h": f["final/h"][...], "A": f["final/A"][...], "x": f["x"][...],
+                    "y": f["y"][...], "t": float(f["final"].attrs["t"]), "summary": s,
+                    "times": f["t"][...], "h_series": f["h"][...].astype(float)}
+    if problems:
+        raise ReportInputError("cannot make the report:\n  " + "\n  ".join(problems))
+    return {"config": cfg, "data": data, "full": full, "thin": thin}
+
+
+# --- numbers ---------------------------------------------------------------------------
+
+def _rms_across(h: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """RMS over y of h - mean_y(h) at each x; h[j, i], weights w[j]."""
+    mean = (w @ h) / w.sum()
+    return np.sqrt((w @ (h - mean) ** 2) / w.sum())
+
+
+def _fit_rate(x, r, window):
+    sel = (x >= window[0]) & (x <= window[1]) & (r > 0)
+    if sel.sum() < 3:
+        return None
+    return float(np.polyfit(x[sel], np.log(r[sel]), 1)[0])
+
+
+def _corr(a, b):
+    da, db = a - a.mean(), b - b.mean()
+    d = math.sqrt(float((da * da).sum() * (db * db).sum()))
+    return float((da * db).sum() / d) if d > 0 else None
+
+
+def modal_rates(times, H, x, y, window, *, walls: bool, modes: int) -> dict:
+    """Downstream growth rate of each transverse mode of the noise-driven surface.
+
+    Over the second half of the records, the rms in time of the projection of h on
+    cos(mπy/Ly) (walls) or on the Fourier mode m (periodic, k = 2πm/Ly) at each x, and its
+    exponential rate over ``window`` in x.  H: (n_t, n_y, n_x)."""
+    late = times >= 0.5 * times[-1]
+    Hl = H[late] - H[late].mean(axis=1, keepdims=True)
+    Ly = (y[-1] - y[0]) if walls else (y[1] - y[0]) * y.size
+    w = np.full(y.size, y[1] - y[0])
+    if walls:
+        w[[0, -1]] /= 2
+    out = {"k": [], "rate": []}
+    for m in range(1, modes + 1):
+        if walls:
+            basis = [np.cos(m * np.pi * y / Ly)]
+            k = m * np.pi / Ly
+        else:
+            k = 2 * np.pi * m / Ly
+            basis = [np.cos(k * y), np.sin(k * y)]
+        amp2 = sum(np.einsum("tjx,j->tx", Hl, w * b) ** 2 / (w @ (b * b)) ** 2 for b in basis)
+        rms = np.sqrt(amp2.mean(axis=0))
+        out["k"].append(float(k))
+        out["rate"].append(_fit_rate(x, rms, window))
+    return out
+
+
+def chute_numbers(inp) -> dict:
+    cfg, full, thin = inp["config"], inp["full"], inp["thin"]
+    Lx = cfg.chute.Lx
+    window = (0.25 * Lx, 0.9 * Lx)
+    wy = np.full(full["y"].size, full["y"][1] - full["y"][0])
+    wy[[0, -1]] /= 2
+    rms_full = _rms_across(full["h"], wy)
+    wt = np.ones(thin["y"].size)
+    rms_thin = _rms_across(thin["h"].T, wt)  # thin-layer fields are [i, j]
+    lin = thin["summary"]["linear_theory"]
+    modal_full = modal_rates(full["times"], full["h_series"], full["x"], full["y"], window,
+                             walls=True, modes=min(8, full["y"].size - 1))
+    modal_thin = modal_rates(thin["times"], np.transpose(thin["h_series"], (0, 2, 1)),
+                             thin["x"], thin["y"], window, walls=False,
+                             modes=min(8, thin["y"].size // 2 - 1))
+    p = thin_layer_params(cfg.point)
+    red = steady.stable_uniform_state(p)
+    ks = np.linspace(0.02, max(modal_full["k"] + modal_thin["k"]), 40)
+    theory = {"k": ks.tolist(), "rate": stability.spatial_growth(p, red, ks).tolist()}
+    return {
+        "modal": {"full": modal_full, "thin": modal_thin, "reduced_theory": theory},
+        "full": {"t": full["t"], "rms_h_x": rms_full.tolist(), "x": full["x"].tolist(),
+                 "amplification_rate": _fit_rate(full["x"], rms_full, window),
+                 "rms_h_far_end": float(rms_full[-1]),
+                 "crest_correlation_far_end": _corr(full["h"][:, -1], full["A"][:, -1])},
+        "thin": {"t": thin["t"], "rms_h_x": rms_thin.tolist(), "x": thin["x"].tolist(),
+                 "amplification_rate": _fit_rate(thin["x"], rms_thin, window),
+                 "rms_h_far_end": float(rms_thin[-1]),
+                 "crest_correlation_far_end": _corr(thin["h"][-1], thin["A"][-1])},
+        "fit_window_x": list(window),
+        "reduced_spatial_growth_max": lin.get("spatial_growth_max"),
+        "reduced_k0_of_max": lin.get("k0_spatial_growth_max"),
+    }
+
+
+def paper_discrepancies(inp) -> list[dict]:
+    """Where the paper's printed formulas or numbers disagree, and by how much."""
+    cfg, data = inp["config"], inp["data"]
+    p = thin_layer_params(cfg.point)
+    s = steady.stable_uniform_state(p)
+    lw = stability.longwave(p, s.h0, s.A0)
+    rows = [
+        {"item": "B (eq. after 16): bracket sign", "where": "operating point",
+         "paper": lw["paper_B"], "project": lw["B"],
+         "evidence": "B from the exact λ(0, ky)/ky² of the derived linearization"},
+        {"item": "advection speed: printed λ = +i kx μ h0² A0", "where": "operating point",
+         "paper": lw["paper_speed"], "project": lw["advection_speed"],
+         "evidence": "c = d(μ h³ A0(h))/dh; measured in the reduced solver's runs"},
+    ]
+    caption = ThinLayerParams(delta0=1.5, beta=3.14, flux_coeff=0.025, alpha_y=0.04,
+                              eta=1.0, J0=1.75)
+    sc = steady.stable_uniform_state(caption)
+    rows.append({"item": "Fig. 3 caption: h0 ≈ 4.45 at J0 = 1.75, μ = 0.025, δ = 1.5",
+                 "where": "caption point", "paper": 4.45, "project": sc.h0,
+                 "evidence": "uniform state of eqs. 14-16 (flux coefficient reading)"})
+    lwc = stability.longwave(caption, sc.h0, sc.A0)
+    rows.append({"item": "caption point in the transverse band (B > 0)",
+                 "where": "caption point", "paper": "unstable (stripes)", "project": lwc["B"],
+                 "evidence": "B < 0: uniform flow stable under the paper closure"})
+    co = data["coefficients"]["result"]
+    rows.append({"item": "α1 under the traction-free closure", "where": "3D Stokes",
+                 "paper": co["alpha1"]["thin_layer"],
+                 "project": co["alpha1"]["traction_free"]["value"],
+                 "evidence": "measured long-wave limit; derived α1 - 1/2 = "
+                             f"{co['alpha1']['traction_free_derived']:.5f}"})
+    sweep = [r for r in data["columns"]["result"]["sweep"]["rows"]
+             if r.get("branch") == "upper" and "ansatz_misfit" in r]
+    worst = max(sweep, key=lambda r: r["A_full"])
+    rows.append({"item": "ansatz ρ = 1 - A sin(πz/2h) on the upper branch",
+                 "where": f"δ = {worst['delta']}, h/h_c = {worst['h_over_hc']}",
+                 "paper": 0.0, "project": worst["ansatz_misfit"],
+                 "evidence": "relative L2 misfit of the full column's 1 - ρ"})
+    for r in rows:
+        if isinstance(r["paper"], (int, float)) and isinstance(r["project"], (int, float)):
+            r["difference"] = r["project"] - r["paper"]
+    return rows
+
+
+# --- figures ---------------------------------------------------------------------------
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _fig_columns(inp, path):
+    plt = _plt()
+    res = inp["data"]["columns"]["result"]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+    for pr, c in zip(res["profiles"], ("C0", "C1", "C2"), strict=False):
+        a.plot(pr["rho"], pr["zeta"], "-", color=c, label=f"full, h/h_c = {pr['h_over_hc']}")
+        a.plot(pr["ansatz"], pr["zeta"], "--", color=c, label=f"ansatz, A = {pr['A']:.3f}")
+    a.set_xlabel("ρ")
+    a.set_ylabel("z / h")
+    a.legend(fontsize=7)
+    a.set_title(f"columns at δ0 = {inp['config'].point.delta0}", fontsize=9)
+    for branch, m in (("upper", "o"), ("lower", "s")):
+        rows = [r for r in res["sweep"]["rows"] if r.get("branch") == branch and "A_full" in r]
+        b.loglog([r["A_full"] for r in rows], [r["ansatz_misfit"] for r in rows], m,
+                 label=f"misfit, {branch} branch")
+        b.loglog([r["A_full"] for r in rows], [abs(r["flux_ratio_deviation"]) for r in rows],
+                 m, mfc="none", label=f"|Jx/(μh³A) - 1|, {branch}")
+    b.set_xlabel("A")
+    b.legend(fontsize=7)
+    b.set_title("ansatz misfit and flux-ratio error against A", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig_coefficients(inp, path):
+    plt = _plt()
+    co = inp["data"]["coefficients"]["result"]
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    items = [("α2", co["alpha2"], co["alpha2"]["thin_layer"]),
+             ("α1 paper", co["alpha1"]["paper"], co["alpha1"]["thin_layer"]),
+             ("α1 traction-free", co["alpha1"]["traction_free"],
+              co["alpha1"]["traction_free_derived"])]
+    for (label, m, ref), c in zip(items, ("C0", "C1", "C2"), strict=False):
+        k = np.array([float(x) for x in m["by_k"]])
+        v = np.array(list(m["by_k"].values()))
+        ax.plot(k**2, v, "o", color=c, label=f"{label}: measured by k")
+        ax.plot([0], [m["value"]], "*", color=c, ms=10)
+        ax.axhline(ref, color=c, ls=":", lw=1)
+    ax.set_xlabel("k²")
+    ax.set_ylabel("coefficient (units αy/η)")
+    ax.set_title(f"3D Stokes (nz = {inp['config'].coefficients.nz}): ★ long-wave limit, "
+                 "dotted thin layer", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig_steady(inp, path):
+    plt = _plt()
+    res = inp["data"]["columns"]["result"]
+    cfg = inp["config"]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    for cur, c in zip(res["reduced_curves"], ("C0", "C1", "C2", "C3"), strict=False):
+        h = np.array(cur["h"])
+        A = np.array([np.nan if v is None else v for v in cur["A_upper"]])
+        low = np.array([np.nan if v is None else v for v in cur.get("A_lower", [None] * len(h))])
+        a.plot(h, A, "-", color=c, label=f"reduced, δ = {cur['delta0']}")
+        a.plot(h, low, ":", color=c)
+        for branch, mk in (("upper", "o"), ("lower", "s")):
+            rows = [r for r in res["sweep"]["rows"] if r.get("delta") == cur["delta0"]
+                    and r.get("branch") == branch and "A_full" in r]
+            a.plot([r["h"] for r in rows], [r["A_full"] for r in rows], mk, color=c, mfc="none",
+                   label=f"full, δ = {cur['delta0']}" if branch == "upper" else None)
+    a.set_xlabel("h0")
+    a.set_ylabel("A0")
+    a.legend(fontsize=7)
+    a.set_title("steady flat layers (dotted: reduced lower branch, squares: full)",
+                fontsize=9)
+    pd = res["phase_diagram"]
+    g = pd["grid"]
+    D, J = np.meshgrid(g["delta0"], g["J0"], indexing="ij")
+    Gm = np.array([[np.nan if v is None else v for v in row] for row in g["growth_max"]])
+    pc = b.pcolormesh(D, J, np.where(Gm > 0, Gm, np.nan), shading="auto", cmap="viridis")
+    fig.colorbar(pc, ax=b, label="reduced max transverse growth")
+    for key, style, label in (("J_fold", "k-", "reduced existence (fold)"),
+                              ("J_B", "r--", "reduced B = 0"), ("J_C", "b:", "reduced C = 0")):
+        pts = [(x["delta0"], x[key]) for x in pd["lines"] if x.get(key)]
+        if pts:
+            b.plot(*zip(*pts, strict=False), style, label=label)
+    folds = [(f["delta0"], f["J_fold_full"]) for f in res["folds"] if f["J_fold_full"]]
+    if folds:
+        b.plot(*zip(*folds, strict=False), "ks", mfc="w", label="full model fold")
+    b.plot([cfg.point.delta0], [cfg.point.J0], "r*", ms=12, label="operating point")
+    b.set_yscale("log")
+    b.set_ylim(min(g["J0"]), max(g["J0"]))
+    b.set_xlabel("δ0")
+    b.set_ylabel("J0")
+    b.legend(fontsize=7, loc="lower left")
+    b.set_title(f"phase diagram (G = {cfg.point.G}, αy = {cfg.point.alpha_y}, "
+                f"β = {cfg.point.beta})", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig_growth(inp, chute, path):
+    plt = _plt()
+    gr = inp["data"]["growth"]["result"]
+    sp = inp["data"]["spatial"]["result"]
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
+    (a, b), (c, e) = axes
+    for (closure, d), col in zip(gr["closures"].items(), ("C0", "C3"), strict=False):
+        a.plot(d["reduced_curve"]["ky"], d["reduced_curve"]["lambda"], "-", color=col,
+               label=f"reduced ({closure})")
+        a.plot([r["ky"] for r in d["rows"]], [r["lambda_full"] for r in d["rows"]], "o",
+               color=col, label=f"full ({closure})")
+    a.axhline(0, color="k", lw=0.5)
+    a.set_xlabel("ky")
+    a.set_ylabel("λ")
+    a.legend(fontsize=7)
+    a.set_title(f"transverse growth, h0 = {gr['h0']:.4g}", fontsize=9)
+
+    x, m = np.array(sp["x"]), np.abs(np.array(sp["mode"]))
+    keep = m > 1e-12 * m.max()  # the inlet node carries no surface mode
+    b.semilogy(x[keep], m[keep], "k-", label=f"full: κ = {sp['kappa_full']:.4g}")
+    rs = sp["reduced_solver"]
+    b.semilogy(rs["x"], rs["mode"], "r-", label=f"reduced solver: κ = {rs['kappa']:.4g}")
+    x0 = sp["fit"][0] * x[-1]
+    m0 = float(np.interp(x0, x, m))
+    xs = np.linspace(x0, x[-1], 20)
+    b.semilogy(xs, m0 * np.exp(sp["kappa_reduced"] * (xs - x0)), "b:",
+               label=f"reduced theory: κ = {sp['kappa_reduced']:.4g}")
+    b.axvspan(sp["fit"][0] * x[-1], sp["fit"][1] * x[-1], color="0.9")
+    b.set_xlabel("x")
+    b.set_ylabel("|ĥ(x)| of the forced mode")
+    b.legend(fontsize=7)
+    b.set_title(f"steady inlet mode k0 = {sp['k0']:g}, ε = {sp['eps']:g}", fontsize=9)
+
+    for key, style, label in (("full", "k-", "full"), ("thin", "r-", "reduced")):
+        x, r = np.array(chute[key]["x"]), np.array(chute[key]["rms_h_x"])
+        rate = chute[key]["amplification_rate"]
+        c.semilogy(x[r > 0], r[r > 0], style,
+                   label=f"{label}: rate {rate if rate is None else round(rate, 4)}")
+    if chute["reduced_spatial_growth_max"]:
+        x, r = np.array(chute["full"]["x"]), np.array(chute["full"]["rms_h_x"])
+        xs = np.array(chute["fit_window_x"])
+        r0 = float(np.interp(xs[0], x, r))
+        c.semilogy(xs, r0 * np.exp(chute["reduced_spatial_growth_max"] * (xs - xs[0])), "b:",
+                   label=f"reduced max spatial rate {chute['reduced_spatial_growth_max']:.4g}")
+    c.set_xlabel("x")
+    c.set_ylabel("rms over y of h - h̄(x)")
+    c.legend(fontsize=7)
+    c.set_title("downstream amplification of inlet noise (pattern chute)", fontsize=9)
+    mo = chute["modal"]
+    e.plot(mo["reduced_theory"]["k"], mo["reduced_theory"]["rate"], "b-",
+           label="reduced theory κ(k0)")
+    for key, style, label in (("full", "ks", "full model (walls modes)"),
+                              ("thin", "r^", "reduced solver (Fourier modes)")):
+        pts = [(k, r) for k, r in zip(mo[key]["k"], mo[key]["rate"], strict=False)
+               if r is not None]
+        if pts:
+            e.plot(*zip(*pts, strict=False), style, mfc="none", label=label)
+    e.axhline(0, color="k", lw=0.5)
+    e.set_xlabel("transverse wavenumber k")
+    e.set_ylabel("downstream rate of the noise's mode k")
+    e.legend(fontsize=7)
+    e.set_title("noise amplification by mode, against the spatial growth rate", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig_chute(inp, chute, path_maps, path_profiles):
+    plt = _plt()
+    full, thin = inp["full"], inp["thin"]
+    fig, (a, b) = plt.subplots(2, 1, figsize=(9, 5.5))
+    im = a.pcolormesh(full["x"], full["y"], full["h"], cmap="gray", shading="gouraud")
+    fig.colorbar(im, ax=a, label="h")
+    a.set_title(f"full model h(x, y), t = {full['t']:.4g} (walls at y = 0, Ly)", fontsize=9)
+    im = b.pcolormesh(thin["x"], thin["y"], thin["h"].T, cmap="gray", shading="auto")
+    fig.colorbar(im, ax=b, label="h")
+    b.set_title(f"thin-layer model h(x, y), t = {thin['t']:.4g} (periodic in y)", fontsize=9)
+    b.set_xlabel("x (downhill)")
+    fig.tight_layout()
+    fig.savefig(path_maps, dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
+    for ax, (name, y, h, A, key) in zip(axes, (
+            ("full", full["y"], full["h"][:, -1], full["A"][:, -1], "full"),
+            ("thin layer", thin["y"], thin["h"][-1], thin["A"][-1], "thin")), strict=False):
+        ax.plot(y, h, "k-", label="h")
+        ax.set_xlabel("y")
+        ax.set_ylabel("h")
+        ax2 = ax.twinx()
+        ax2.plot(y, A, "r-")
+        ax2.set_ylabel("A", color="r")
+        cc = chute[key]["crest_correlation_far_end"]
+        ax.set_title(f"{name}: far end x = {inp['config'].chute.Lx:g}, corr(h, A) = "
+                     f"{cc if cc is None else round(cc, 3)}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path_profiles, dpi=110)
+    plt.close(fig)
+
+
+# --- the report ---------------------------------------------------------------------------
+
+def _g(v, digits=5):
+    if v is None:
+        return "—"
+    if isinstance(v, str):
+        return v
+    return f"{v:.{digits}g}"
+
+
+def _two(k):
+    return "failed" if k is None else f"κ1 = {k[0]:.5g}, κ2 = {k[1]:.3g}"
+
+
+def render(out_dir) -> pathlib.Path:
+    """Check the inputs, write the figures, ``report.md`` and ``report.json``."""
+    out = pathlib.Path(out_dir)
+    inp = load_inputs(out)
+    cfg, data = inp["config"], inp["data"]
+    chute = chute_numbers(inp)
+    disc = paper_discrepancies(inp)
+    figs = {"columns": "fig_columns.png", "coefficients": "fig_coefficients.png",
+            "steady": "fig_steady_phase.png", "growth": "fig_growth.png",
+            "maps": "fig_chute_maps.png", "profiles": "fig_chute_profiles.png"}
+    _fig_columns(inp, out / figs["columns"])
+    _fig_coefficients(inp, out / figs["coefficients"])
+    _fig_steady(inp, out / figs["steady"])
+    _fig_growth(inp, chute, out / figs["growth"])
+    _fig_chute(inp, chute, out / figs["maps"], out / figs["profiles"])
+
+    P = cfg.point
+    p = thin_layer_params(P)
+    co, gr, sp = (data[k]["result"] for k in ("coefficients", "growth", "spatial"))
+    col = data["columns"]["result"]
+    L = [f"# Full model against thin-layer theory — report '{cfg.name}'", "",
+         f"Operating point: δ0 = {P.delta0}, G = {P.G}, η = {P.eta}, αy = {P.alpha_y}, "
+         f"β = {P.beta}, J0 = {P.J0}; reduced flux coefficient μ = {p.flux_coeff:.5g}.  "
+         f"Ranks: {data['chute']['ranks']}.  Every number is in `report.json`; the "
+         "configuration is `config.json`.", ""]
+    L += ["## 1. Columns: ρ(z) against the ansatz", "",
+          f"1D P2 columns, {cfg.columns.cells} cells.", "", f"![columns]({figs['columns']})",
+          "", "| δ | h/h_c | branch | A full | A reduced | misfit | Jx/(μh³A) - 1 |",
+          "|---|---|---|---|---|---|---|"]
+    for r in col["sweep"]["rows"]:
+        if "A_full" in r:
+            L.append(f"| {r['delta']} | {r['h_over_hc']} | {r['branch']} | {_g(r['A_full'])} "
+                     f"| {_g(r['A_reduced'])} | {_g(r['ansatz_misfit'], 3)} | "
+                     f"{_g(r['flux_ratio_deviation'], 3)} |")
+    L += ["", "## 2. Flux coefficients from 3D Stokes flows", "",
+          f"Meshes nz = {co['mesh']['nz']}, {co['mesh']['ny_per_half_wavelength']} cells per "
+          f"half wavelength, k = {co['mesh']['k']}.", "",
+          f"![coefficients]({figs['coefficients']})", "",
+          "| coefficient | measured | ± estimate | thin layer | relative difference |",
+          "|---|---|---|---|---|"]
+    tab = [("μ (G/η)", co["mu"], co["mu"]["thin_layer"]),
+           ("α2 (αy/η)", co["alpha2"], co["alpha2"]["thin_layer"]),
+           ("α1, paper closure", co["alpha1"]["paper"], co["alpha1"]["thin_layer"]),
+           ("α1, traction-free (ref. α1 - 1/2)", co["alpha1"]["traction_free"],
+            co["alpha1"]["traction_free_derived"])]
+    for name, m, ref in tab:
+        L.append(f"| {name} | {m['value']:.6g} | {_g(m['error_estimate'], 2)} | {ref:.6g} | "
+                 f"{(m['value'] - ref) / abs(ref):.2e} |")
+    L += ["", "## 3. Steady states and the phase diagram", "",
+          f"![steady and phase diagram]({figs['steady']})", "",
+          "| δ0 | J_fold full | J_fold reduced | h_fold full | h_fold reduced |",
+          "|---|---|---|---|---|"]
+    for f in col["folds"]:
+        L.append(f"| {f['delta0']} | {_g(f['J_fold_full'])} | {_g(f['J_fold_reduced'])} | "
+                 f"{_g(f.get('h_fold_full'))} | {_g(f.get('h_fold_reduced'))} |")
+    L += ["", "## 4. Growth rates", "",
+          f"Transverse modes of an x-uniform layer at h0 = {gr['h0']:.5g} (full A0 = "
+          f"{gr['A0_full']:.4g}, reduced {gr['A0_reduced_at_h0']:.4g}); G = 0 runs, "
+          f"nz = {cfg.growth.nz}, {cfg.growth.ny} cells per half wavelength.", "",
+          f"![growth]({figs['growth']})", "",
+          "| closure | ky | ky h0 | λ full | ± | λ reduced | relative difference |",
+          "|---|---|---|---|---|---|---|"]
+    for closure, d in gr["closures"].items():
+        for r in d["rows"]:
+            rel = (r["lambda_full"] - r["lambda_reduced"]) / abs(r["lambda_reduced"])
+            L.append(f"| {closure} | {r['ky']} | {r['ky_h0']:.3g} | {r['lambda_full']:.5g} | "
+                     f"{r['lambda_full_change']:.1g} | {r['lambda_reduced']:.5g} | {rel:+.1%} |")
+    S = cfg.spatial
+    rel = (sp["kappa_full"] - sp["kappa_reduced"]) / abs(sp["kappa_reduced"])
+    L += ["", f"Steady inlet mode cos(k0 y), k0 = {sp['k0']}, in a {S.Lx} × "
+          f"{sp['mesh']['Ly']:.4g} chute ({S.nx}×{S.ny}×{S.nz} cells, t = {S.t_end}): "
+          f"κ full = {sp['kappa_full']:.5g} (change over the last 20 % of the run "
+          f"{sp['kappa_change']:.1g}; two-exponential fit: "
+          f"{_two(sp['kappa_two_mode'])}), κ reduced = {sp['kappa_reduced']:.5g} at its own "
+          f"state, {sp['kappa_reduced_at_full_state']:.5g} at the full (h0, A0); "
+          f"difference {rel:+.1%}.  The reduced solver on the same chute (A forced, Δx = "
+          f"0.5): κ = {sp['reduced_solver']['kappa']:.5g}.  Reduced absolute growth rate at k0: "
+          f"{sp['absolute_growth_reduced']:.3g} (< 0: convective).", "",
+          f"Noise amplification in the pattern chute, rate of rms_y(h) over x in "
+          f"{chute['fit_window_x']}: full {_g(chute['full']['amplification_rate'], 4)}, "
+          f"reduced {_g(chute['thin']['amplification_rate'], 4)}; the reduced model's "
+          f"largest spatial rate is {_g(chute['reduced_spatial_growth_max'], 4)} "
+          f"(k0 = {_g(chute['reduced_k0_of_max'], 3)}).", "",
+          "Per transverse mode of the noise (rms in time over the second half of the run, "
+          "rate over the same window):", "",
+          "| model | k | downstream rate | reduced theory κ(k) |", "|---|---|---|---|"]
+    mo = chute["modal"]
+    theory_k, theory_r = mo["reduced_theory"]["k"], mo["reduced_theory"]["rate"]
+    for key, name in (("full", "full"), ("thin", "reduced solver")):
+        for k, r in zip(mo[key]["k"], mo[key]["rate"], strict=False):
+            L.append(f"| {name} | {k:.4g} | {_g(r, 4)} | "
+                     f"{float(np.interp(k, theory_k, theory_r)):.4g} |")
+    L += [""]
+    Ch = cfg.chute
+    L += ["## 5. The chute pattern", "",
+          f"{Ch.Lx} × {Ch.Ly} chute, t = {Ch.t_end}, inlet noise ε = {Ch.eps} (full model: "
+          f"flux and 1 - ρ, 9 modes cos(mπy/Ly), walls; thin layer: A, ε A0, white on its "
+          f"{Ch.thin_ny}-point periodic grid).  Full model {Ch.nx}×{Ch.ny}×{Ch.nz} cells; "
+          f"thin layer Δx = {Ch.thin_dx}, Δt = {Ch.thin_dt}.", "",
+          f"![maps]({figs['maps']})", "", f"![profiles]({figs['profiles']})", "",
+          "| | full | thin layer |", "|---|---|---|",
+          f"| rms_y(h) at the far end | {chute['full']['rms_h_far_end']:.3g} | "
+          f"{chute['thin']['rms_h_far_end']:.3g} |",
+          f"| corr(h, A) at the far end | {_g(chute['full']['crest_correlation_far_end'], 3)}"
+          f" | {_g(chute['thin']['crest_correlation_far_end'], 3)} |", ""]
+    L += ["## 6. Where the paper disagrees", "",
+          "| item | where | paper | this project | difference | evidence |",
+          "|---|---|---|---|---|---|"]
+    for r in disc:
+        L.append(f"| {r['item']} | {r['where']} | {_g(r['paper'])} | {_g(r['project'])} | "
+                 f"{_g(r.get('difference'), 3)} | {r['evidence']} |")
+    (out / "report.md").write_text("\n".join(L) + "\n")
+    numbers = {"config": cfg.to_dict(), "figures": figs, "sections": {
+        k: data[k]["result"] for k in ("coefficients", "growth")},
+        "columns": {k: col[k] for k in ("sweep", "folds")},
+        "spatial": {k: v for k, v in sp.items() if k not in ("history",)},
+        "chute": chute, "paper_discrepancies": disc,
+        "wall_s": {k: data[k]["wall_s"] for k in data}}
+    (out / "report.json").write_text(json.dumps(numbers, indent=1, default=str))
+    return out / "report.md"

@@ -1,0 +1,136 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # The same chute with both models
+#
+# The validation report (`python -m fullmodel.report`, the main job `bash .ci/main`)
+# interactively: one operating point shared by the layer-resolved model and the
+# thin-layer theory, and, section by section, where the theory holds.
+#
+# By default this notebook reads a finished report folder (`REPORT_DIR`, default
+# `results/main`, written by `bash .ci/main`).  With `CHUTEFLOW_SHORT=1`, or when the
+# folder does not exist, it computes the `tiny` preset itself (serially, about a minute):
+# far too coarse for conclusions, but every step runs.  To compute at another resolution,
+# `mpirun -n 2 python -m fullmodel.report run OUT --config coarse|full|FILE.toml`.
+
+# %%
+import json
+import os
+import pathlib
+import tempfile
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from fullmodel.report.compute import compute_all
+from fullmodel.report.config import load
+from fullmodel.report.render import chute_numbers, load_inputs, paper_discrepancies, render
+
+SHORT = os.environ.get("CHUTEFLOW_SHORT") == "1"
+out = pathlib.Path(os.environ.get("REPORT_DIR", "results/main"))
+if SHORT or not (out / "config.json").exists():
+    out = pathlib.Path(tempfile.mkdtemp(prefix="report-"))
+    compute_all(load("tiny"), out)
+render(out)
+inp = load_inputs(out)  # checked: every section made with one configuration
+cfg, data = inp["config"], inp["data"]
+print(f"report '{cfg.name}' in {out}")
+print(json.dumps(cfg.point.to_dict()))
+
+# %% [markdown]
+# ## 1. Is the ansatz right?  ρ(z) of full flat-layer columns
+#
+# The full column is the 1D steady order-parameter problem; the ansatz is
+# $1 - A \sin(\pi z / 2h)$ with $A$ the projection of the full profile.
+
+# %%
+res = data["columns"]["result"]
+fig, ax = plt.subplots(figsize=(5, 4))
+for pr in res["profiles"]:
+    line, = ax.plot(pr["rho"], pr["zeta"], label=f"full, h/h_c = {pr['h_over_hc']}")
+    ax.plot(pr["ansatz"], pr["zeta"], "--", color=line.get_color())
+ax.set_xlabel("ρ")
+ax.set_ylabel("z/h")
+ax.legend()
+for r in res["sweep"]["rows"]:
+    if "A_full" in r:
+        print(f"δ {r['delta']}, h/h_c {r['h_over_hc']} ({r['branch']}): A {r['A_full']:.4f} "
+              f"(reduced {r['A_reduced'] or float('nan'):.4f}), misfit {r['ansatz_misfit']:.2e}")
+
+# %% [markdown]
+# ## 2. The flux coefficients from 3D Stokes flows
+
+# %%
+co = data["coefficients"]["result"]
+print(f"μ  = {co['mu']['value']:.6f}  (thin layer {co['mu']['thin_layer']:.6f})")
+print(f"α2 = {co['alpha2']['value']:.6f}  (thin layer {co['alpha2']['thin_layer']:.6f})")
+for c in ("paper", "traction_free"):
+    print(f"α1 [{c}] = {co['alpha1'][c]['value']:.6f}")
+print(f"thin layer α1 = {co['alpha1']['thin_layer']:.6f}; α1 - 1/2 = "
+      f"{co['alpha1']['traction_free_derived']:.6f}")
+
+# %% [markdown]
+# ## 3. Steady states: the fold of both models
+
+# %%
+folds = res["folds"]
+d = [f["delta0"] for f in folds]
+fig, ax = plt.subplots(figsize=(5, 3.5))
+ax.semilogy(d, [f["J_fold_reduced"] for f in folds], "k-o", label="reduced")
+ax.semilogy(d, [f["J_fold_full"] for f in folds], "rs", mfc="none", label="full")
+ax.set_xlabel("δ0")
+ax.set_ylabel("fold flux J_fold")
+ax.legend()
+
+# %% [markdown]
+# ## 4. Growth rates: transverse λ(ky) and the spatial rate of a forced inlet mode
+
+# %%
+gr, sp = data["growth"]["result"], data["spatial"]["result"]
+fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.5))
+for closure, dd in gr["closures"].items():
+    line, = a.plot(dd["reduced_curve"]["ky"], dd["reduced_curve"]["lambda"],
+                   label=f"reduced, {closure}")
+    a.plot([r["ky"] for r in dd["rows"]], [r["lambda_full"] for r in dd["rows"]], "o",
+           color=line.get_color(), label=f"full, {closure}")
+a.set_xlabel("ky")
+a.set_ylabel("λ")
+a.legend(fontsize=8)
+b.semilogy(sp["x"], np.abs(sp["mode"]), "k-", label=f"full κ = {sp['kappa_full']:.4f}")
+b.set_xlabel("x")
+b.set_ylabel("|ĥ(x)|")
+b.set_title(f"reduced κ = {sp['kappa_reduced']:.4f}")
+b.legend()
+
+# %% [markdown]
+# ## 5. The chute pattern, both models
+
+# %%
+ch = chute_numbers(inp)
+for key in ("full", "thin"):
+    print(key, {k: ch[key][k] for k in ("amplification_rate", "rms_h_far_end",
+                                        "crest_correlation_far_end")})
+fig, (a, b) = plt.subplots(2, 1, figsize=(8, 5))
+a.pcolormesh(inp["full"]["x"], inp["full"]["y"], inp["full"]["h"], cmap="gray")
+a.set_title("full model h(x, y)")
+b.pcolormesh(inp["thin"]["x"], inp["thin"]["y"], inp["thin"]["h"].T, cmap="gray")
+b.set_title("thin-layer model h(x, y)")
+fig.tight_layout()
+
+# %% [markdown]
+# ## 6. Where the paper's printed formulas and numbers disagree
+
+# %%
+for r in paper_discrepancies(inp):
+    print(f"{r['item']} [{r['where']}]: paper {r['paper']}, project {r['project']}")

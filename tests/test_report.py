@@ -1,0 +1,131 @@
+"""The validation report end to end on its tiny preset, and the renderer's checks.
+
+The numbers asserted are the report's own comparisons of the two models (coefficients
+against the thin-layer integrals, fold fluxes, growth rates), at resolutions far below
+the report's: tolerances are the discretization errors measured at these sizes.
+"""
+
+import json
+import shutil
+
+import pytest
+
+from fullmodel.report.compute import compute_all
+from fullmodel.report.config import load
+from fullmodel.report.render import ReportInputError, load_inputs, render
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory):
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    path = str(tmp_path_factory.mktemp("report")) if comm.rank == 0 else None
+    path = comm.bcast(path, root=0)
+    compute_all(load("tiny"), path, comm=comm)
+    if comm.rank == 0:
+        render(path)
+    comm.Barrier()
+    return path
+
+
+@pytest.mark.parallel
+def test_report_compares_the_models(report_dir, comm):
+    if comm.rank != 0:
+        return
+    import pathlib
+
+    out = pathlib.Path(report_dir)
+    numbers = json.loads((out / "report.json").read_text())
+    for fig in numbers["figures"].values():
+        assert (out / fig).stat().st_size > 10_000
+    text = (out / "report.md").read_text()
+    for heading in ("## 1.", "## 2.", "## 3.", "## 4.", "## 5.", "## 6."):
+        assert heading in text
+
+    co = numbers["sections"]["coefficients"]
+    # μ of the exact ansatz on 2 layers: error 1.9e-4 relative (4.7e-5 absolute at nz = 4).
+    assert abs(co["mu"]["value"] / co["mu"]["thin_layer"] - 1) < 3e-3
+    assert abs(co["alpha2"]["value"] / co["alpha2"]["thin_layer"] - 1) < 0.02
+    assert abs(co["alpha1"]["traction_free"]["value"]
+               / co["alpha1"]["traction_free_derived"] - 1) < 0.03
+
+    # The full model's fold: at δ = 1 the thin-layer fold flux within 1 %; at δ = 1.6 the
+    # fold thickness agrees (0.01 %) while the flux differs by the ansatz error (~5 %).
+    folds = {f["delta0"]: f for f in numbers["columns"]["folds"]}
+    assert abs(folds[1.0]["J_fold_full"] / folds[1.0]["J_fold_reduced"] - 1) < 0.01
+    assert abs(folds[1.6]["h_fold_full"] / folds[1.6]["h_fold_reduced"] - 1) < 1e-3
+
+    # Transverse growth at ky h0 = 0.23: the long-wave regime, both closures.
+    for closure in ("paper", "traction_free"):
+        row = numbers["sections"]["growth"]["closures"][closure]["rows"][0]
+        assert row["sign_kept"] and row["lambda_reduced"] > 0
+        assert abs(row["lambda_full"] / row["lambda_reduced"] - 1) < 0.08  # 4.2 %, 3.5 %
+
+    # The reduced solver's forced chute grows at the reduced theory's spatial rate (two
+    # independent code paths); the full model's κ needs a longer chute than this one
+    # (benchmarks/results/fullmodel_growth_spatial.json).
+    sp = numbers["spatial"]
+    assert sp["kappa_reduced"] > 0
+    assert abs(sp["reduced_solver"]["kappa"] / sp["kappa_reduced"] - 1) < 0.02
+    assert sp["mass_error_max"] < 1e-9
+    assert numbers["chute"]["thin"]["t"] == pytest.approx(12.0)
+    assert numbers["chute"]["full"]["t"] == pytest.approx(12.0)
+
+
+@pytest.mark.parallel
+def test_render_refuses_inconsistent_inputs(report_dir, comm, tmp_path):
+    if comm.rank != 0:
+        return
+    import h5py
+
+    good = tmp_path / "good"
+    shutil.copytree(report_dir, good)
+    load_inputs(good)  # the original is consistent
+
+    missing = tmp_path / "missing"
+    shutil.copytree(good, missing)
+    (missing / "data" / "growth.json").unlink()
+    shutil.rmtree(missing / "thinlayer")
+    (missing / "report.md").unlink()
+    with pytest.raises(ReportInputError) as err:
+        render(missing)
+    assert "growth.json" in str(err.value) and "thinlayer" in str(err.value)
+    assert not (missing / "report.md").exists()  # nothing drawn from a wrong folder
+
+    other = tmp_path / "other"
+    shutil.copytree(good, other)
+    path = other / "data" / "spatial.json"
+    d = json.loads(path.read_text())
+    d["config"]["point"]["alpha_y"] = 0.25
+    path.write_text(json.dumps(d))
+    with open(other / "thinlayer" / "summary.json") as fh:
+        s = json.load(fh)
+    s["case"]["physics"]["J0"] = 0.3
+    (other / "thinlayer" / "summary.json").write_text(json.dumps(s))
+    with h5py.File(other / "fullmodel" / "series.h5", "a") as f:
+        f.attrs["physics.beta"] = 0.0
+    with pytest.raises(ReportInputError) as err:
+        load_inputs(other)
+    msg = str(err.value)
+    assert "spatial.json" in msg and "point.alpha_y" in msg
+    assert "J0" in msg and "physics.beta" in msg
+
+    with pytest.raises(ReportInputError, match="config.json"):
+        load_inputs(tmp_path / "nowhere")
+
+
+@pytest.mark.serial
+def test_bad_configuration_is_refused_before_anything_is_written(tmp_path):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\n[point]\ndelta0 = 2.5\nJ00 = 1.0\n[chute]\nnx = 0\n')
+    out = tmp_path / "out"
+    res = subprocess.run([sys.executable, "-m", "fullmodel.report", "run", str(out),
+                          "--config", str(bad)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2
+    for word in ("point.delta0", "J00", "chute.nx"):
+        assert word in res.stderr
+    assert not out.exists()
