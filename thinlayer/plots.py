@@ -46,7 +46,9 @@ def amplitude(x, rms_h, path, expected_rate=None, x_ref=None):
         i = int(np.argmin(np.abs(x - x_ref)))
         ax.semilogy(x, rms_h[i] * np.exp(expected_rate * (x - x[i])), "--", color="tab:blue",
                     label=f"linear theory, max spatial rate {expected_rate:.3g}")
-        ax.set_ylim(max(np.min(rms_h[rms_h > 0]) * 0.5, 1e-16), np.max(rms_h) * 3)
+        good = rms_h[np.isfinite(rms_h) & (rms_h > 0)]
+        if good.size:  # a run that blew up has no finite profile to scale to
+            ax.set_ylim(max(good.min() * 0.5, 1e-16), good.max() * 3)
     ax.set_xlabel("x")
     ax.set_ylabel("rms_y (h - <h>_y)")
     ax.legend()

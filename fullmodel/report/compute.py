@@ -233,14 +233,19 @@ def chute(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
     code, summary, error = run_case(full_case, overwrite=True, comm=comm)
     if code != 0:
         raise RuntimeError(f"the full model's chute run failed: {error}")
-    thin = None
-    if comm.rank == 0:
-        red = steady.stable_uniform_state(thin_layer_params(cfg.point))
-        case = runcase.Case.from_dict(thin_chute_case(cfg, out_dir / "thinlayer", red.A0))
-        thin = runcase.run(case, out_dir / "thinlayer")
-        thin = {k: thin[k] for k in ("uniform_state", "linear_theory", "completed", "error",
-                                     "t_reached", "far_end", "timing")}
-    thin = comm.bcast(thin, root=0)
+    thin, error = None, None
+    if comm.rank == 0:  # the thin-layer solver is serial; an error must reach every rank
+        try:
+            red = steady.stable_uniform_state(thin_layer_params(cfg.point))
+            case = runcase.Case.from_dict(thin_chute_case(cfg, out_dir / "thinlayer", red.A0))
+            thin = runcase.run(case, out_dir / "thinlayer")
+            thin = {k: thin[k] for k in ("uniform_state", "linear_theory", "completed",
+                                         "error", "t_reached", "far_end", "timing")}
+        except Exception as exc:
+            error = f"{type(exc).__name__}: {exc}"
+    thin, error = comm.bcast((thin, error), root=0)
+    if error:
+        raise RuntimeError(f"the thin-layer chute run failed: {error}")
     return {"fullmodel": {"directory": "fullmodel", "summary": summary},
             "thinlayer": {"directory": "thinlayer", "summary": thin}}
 

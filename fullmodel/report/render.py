@@ -88,7 +88,8 @@ def load_inputs(out_dir) -> dict:
                 full = {"t": float(f["fields/time"][-1]), "h": f["fields/h"][-1],
                         "A": f["fields/A"][-1], "x": np.asarray(f["fields"].attrs["x"]),
                         "y": np.asarray(f["fields"].attrs["y"]), "attrs": a,
-                        "times": f["fields/time"][:], "h_series": f["fields/h"][:]}
+                        "times": f["fields/time"][:], "h_series": f["fields/h"][:],
+                        "A_series": f["fields/A"][:]}
         expect = {"physics.delta0": P.delta0, "physics.G": P.G, "physics.eta": P.eta,
                   "physics.alpha_y": P.alpha_y, "physics.beta": P.beta, "inlet.J0": P.J0,
                   "mesh.Lx": Ch.Lx, "mesh.Ly": Ch.Ly, "inlet.eps": Ch.eps}
@@ -115,12 +116,19 @@ def load_inputs(out_dir) -> dict:
         if not (_close(dom["Lx"], Ch.Lx) and _close(dom["Ly"], Ch.Ly)):
             problems.append(f"{thin_dir} is a {dom['Lx']} × {dom['Ly']} chute, the report's "
                             f"is {Ch.Lx} × {Ch.Ly}")
-        if not s.get("completed", False):
-            problems.append(f"{thin_dir}: the run did not complete ({s.get('error')})")
         with h5py.File(thin_dir / "fields.h5", "r") as f:
-            thin = {"h": f["final/h"][...], "A": f["final/A"][...], "x": f["x"][...],
-                    "y": f["y"][...], "t": float(f["final"].attrs["t"]), "summary": s,
-                    "times": f["t"][...], "h_series": f["h"][...].astype(float)}
+            times, H, A = f["t"][...], f["h"][...].astype(float), f["A"][...].astype(float)
+            x, y = f["x"][...], f["y"][...]
+        # A run that stopped (eqs. 14-16 do not saturate: troughs drain) is shown up to
+        # its last finite snapshot, and the report says so.
+        finite = np.array([np.all(np.isfinite(hh)) and np.all(hh > 0) for hh in H])
+        if not finite.any():
+            problems.append(f"{thin_dir}: no finite snapshot")
+        else:
+            last = int(np.nonzero(finite)[0][-1])
+            thin = {"h": H[last], "A": A[last], "x": x, "y": y, "t": float(times[last]),
+                    "summary": s, "times": times[: last + 1], "h_series": H[: last + 1],
+                    "completed": bool(s.get("completed")), "error": s.get("error")}
     if problems:
         raise ReportInputError("cannot make the report:\n  " + "\n  ".join(problems))
     return {"config": cfg, "data": data, "full": full, "thin": thin}
@@ -174,8 +182,16 @@ def modal_rates(times, H, x, y, window, *, walls: bool, modes: int) -> dict:
     return out
 
 
+def matched_full(full, t):
+    """The full model's record nearest to time t (for comparisons at the same time)."""
+    k = int(np.argmin(np.abs(full["times"] - t)))
+    return {**full, "t": float(full["times"][k]), "h": full["h_series"][k],
+            "A": full["A_series"][k]}
+
+
 def chute_numbers(inp) -> dict:
     cfg, full, thin = inp["config"], inp["full"], inp["thin"]
+    at = matched_full(full, thin["t"])
     Lx = cfg.chute.Lx
     window = (0.25 * Lx, 0.9 * Lx)
     wy = np.full(full["y"].size, full["y"][1] - full["y"][0])
@@ -194,6 +210,13 @@ def chute_numbers(inp) -> dict:
     ks = np.linspace(0.02, max(modal_full["k"] + modal_thin["k"]), 40)
     theory = {"k": ks.tolist(), "rate": stability.spatial_growth(p, red, ks).tolist()}
     return {
+        "thin_completed": thin["completed"], "thin_error": thin["error"],
+        "thin_last_time": thin["t"],
+        "full_at_thin_time": {"t": at["t"], "rms_h_far_end": float(_rms_across(at["h"], wy)[-1]),
+                              "crest_correlation_far_end": _corr(at["h"][:, -1], at["A"][:, -1]),
+                              "h_range": [float(at["h"].min()), float(at["h"].max())]},
+        "h_range": {"full": [float(full["h"].min()), float(full["h"].max())],
+                    "thin": [float(thin["h"].min()), float(thin["h"].max())]},
         "modal": {"full": modal_full, "thin": modal_thin, "reduced_theory": theory},
         "full": {"t": full["t"], "rms_h_x": rms_full.tolist(), "x": full["x"].tolist(),
                  "amplification_rate": _fit_rate(full["x"], rms_full, window),
@@ -430,29 +453,37 @@ def _fig_growth(inp, chute, path):
 def _fig_chute(inp, chute, path_maps, path_profiles):
     plt = _plt()
     full, thin = inp["full"], inp["thin"]
-    fig, (a, b) = plt.subplots(2, 1, figsize=(9, 5.5))
-    im = a.pcolormesh(full["x"], full["y"], full["h"], cmap="gray", shading="gouraud")
-    fig.colorbar(im, ax=a, label="h")
-    a.set_title(f"full model h(x, y), t = {full['t']:.4g} (walls at y = 0, Ly)", fontsize=9)
-    im = b.pcolormesh(thin["x"], thin["y"], thin["h"].T, cmap="gray", shading="auto")
-    fig.colorbar(im, ax=b, label="h")
-    b.set_title(f"thin-layer model h(x, y), t = {thin['t']:.4g} (periodic in y)", fontsize=9)
-    b.set_xlabel("x (downhill)")
+    at = matched_full(full, thin["t"])
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8))
+    panels = ((at, f"full model h(x, y), t = {at['t']:.4g} (walls at y = 0, Ly)"),
+              (None, f"thin-layer model h(x, y), t = {thin['t']:.4g} (periodic in y)"
+                     + ("" if thin["completed"] else " — its last finite snapshot")),
+              (full, f"full model h(x, y), t = {full['t']:.4g} (end of run)"))
+    for ax, (src, title) in zip(axes, panels, strict=False):
+        if src is None:
+            im = ax.pcolormesh(thin["x"], thin["y"], thin["h"].T, cmap="gray", shading="auto")
+        else:
+            im = ax.pcolormesh(src["x"], src["y"], src["h"], cmap="gray", shading="gouraud")
+        fig.colorbar(im, ax=ax, label="h")
+        ax.set_title(title, fontsize=9)
+    axes[-1].set_xlabel("x (downhill)")
     fig.tight_layout()
     fig.savefig(path_maps, dpi=110)
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
     for ax, (name, y, h, A, key) in zip(axes, (
-            ("full", full["y"], full["h"][:, -1], full["A"][:, -1], "full"),
-            ("thin layer", thin["y"], thin["h"][-1], thin["A"][-1], "thin")), strict=False):
+            (f"full, t = {at['t']:.4g}", at["y"], at["h"][:, -1], at["A"][:, -1], "full"),
+            (f"thin layer, t = {thin['t']:.4g}", thin["y"], thin["h"][-1], thin["A"][-1],
+             "thin")), strict=False):
         ax.plot(y, h, "k-", label="h")
         ax.set_xlabel("y")
         ax.set_ylabel("h")
         ax2 = ax.twinx()
         ax2.plot(y, A, "r-")
         ax2.set_ylabel("A", color="r")
-        cc = chute[key]["crest_correlation_far_end"]
+        cc = (chute["full_at_thin_time"] if key == "full" else chute[key])[
+            "crest_correlation_far_end"]
         ax.set_title(f"{name}: far end x = {inp['config'].chute.Lx:g}, corr(h, A) = "
                      f"{cc if cc is None else round(cc, 3)}", fontsize=9)
     fig.tight_layout()
@@ -558,7 +589,12 @@ def render(out_dir) -> pathlib.Path:
           f"largest spatial rate is {_g(chute['reduced_spatial_growth_max'], 4)} "
           f"(k0 = {_g(chute['reduced_k0_of_max'], 3)}).", "",
           "Per transverse mode of the noise (rms in time over the second half of the run, "
-          "rate over the same window):", "",
+          "rate over the same window)"
+          + ("." if chute["thin_completed"] else
+             f"; the reduced solver's run stopped at t = {chute['thin_last_time']:.4g} and is "
+             "nonlinear by its second half (h range "
+             f"{chute['h_range']['thin'][0]:.3g} … {chute['h_range']['thin'][1]:.3g}): its "
+             "rates at large k are those of harmonics, not of linear modes."), "",
           "| model | k | downstream rate | reduced theory κ(k) |", "|---|---|---|---|"]
     mo = chute["modal"]
     theory_k, theory_r = mo["reduced_theory"]["k"], mo["reduced_theory"]["rate"]
@@ -574,11 +610,24 @@ def render(out_dir) -> pathlib.Path:
           f"{Ch.thin_ny}-point periodic grid).  Full model {Ch.nx}×{Ch.ny}×{Ch.nz} cells; "
           f"thin layer Δx = {Ch.thin_dx}, Δt = {Ch.thin_dt}.", "",
           f"![maps]({figs['maps']})", "", f"![profiles]({figs['profiles']})", "",
-          "| | full | thin layer |", "|---|---|---|",
-          f"| rms_y(h) at the far end | {chute['full']['rms_h_far_end']:.3g} | "
-          f"{chute['thin']['rms_h_far_end']:.3g} |",
-          f"| corr(h, A) at the far end | {_g(chute['full']['crest_correlation_far_end'], 3)}"
-          f" | {_g(chute['thin']['crest_correlation_far_end'], 3)} |", ""]
+          ("The thin-layer run completed." if chute["thin_completed"] else
+           f"**The thin-layer run stopped at t ≈ {chute['thin_last_time']:.4g}** "
+           f"({chute['thin_error']}): eqs. 14-16 do not saturate — crests thicken while "
+           "troughs drain — so it is shown at its last finite snapshot and the full model "
+           "at the same time."), "",
+          f"| | full, t = {chute['full_at_thin_time']['t']:.4g} | thin layer, t = "
+          f"{chute['thin_last_time']:.4g} | full, t = {chute['full']['t']:.4g} |",
+          "|---|---|---|---|",
+          f"| rms_y(h) at the far end | {chute['full_at_thin_time']['rms_h_far_end']:.3g} | "
+          f"{chute['thin']['rms_h_far_end']:.3g} | {chute['full']['rms_h_far_end']:.3g} |",
+          f"| corr(h, A) at the far end | "
+          f"{_g(chute['full_at_thin_time']['crest_correlation_far_end'], 3)} | "
+          f"{_g(chute['thin']['crest_correlation_far_end'], 3)} | "
+          f"{_g(chute['full']['crest_correlation_far_end'], 3)} |",
+          f"| h range | {_g(chute['full_at_thin_time']['h_range'][0], 4)} … "
+          f"{_g(chute['full_at_thin_time']['h_range'][1], 4)} | "
+          f"{_g(chute['h_range']['thin'][0], 4)} … {_g(chute['h_range']['thin'][1], 4)} | "
+          f"{_g(chute['h_range']['full'][0], 4)} … {_g(chute['h_range']['full'][1], 4)} |", ""]
     L += ["## 6. Where the paper disagrees", "",
           "| item | where | paper | this project | difference | evidence |",
           "|---|---|---|---|---|---|"]
