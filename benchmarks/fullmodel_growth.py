@@ -39,6 +39,10 @@ also excites a second, nearly neutral spatial mode that the reduced A-forcing do
 The stationary response is 15-18 % below the reduced rate at k0 h0 = 0.5, the size of
 the O((k h0)²) corrections of the transverse rates.
 
+Not yet measured: κ as k0 → 0.  At k0 = 0.129 (Lx = 100, 50 × 6 × 4) the grid's imprint
+(mode m = ny/2 = 3, k = 0.39, in the band) grew in time everywhere and reached 0.25 h0
+at t = 346 before the inflow swept it out; choose ny with π ny/(2 Ly) outside the band.
+
 Writes a JSON object (stdout, or --json FILE): parameters, and per closure and ky the
 measured λ, the fit's residual, the reduced λ's, steps and seconds.
 """

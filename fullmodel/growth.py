@@ -151,6 +151,11 @@ def spatial_growth(k0: float, closure: str, *, delta0: float, alpha_y: float, Lx
     λ(kx*, k0) = 0 at the reduced model's own state for J0 and at the full (h0, A0); only
     under the paper closure (with the traction-free α1 the thin-layer equations are
     ill-posed: backward diffusion of h).
+
+    Choose ``ny`` so that the tetrahedral grid's imprint — the alternating diagonals make
+    a stationary forcing of the mode m = ny/2, k = π ny/(2 Ly) — lies outside the unstable
+    band: inside it, the imprint grows in time everywhere until the inflow sweeps it out
+    (at k0 = 0.129, ny = 6, Lx = 100 it reached 0.25 h0 before that).
     """
     from thinlayer import stability
     from thinlayer.steady import stable_uniform_state
