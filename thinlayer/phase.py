@@ -123,6 +123,26 @@ def phase_diagram(p: ThinLayerParams, n_delta: int = 41, n_J: int = 41,
     }
 
 
+def draw(fig, ax, data: dict, *, prefix: str = "",
+         colorbar_label: str = "max growth rate at kx = 0") -> None:
+    """The diagram on ``ax``: the growth_max grid where positive, the fold, B = 0 and
+    C = 0 lines (labels after ``prefix``), log J0 over the grid's range."""
+    g = data["grid"]
+    D, J = np.meshgrid(g["delta0"], g["J0"], indexing="ij")
+    G = np.array([[np.nan if v is None else v for v in row] for row in g["growth_max"]])
+    pc = ax.pcolormesh(D, J, np.where(G > 0, G, np.nan), shading="auto", cmap="viridis")
+    fig.colorbar(pc, ax=ax, label=colorbar_label)
+    for key, style, label in (("J_fold", "k-", "existence (fold)"),
+                              ("J_B", "r--", "B = 0"), ("J_C", "b:", "C = 0 (longitudinal)")):
+        pts = [(b["delta0"], b[key]) for b in data["lines"] if b.get(key)]
+        if pts:
+            ax.plot(*zip(*pts, strict=False), style, label=prefix + label)
+    ax.set_yscale("log")
+    ax.set_xlabel("δ0")
+    ax.set_ylabel("J0")
+    ax.set_ylim(min(g["J0"]), max(g["J0"]))
+
+
 def plot(data: dict, path) -> None:
     """Write the phase diagram PNG (matplotlib, Agg)."""
     import matplotlib
@@ -130,26 +150,13 @@ def plot(data: dict, path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    g = data["grid"]
-    D, J = np.meshgrid(g["delta0"], g["J0"], indexing="ij")
-    G = np.array([[np.nan if v is None else v for v in row] for row in g["growth_max"]])
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    pc = ax.pcolormesh(D, J, np.where(G > 0, G, np.nan), shading="auto", cmap="viridis")
-    fig.colorbar(pc, ax=ax, label="max growth rate at kx = 0")
-    for key, style, label in (("J_fold", "k-", "existence (fold)"),
-                              ("J_B", "r--", "B = 0"), ("J_C", "b:", "C = 0 (longitudinal)")):
-        pts = [(b["delta0"], b[key]) for b in data["lines"] if b.get(key)]
-        if pts:
-            ax.plot(*zip(*pts, strict=False), style, label=label)
+    draw(fig, ax, data)
     pr = data["parameters"]
     if pr["flux_coeff"] == RECOMMENDED["flux_coeff"]:
         ax.plot([1.5], [1.75], "k*", ms=10, label="paper's Fig. 3 caption")
         ax.plot([RECOMMENDED["delta0"]], [RECOMMENDED["J0"]], "wo", mec="k",
                 label="recommended pattern run")
-    ax.set_yscale("log")
-    ax.set_xlabel("δ0")
-    ax.set_ylabel("J0")
-    ax.set_ylim(min(g["J0"]), max(g["J0"]))
     ay = pr["alpha_y"] / pr["eta"]
     ax.set_title(f"flux_coeff={pr['flux_coeff']}, β={pr['beta']}, αy/η={ay:g}")
     ax.legend(loc="lower left", fontsize=8)

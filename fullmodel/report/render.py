@@ -15,7 +15,7 @@ import pathlib
 
 import numpy as np
 
-from thinlayer import stability, steady
+from thinlayer import phase, stability, steady
 from thinlayer.params import ThinLayerParams
 
 from .compute import FORMAT, SECTIONS
@@ -277,6 +277,13 @@ def paper_discrepancies(inp) -> list[dict]:
 
 # --- figures ---------------------------------------------------------------------------
 
+def _save(fig, path):
+    plt = _plt()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _plt():
     import matplotlib
 
@@ -306,9 +313,7 @@ def _fig_columns(inp, path):
     b.set_xlabel("A")
     b.legend(fontsize=7)
     b.set_title("ansatz misfit and flux-ratio error against A", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _fig_coefficients(inp, path):
@@ -330,9 +335,7 @@ def _fig_coefficients(inp, path):
     ax.set_title(f"3D Stokes (nz = {inp['config'].coefficients.nz}): ★ long-wave limit, "
                  "dotted thin layer", fontsize=9)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _fig_steady(inp, path):
@@ -356,31 +359,16 @@ def _fig_steady(inp, path):
     a.legend(fontsize=7)
     a.set_title("steady flat layers (dotted: reduced lower branch, squares: full)",
                 fontsize=9)
-    pd = res["phase_diagram"]
-    g = pd["grid"]
-    D, J = np.meshgrid(g["delta0"], g["J0"], indexing="ij")
-    Gm = np.array([[np.nan if v is None else v for v in row] for row in g["growth_max"]])
-    pc = b.pcolormesh(D, J, np.where(Gm > 0, Gm, np.nan), shading="auto", cmap="viridis")
-    fig.colorbar(pc, ax=b, label="reduced max transverse growth")
-    for key, style, label in (("J_fold", "k-", "reduced existence (fold)"),
-                              ("J_B", "r--", "reduced B = 0"), ("J_C", "b:", "reduced C = 0")):
-        pts = [(x["delta0"], x[key]) for x in pd["lines"] if x.get(key)]
-        if pts:
-            b.plot(*zip(*pts, strict=False), style, label=label)
+    phase.draw(fig, b, res["phase_diagram"], prefix="reduced ",
+               colorbar_label="reduced max transverse growth")
     folds = [(f["delta0"], f["J_fold_full"]) for f in res["folds"] if f["J_fold_full"]]
     if folds:
         b.plot(*zip(*folds, strict=False), "ks", mfc="w", label="full model fold")
     b.plot([cfg.point.delta0], [cfg.point.J0], "r*", ms=12, label="operating point")
-    b.set_yscale("log")
-    b.set_ylim(min(g["J0"]), max(g["J0"]))
-    b.set_xlabel("δ0")
-    b.set_ylabel("J0")
     b.legend(fontsize=7, loc="lower left")
     b.set_title(f"phase diagram (G = {cfg.point.G}, αy = {cfg.point.alpha_y}, "
                 f"β = {cfg.point.beta})", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _fig_growth(inp, chute, path):
@@ -445,9 +433,7 @@ def _fig_growth(inp, chute, path):
     e.set_ylabel("downstream rate of the noise's mode k")
     e.legend(fontsize=7)
     e.set_title("noise amplification by mode, against the spatial growth rate", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _fig_chute(inp, chute, path_maps, path_profiles):
@@ -467,9 +453,7 @@ def _fig_chute(inp, chute, path_maps, path_profiles):
         fig.colorbar(im, ax=ax, label="h")
         ax.set_title(title, fontsize=9)
     axes[-1].set_xlabel("x (downhill)")
-    fig.tight_layout()
-    fig.savefig(path_maps, dpi=110)
-    plt.close(fig)
+    _save(fig, path_maps)
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
     for ax, (name, y, h, A, key) in zip(axes, (
@@ -486,9 +470,7 @@ def _fig_chute(inp, chute, path_maps, path_profiles):
             "crest_correlation_far_end"]
         ax.set_title(f"{name}: far end x = {inp['config'].chute.Lx:g}, corr(h, A) = "
                      f"{cc if cc is None else round(cc, 3)}", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path_profiles, dpi=110)
-    plt.close(fig)
+    _save(fig, path_profiles)
 
 
 # --- the report ---------------------------------------------------------------------------
