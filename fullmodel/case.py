@@ -21,8 +21,10 @@ Units are the paper's (MODEL.md).  ``mesh.ends = "inflow"``: fixed flux J0 carri
 the column state at x = 0 (h0 found from J0), natural outflow at x = Lx.
 ``mesh.ends = "walls"``: closed smooth ends (vx = 0, no flux of h; for x-uniform
 studies with G = 0), the layer starts from the column state of thickness
-``initial.h0``.  The sides are smooth walls (``mesh.sides = "walls"``, the only
-choice: periodic sides would need dolfinx_mpc, which is not installed).
+``initial.h0``.  ``mesh.sides = "walls"``: smooth side walls; ``"periodic"``: y = Ly is
+identified with y = 0 (``fullmodel.solvers.periodic``), and every transverse mode
+cos(mπy/Ly) of the case (``initial.mode_y``, ``inlet.forcing_mode``) must then have an
+even m; the inlet noise takes cos and sin of 2πmy/Ly.
 """
 
 from __future__ import annotations
@@ -49,8 +51,9 @@ class ChuteMesh(Record):
                           choices=("alternating", "alternating-left", "left", "right"))
     ends: str = param("inflow", "'inflow': fixed flux J0 at x = 0, outflow at x = Lx; "
                       "'walls': closed smooth ends (vx = 0)", choices=("inflow", "walls"))
-    sides: str = param("walls", "sides y = 0, Ly: smooth walls (vy = 0, ∂yρ = ∂yh = 0)",
-                       choices=("walls",))
+    sides: str = param("walls", "sides y = 0, Ly: 'walls', smooth walls (vy = 0, "
+                       "∂yρ = ∂yh = 0); 'periodic', y = Ly identified with y = 0",
+                       choices=("walls", "periodic"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,7 +63,8 @@ class InletParams(Record):
     eps: float = param(0.0, "amplitude ε of the inlet fluctuations f = 1 + ε ξ(y, t)",
                        range=(0.0, 0.5))
     seed: int = param(0, "seed of the inlet noise", range=(0, None))
-    modes: int = param(4, "noise modes cos(mπy/Ly), m = 0..modes", range=(0, 256))
+    modes: int = param(4, "noise modes m = 0..modes: cos(mπy/Ly) between walls, cos and "
+                       "sin of 2πmy/Ly with periodic sides", range=(0, 256))
     correlation_time: float = param(1.0, "knot spacing τ of the noise in time", units="time",
                                     range=(0.0, None), open_low=True)
     forcing: str = param("noise", "'noise': the random ξ(y, t); 'mode': the steady "
@@ -146,6 +150,16 @@ class Case(Record):
             problems.append("mesh.ends = 'inflow' needs physics.G > 0 (no flux without it)")
         if self.mesh.ends == "walls" and self.initial.h0 <= 0:
             problems.append("mesh.ends = 'walls' needs initial.h0 > 0")
+        if self.mesh.sides == "periodic":
+            used = [("initial.mode_y", self.initial.mode_y)] if self.initial.amplitude else []
+            if self.mesh.ends == "inflow" and self.inlet.forcing == "mode":
+                used.append(("inlet.forcing_mode", self.inlet.forcing_mode))
+            for name, m in used:
+                if m % 2:
+                    problems.append(f"{name} = {m}: cos(mπy/Ly) is not periodic for odd m "
+                                    "(mesh.sides = 'periodic' needs an even m)")
+            if self.mesh.ny < 2:
+                problems.append("mesh.sides = 'periodic' needs mesh.ny ≥ 2")
         t = self.time
         if not t.dt_min <= t.dt_initial <= t.dt_max:
             problems.append(f"time: need dt_min ≤ dt_initial ≤ dt_max, got {t.dt_min}, "

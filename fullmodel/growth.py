@@ -1,7 +1,8 @@
 r"""Growth of small perturbations in the full model, against the thin-layer theory.
 
 - ``transverse_growth``: the rate λ of a small mode cos(ky y) of an x-uniform layer
-  (G = 0, closed ends, one cell in x, the chute half a wavelength wide, Ly = π/ky); after
+  (G = 0, closed ends, one cell in x, the chute half a wavelength wide between walls,
+  Ly = π/ky, or one wavelength with periodic sides, Ly = 2π/ky); after
   the fast relaxation of the amplitude the mode evolves as exp(λ t), λ fitted over the
   second half of the run.  ``reduced_transverse_growth``: the largest eigenvalue of the
   kx = 0 linear matrix of ``thinlayer.stability`` at the same (h0, δ0); under
@@ -38,16 +39,19 @@ def mode_amplitude(sim, ky: float) -> float:
 
 def transverse_growth(ky: float, closure: str, *, h0: float, delta0: float, alpha_y: float,
                       nz: int, ny: int, amplitude: float, t_end: float, dt_max: float,
-                      comm=MPI.COMM_WORLD) -> dict:
-    """λ of the full model (fitted) and the mode's history."""
+                      sides: str = "walls", comm=MPI.COMM_WORLD) -> dict:
+    """λ of the full model (fitted) and the mode's history; ``ny`` cells per half
+    wavelength (twice as many across the periodic chute)."""
     from .case import Case
     from .simulation import Simulation
 
+    half_waves = 2 if sides == "periodic" else 1
     case = Case.from_dict({
-        "mesh": {"Lx": 1.0, "Ly": math.pi / ky, "nx": 1, "ny": ny, "nz": nz, "ends": "walls"},
+        "mesh": {"Lx": 1.0, "Ly": half_waves * math.pi / ky, "nx": 1, "ny": half_waves * ny,
+                 "nz": nz, "ends": "walls", "sides": sides},
         "physics": {"G": 0.0, "eta": 1.0, "alpha_y": alpha_y, "delta0": delta0,
                     "closure": closure},
-        "initial": {"h0": h0, "amplitude": amplitude, "mode_x": 0, "mode_y": 1},
+        "initial": {"h0": h0, "amplitude": amplitude, "mode_x": 0, "mode_y": half_waves},
         "time": {"t_end": t_end, "dt_initial": 0.1, "dt_max": dt_max,
                  "reaction_safety": 2.0},
         "solver": {"stokes": "direct"},

@@ -12,19 +12,18 @@ from the thin-layer estimate μ h³ A(h) = J0.  At x = 0 the run holds, for t �
     f = 1 + ε ξ(y, t),
 
 ξ a persistent random signal (:class:`InletNoise`): a few wall-compatible modes
-cos(mπy/Ly), m = 0 … M, with coefficients that are independent standard normal
-numbers at the knots t_k = k τ (τ the correlation time), interpolated linearly in
-between, scaled so that the mean square of ξ over y and t is one.  The knot values
-are drawn from ``numpy.random.SeedSequence([seed, k])``: the signal is the same on
-every rank, for every number of ranks and every time step, and a restarted run
-draws what the uninterrupted run would.  (``inlet.forcing = "mode"`` replaces ξ by
-one steady mode cos(mπy/Ly), :class:`InletMode`.)  ε = 0 gives f ≡ 1: the clean
-column state, so that a uniform layer stays uniform.
+cos(mπy/Ly), m = 0 … M (with periodic sides: cos and sin of 2πmy/Ly), with coefficients
+that are independent standard normal numbers at the knots t_k = k τ (τ the correlation
+time), interpolated linearly in between, scaled so that the mean square of ξ over y and
+t is one. The knot values are drawn from ``numpy.random.SeedSequence([seed, k])``: the
+signal is the same on every rank, for every number of ranks and every time step, and a
+restarted run draws what the uninterrupted run would. (``inlet.forcing = "mode"``
+replaces ξ by one steady mode cos(mπy/Ly), :class:`InletMode`.) ε = 0 gives f ≡ 1: the
+clean column state, so that a uniform layer stays uniform.
 
 The outlet x = Lx carries the natural (traction-free) condition of the closure and
 ∂n ρ = 0; the side walls y = 0, Ly are smooth walls (vy = 0, zero tangential
-traction, ∂y ρ = 0, no flux of h).  Periodic sides are not offered: dolfinx_mpc is
-not installed with this platform's dolfinx.
+traction, ∂y ρ = 0, no flux of h), or periodic (``mesh.sides``).
 """
 
 from __future__ import annotations
@@ -110,10 +109,11 @@ class InletNoise:
     seed: int = 0
     modes: int = 4  # M: modes cos(mπy/Ly), m = 0..M
     correlation_time: float = 1.0  # τ, the knot spacing
+    periodic: bool = False  # modes cos(2πmy/Ly) and sin(2πmy/Ly) instead
 
     def _knot(self, k: int) -> np.ndarray:
         rng = np.random.default_rng(np.random.SeedSequence([self.seed, k]))
-        return rng.standard_normal(self.modes + 1)
+        return rng.standard_normal(self.modes + 1 + (self.modes if self.periodic else 0))
 
     def coefficients(self, t: float) -> np.ndarray:
         s = max(t, 0.0) / self.correlation_time
@@ -124,6 +124,11 @@ class InletNoise:
     def __call__(self, y: np.ndarray, t: float) -> np.ndarray:
         c = self.coefficients(t)
         m = np.arange(self.modes + 1)
+        if self.periodic:  # the sines' coefficients follow the cosines' (m = 1..M)
+            phase = 2 * np.pi * np.outer(np.asarray(y, float), m) / self.Ly
+            basis = np.hstack([np.cos(phase), np.sin(phase[:, 1:])])
+            norm = math.sqrt((2.0 / 3.0) * (1.0 + self.modes))
+            return basis @ c / norm
         basis = np.cos(np.pi * np.outer(np.asarray(y, float), m) / self.Ly)
         # E[c²] = 1 at the knots, 2/3 on average between them; the m = 0 mode has
         # mean square 1 over y, the others 1/2.

@@ -21,7 +21,8 @@ import numpy as np  # noqa: E402
 
 
 def _title(attrs) -> str:
-    keys = ("physics.delta0", "inlet.J0", "physics.alpha_y", "physics.closure", "mesh.nz")
+    keys = ("physics.delta0", "inlet.J0", "physics.alpha_y", "physics.closure", "mesh.nz",
+            "mesh.sides")
     return ", ".join(f"{k.split('.')[-1]}={attrs[k]}" for k in keys if k in attrs)
 
 

@@ -9,7 +9,8 @@ Equations (MODEL.md): on 0 < z < h(x, y, t)
 with the mesh following h by column stretching z = ζ h, mesh velocity w = ζ ∂t h ẑ.
 Boundary conditions: ρ = 1 and v = 0 on the bottom; ∂n ρ = 0 and the closure's
 traction condition on the surface; the inlet (``fullmodel.inlet``) or closed ends;
-smooth side walls.
+smooth side walls or periodic sides (``fullmodel.solvers.periodic``: ρ, v, p reduced
+to the periodic dofs, h folded on the column grid).
 
 Splitting (Lie, explicit in h, implicit in ρ), one Stokes solve per step, from the
 state (ρⁿ, hⁿ) on the mesh of hⁿ:
@@ -63,6 +64,7 @@ from .flow import wall_bcs
 from .inlet import Inlet, InletMode, InletNoise, inflow_column, p2_interpolate
 from .order_parameter import control_parameter, solid_bottom_bc, transient_residual
 from .solvers.newton import NewtonSolver
+from .solvers.periodic import PeriodicMap
 from .solvers.records import SolverError
 from .solvers.stokes_solver import StokesSolver
 from .stokes import StokesConstants, stokes_forms, taylor_hood_spaces
@@ -157,11 +159,15 @@ class Simulation:
         self.chute = chute = build_chute(m.Lx, m.Ly, h0, m.nx, m.ny, m.nz, grading=m.grading,
                                          comm=comm, diagonal=m.diagonal)
         msh = chute.msh
-        self.grid = grid = ColumnGrid(chute)
+        periodic = m.sides == "periodic"
+        self.grid = grid = ColumnGrid(chute, periodic=periodic)
 
         # Fields.
         self.V, self.Q = taylor_hood_spaces(msh)
         self.Vrho = fem.FunctionSpace(msh, ("Lagrange", 2))
+        # Periodic sides: the dofs on y = Ly are paired now, on the uniform mesh.
+        self.periodic = ((PeriodicMap(self.V, m.Ly), PeriodicMap(self.Q, m.Ly),
+                          PeriodicMap(self.Vrho, m.Ly)) if periodic else None)
         self.u = fem.Function(self.V, name="velocity")
         self.p = fem.Function(self.Q, name="pressure")
         self.rho = fem.Function(self.Vrho, name="rho")
@@ -170,8 +176,10 @@ class Simulation:
         self.w_z = fem.Function(grid.V1, name="mesh_velocity_z")
         self._zeta_p1 = chute.zeta[grid.node_of_dof]
 
-        # Boundary conditions: smooth side walls; closed ends unless the chute has an inlet.
-        v_bcs = wall_bcs(self.V, chute, ("sides",) if m.ends == "inflow" else ("sides", "ends"))
+        # Boundary conditions: smooth side walls (unless periodic); closed ends unless the
+        # chute has an inlet.
+        walls = (() if periodic else ("sides",)) + (() if m.ends == "inflow" else ("ends",))
+        v_bcs = wall_bcs(self.V, chute, walls)
         rho_bcs = [solid_bottom_bc(self.Vrho, chute.facets(Tags.BOTTOM))]
         self.inlet = None
         if m.ends == "inflow":
@@ -179,7 +187,8 @@ class Simulation:
                 noise = InletMode(m.Ly, case.inlet.forcing_mode)
             else:
                 noise = InletNoise(m.Ly, seed=case.inlet.seed, modes=case.inlet.modes,
-                                   correlation_time=case.inlet.correlation_time)
+                                   correlation_time=case.inlet.correlation_time,
+                                   periodic=periodic)
             self.inlet = Inlet(chute, self.column, self.Vrho, self.V, eps=case.inlet.eps,
                                noise=noise)
             v_bcs.append(self.inlet.v_bc)
@@ -195,7 +204,8 @@ class Simulation:
         method = _STOKES_METHOD[case.solver.stokes]
         opts = {} if method == "mumps" else {"ksp_rtol": case.solver.rtol}
         self.stokes = StokesSolver(self.V, self.Q, a, L, v_bcs, self.constants.eta,
-                                   method=method, options=opts, prefix="sim_stokes_")
+                                   method=method, options=opts, prefix="sim_stokes_",
+                                   periodic=None if self.periodic is None else self.periodic[:2])
 
         # Order parameter (ALE θ-step).
         c = lambda value: fem.Constant(msh, PETSc.ScalarType(value))  # noqa: E731
@@ -206,7 +216,8 @@ class Simulation:
                                delta, self.advecting, theta=case.time.theta)
         self.newton = NewtonSolver(F, self.rho, rho_bcs, rtol=case.solver.newton_rtol,
                                    atol=1e-13, max_it=case.solver.newton_max_it,
-                                   prefix="sim_rho_")
+                                   prefix="sim_rho_",
+                                   periodic=None if self.periodic is None else self.periodic[2])
 
         # Free surface.
         self.forms = SurfaceFluxForms(grid, self.u, self.rho, self.h_fun)
@@ -429,6 +440,7 @@ class Simulation:
             limits={k: float(v) for k, v in limits.items()},
             wall=time.perf_counter() - wall0)
         self.records.append(record)
+        PETSc.garbage_cleanup(self.chute.msh.comm)  # what petsc4py queued (collective)
         return record
 
     # -- the run ----------------------------------------------------------------------------

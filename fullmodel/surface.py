@@ -20,7 +20,10 @@ Weak form.  For every column i (test function ψ_i)
 
     Σ_j M_ij ∂t h_j = R_i := ∫_A J·∇ψ_i dA - ∫_outlet Jx ψ_i dy ,   M_ij = ∫_A ψ_i ψ_j dA,
 
-(the side walls carry no flux, vy = 0).  The inlet columns are Dirichlet (h = h0,
+(the side walls carry no flux, vy = 0).  With periodic sides the columns of the line
+y = Ly are the images of those of y = 0: every column vector (R, M) is folded onto the
+sources (ψ_i + ψ_image is the periodic hat) and the images take their sources'
+values — Σ_i R_i and the mass balance below are unchanged.  The inlet columns are Dirichlet (h = h0,
 the inflowing column state), so their equation is replaced by ∂t h_i = 0 and their
 residuals are the inlet flux, Q_in = Σ_{i ∈ inlet} ((M ∂t h)_i - R_i) (the reaction
 flux).  Because Σ_i ψ_i = 1, Σ_i R_i = -Q_out exactly, so
@@ -82,7 +85,7 @@ class ColumnGrid:
     the extruded hat ψ_i as test function.
     """
 
-    def __init__(self, chute: Chute):
+    def __init__(self, chute: Chute, periodic: bool = False):
         self.chute = chute
         self.nx, self.ny, self.Lx, self.Ly = chute.nx, chute.ny, chute.Lx, chute.Ly
         self.ncol = (self.nx + 1) * (self.ny + 1)
@@ -101,6 +104,25 @@ class ColumnGrid:
         self.mass = self.column_sum(fem.form(self.phi * self.ds(Tags.BOTTOM)))  # m_i = ∫ ψ_i dA
         self.inlet = self.i == 0
         self.outlet = self.i == self.nx
+        # Periodic sides: source_of[i] is column i itself, or for the image on y = Ly its
+        # source on y = 0.
+        self.periodic = bool(periodic)
+        self.image = (self.j == self.ny) if self.periodic else np.zeros(self.ncol, bool)
+        self.source_of = np.where(self.image, col - self.ny * (self.nx + 1), col)
+
+    def fold(self, values: np.ndarray) -> np.ndarray:
+        """Pᵀ v: column sums of the images added onto their sources (images 0)."""
+        if not self.periodic:
+            return values
+        return np.bincount(self.source_of, weights=values, minlength=self.ncol)
+
+    def expand(self, values: np.ndarray) -> np.ndarray:
+        """P v: the images take their sources' values."""
+        return values[self.source_of] if self.periodic else values
+
+    def lumped(self, sums: np.ndarray) -> np.ndarray:
+        """The lumped projection of column sums, Σ/m (folded with periodic sides)."""
+        return self.expand(self.fold(sums) / np.where(self.image, 1.0, self.fold(self.mass)))
 
     @property
     def comm(self) -> MPI.Comm:
@@ -157,14 +179,14 @@ class SurfaceFluxForms:
     def fluxes(self) -> SurfaceFluxes:
         g = self.grid
         residual = g.column_sum(self._residual) - g.column_sum(self._outlet_weighted)
-        return SurfaceFluxes(residual=residual, Jx=g.column_sum(self._Jx) / g.mass,
-                             Jy=g.column_sum(self._Jy) / g.mass,
+        return SurfaceFluxes(residual=residual, Jx=g.lumped(g.column_sum(self._Jx)),
+                             Jy=g.lumped(g.column_sum(self._Jy)),
                              outlet=self._scalar(self._outlet),
                              inlet_face=self._scalar(self._inlet))
 
     def amplitude(self) -> np.ndarray:
         """A(x, y) at the columns (lumped projection of the per-column ansatz amplitude)."""
-        return self.grid.column_sum(self._amplitude) / self.grid.mass
+        return self.grid.lumped(self.grid.column_sum(self._amplitude))
 
     def volume(self) -> float:
         """The 3D mesh volume ∫_Ω dV (= ∫ h dA of the P1 interpolant of h)."""
@@ -221,9 +243,17 @@ class FreeSurface:
             raise ValueError(f"mass must be 'consistent' or 'lumped', got {mass!r}")
         self.mass_kind = mass
         self.M = base_mass_matrix(grid)
-        free = ~self.fixed
+        # The unknowns: free columns that are not images (periodic sides); M folded.
+        free = ~self.fixed & ~grid.image
         self._free = free
-        self._lu = splu(self.M[free][:, free].tocsc()) if mass == "consistent" else None
+        M = self.M
+        if grid.periodic:
+            import scipy.sparse as sp
+
+            P = sp.csr_matrix((np.ones(grid.ncol), (np.arange(grid.ncol), grid.source_of)),
+                              shape=(grid.ncol, grid.ncol))
+            M = (P.T @ M @ P).tocsr()
+        self._lu = splu(M[free][:, free].tocsc()) if mass == "consistent" else None
 
     def hyperdiffusion(self, h: np.ndarray, speed: float, xi: float) -> np.ndarray:
         """The conservative fourth-order damping along x, -γ ΔxΔy w_j (Lₓ² h)_ij, added to R.
@@ -258,14 +288,19 @@ class FreeSurface:
              ) -> tuple[np.ndarray, float, float]:
         """(∂t h at the columns, Q_in, Q_out): m_i ∂t h_i = R_i (+ damping) off the inlet,
         0 on it; the inlet columns' residuals make the inlet flux."""
+        g = self.grid
         R = fluxes.residual if damping is None else fluxes.residual + damping
+        R_folded = g.fold(R)
         dhdt = np.zeros_like(R)
         if self._lu is not None:
-            dhdt[self._free] = self._lu.solve(R[self._free])
-            # The inlet flux is the fixed rows' reaction: Σ_fixed ((M ∂t h)_i - R_i).
+            dhdt[self._free] = self._lu.solve(R_folded[self._free])
+            dhdt = g.expand(dhdt)
+            # The inlet flux is the fixed rows' reaction: Σ_fixed ((M ∂t h)_i - R_i) (the
+            # fixed set is the same on every line y, so the images' rows are in it).
             Q_in = float((self.M @ dhdt)[self.fixed].sum() - R[self.fixed].sum())
         else:
-            dhdt[self._free] = R[self._free] / self.grid.mass[self._free]
+            dhdt[self._free] = R_folded[self._free] / g.fold(g.mass)[self._free]
+            dhdt = g.expand(dhdt)
             Q_in = -float(R[self.fixed].sum())
         return dhdt, Q_in, fluxes.outlet
 

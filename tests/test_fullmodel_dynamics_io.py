@@ -104,18 +104,20 @@ def summary_steps(out):
 
 
 @pytest.mark.parallel
-def test_restart_continues_as_the_uninterrupted_run(shared_tmp, comm):
+@pytest.mark.parametrize("sides", ["walls", "periodic"])
+def test_restart_continues_as_the_uninterrupted_run(shared_tmp, comm, sides):
     """A checkpoint written on all ranks, continued on one rank (and on all ranks), gives
     the fields of the uninterrupted run to 1e-10."""
-    case = Case.from_dict({"mesh": {"Lx": 12.0, "Ly": 6.0, "nx": 3, "ny": 2, "nz": 3},
+    case = Case.from_dict({"mesh": {"Lx": 12.0, "Ly": 6.0, "nx": 3, "ny": 2, "nz": 3,
+                                    "sides": sides},
                            "inlet": {"J0": 2.0, "eps": 0.05, "seed": 5},
-                           "initial": {"amplitude": 0.05, "mode_y": 1},
+                           "initial": {"amplitude": 0.05, "mode_y": 2},
                            "time": {"t_end": 3.0, "dt_initial": 0.2},
                            "solver": {"stokes": "direct"}})
     ref = Simulation(case, comm=comm)
     for _ in range(4):
         ref.advance()
-    checkpoint = shared_tmp / "checkpoint.h5"
+    checkpoint = shared_tmp / f"checkpoint_{sides}.h5"
     ref.write_checkpoint(checkpoint)
     ref.run()
     keys_ref, rho_ref = ref.rho_by_key()

@@ -161,6 +161,25 @@ def test_reassemble_after_mesh_motion_and_new_viscosity(comm):
     assert solver.solve(u, p).setup_time == 0.0
 
 
+@pytest.mark.parametrize("method", ["gmres", "mumps"])
+def test_reassembling_the_operator_does_not_grow_memory(comm, method):
+    """petsc4py 3.18 queues dropped objects for a collective clean-up instead of freeing
+    them; before the solver ran it, each gmres assemble_operator() kept 7 MB more."""
+    _, solver, *_ = _solve_quadratic(comm, method, cells=(8, 4, 4))
+
+    def resident_mb():
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * 4096 / 2**20
+
+    for _ in range(3):  # warm-up: allocator pools, MUMPS work arrays
+        solver.assemble_operator()
+    before = resident_mb()
+    for _ in range(10):
+        solver.assemble_operator()
+    per_call = (resident_mb() - before) / 10
+    assert per_call < 0.5, f"{per_call:.2f} MB kept per assemble_operator()"
+
+
 def test_manufactured_convergence_rates(comm):
     """Smooth solution, side-wall condition v_y = 0: L2 rates ≈ 3 (velocity) and 2 (pressure)."""
     lengths = (2.0, 1.0, 0.5)

@@ -1,5 +1,7 @@
-"""Solver layer of the full model: convergence records and the Stokes linear solvers."""
+"""Solver layer of the full model: convergence records, the Stokes linear solvers, Newton,
+and the prolongation of periodic sides."""
 
+from fullmodel.solvers.periodic import PeriodicMap
 from fullmodel.solvers.records import SolveRecord, SolverError, check, record_from_ksp
 from fullmodel.solvers.stokes_solver import (
     METHODS,
@@ -11,6 +13,7 @@ from fullmodel.solvers.stokes_solver import (
 
 __all__ = [
     "METHODS",
+    "PeriodicMap",
     "SolveRecord",
     "SolverError",
     "StokesSolver",

@@ -5,6 +5,9 @@ solves are direct (MUMPS): the scalar problems are small next to Stokes, and
 their Jacobians (reaction with either sign) are indefinite near folds, where
 AMG is not safe.  Every solve returns a :class:`SolveRecord` and raises
 :class:`SolverError` when SNES did not converge.
+
+With periodic sides (``periodic=`` a :class:`~fullmodel.solvers.periodic.PeriodicMap`)
+SNES iterates on the reduced unknowns û: residual Pᵀ F(P û), Jacobian Pᵀ J P.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ class NewtonSolver:
     """Solve ``F(u; φ) = 0`` for the dolfinx Function ``u`` (its value is the initial guess)."""
 
     def __init__(self, F, u, bcs, *, rtol=1e-10, atol=1e-12, max_it=50, options=None,
-                 prefix=None):
+                 prefix=None, periodic=None):
         global _counter
         _counter += 1
         self.prefix = prefix or f"newton{_counter}_"
@@ -43,10 +46,20 @@ class NewtonSolver:
         self._b = fem.petsc.create_vector(self._F)
         self._A = fem.petsc.create_matrix(self._J)
         self._x = u.vector.duplicate()
+        self.periodic = periodic
+        if periodic is None:
+            residual, jacobian = self._b, self._A
+            self._x_solve = self._x
+        else:  # SNES works on the reduced unknowns; Pᵀ J P takes J's full sparsity now
+            fem.petsc.assemble_matrix(self._A, self._J, bcs=self.bcs)
+            self._A.assemble()
+            residual, jacobian = periodic.create_vector(), periodic.reduce(self._A)
+            self._x_solve = periodic.create_vector()
+        self._b_solve, self._A_solve = residual, jacobian
         snes = PETSc.SNES().create(V.mesh.comm)
         snes.setOptionsPrefix(self.prefix)
-        snes.setFunction(self._residual, self._b)
-        snes.setJacobian(self._jacobian, self._A)
+        snes.setFunction(self._residual, residual)
+        snes.setJacobian(self._jacobian, jacobian)
         snes.setTolerances(rtol=rtol, atol=atol, max_it=max_it)
         opts = PETSc.Options()
         merged = _DEFAULTS | dict(options or {})
@@ -58,20 +71,30 @@ class NewtonSolver:
         self.snes = snes
 
     def _residual(self, snes, x, b):
-        x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-        x.copy(self.u.vector)
-        self.u.x.scatter_forward()
+        if self.periodic is not None:
+            self.periodic.expand(x, self.u)
+            x, b_reduced, b = self.u.vector, b, self._b
+        else:
+            x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+            x.copy(self.u.vector)
+            self.u.x.scatter_forward()
         with b.localForm() as b_local:
             b_local.set(0.0)
         fem.petsc.assemble_vector(b, self._F)
         fem.petsc.apply_lifting(b, [self._J], bcs=[self.bcs], x0=[x], scale=-1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         fem.petsc.set_bc(b, self.bcs, x, -1.0)
+        if self.periodic is not None:
+            self.periodic.fold(b, b_reduced)
 
     def _jacobian(self, snes, x, J, P):
-        J.zeroEntries()
-        fem.petsc.assemble_matrix(J, self._J, bcs=self.bcs)
-        J.assemble()
+        # The Jacobian's form reads u: SNES has evaluated the residual (which sets u) at x.
+        full = self._A
+        full.zeroEntries()
+        fem.petsc.assemble_matrix(full, self._J, bcs=self.bcs)
+        full.assemble()
+        if self.periodic is not None:
+            self.periodic.reduce(full, result=J)
 
     def solve(self) -> SolveRecord:
         """Run Newton from the current value of ``u``; raise SolverError on failure."""
@@ -79,9 +102,14 @@ class NewtonSolver:
         self.u.vector.copy(self._x)
         # Dirichlet values in the initial guess, so every update keeps them.
         fem.petsc.set_bc(self._x, self.bcs)
-        self.snes.solve(None, self._x)
-        self._x.copy(self.u.vector)
-        self.u.x.scatter_forward()
+        if self.periodic is not None:
+            self.periodic.restrict(self._x, self._x_solve)
+        self.snes.solve(None, self._x_solve)
+        if self.periodic is not None:
+            self.periodic.expand(self._x_solve, self.u)
+        else:
+            self._x.copy(self.u.vector)
+            self.u.x.scatter_forward()
         reason = int(self.snes.getConvergedReason())
         record = SolveRecord(
             solver="newton",
@@ -102,5 +130,6 @@ class NewtonSolver:
         return record
 
     def destroy(self):
-        for obj in (self.snes, self._A, self._b, self._x):
+        for obj in {id(o): o for o in (self.snes, self._A, self._b, self._x, self._A_solve,
+                                       self._b_solve, self._x_solve)}.values():
             obj.destroy()

@@ -195,8 +195,10 @@ def stokes_block_forms(
     return a, L
 
 
-def rigid_body_modes(V: fem.FunctionSpace) -> PETSc.NullSpace:
-    """The six rigid-body modes of a 3D vector space, orthonormalized (near null space for AMG)."""
+def rigid_body_modes(V: fem.FunctionSpace, periodic=None) -> PETSc.NullSpace:
+    """The six rigid-body modes of a 3D vector space, orthonormalized (near null space for AMG);
+    with a :class:`~fullmodel.solvers.periodic.PeriodicMap`, their values at its reduced dofs
+    (the modes that involve y are then only nearly periodic: a hint, as AMG takes it)."""
     index_map = V.dofmap.index_map
     bs = V.dofmap.index_map_bs
     n_local = index_map.size_local
@@ -211,6 +213,8 @@ def rigid_body_modes(V: fem.FunctionSpace) -> PETSc.NullSpace:
     for b in basis:
         vec = PETSc.Vec().createMPI((n_local * bs, None), bsize=bs, comm=V.mesh.comm)
         vec.array[:] = b
+        if periodic is not None:
+            vec = periodic.restrict(vec, periodic.create_vector())
         vecs.append(vec)
     # Orthonormalize (Gram-Schmidt, twice for safety).
     for _ in range(2):
@@ -268,6 +272,11 @@ class StokesSolver:
         ``"mumps"`` only: the largest true relative residual ``‖b − Ax‖/‖b‖``
         accepted from the factorization (a singular or wrongly-declared
         symmetric matrix fails here rather than silently).
+    periodic:
+        ``(map_V, map_Q)``, the :class:`~fullmodel.solvers.periodic.PeriodicMap` of
+        each space for periodic sides: every block is reduced to Pᵢᵀ Aᵢⱼ Pⱼ, the
+        right-hand side folded, the solution expanded (the same preconditioners
+        on the reduced blocks; ``"mumps"`` factorizes the reduced nest as AIJ).
     """
 
     def __init__(
@@ -284,6 +293,7 @@ class StokesSolver:
         velocity_pc: str = "operator",
         near_nullspace: bool = True,
         direct_residual_tol: float = 1e-8,
+        periodic: tuple[Any, Any] | None = None,
     ):
         if method not in METHODS:
             raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
@@ -300,6 +310,7 @@ class StokesSolver:
         self.velocity_pc = velocity_pc
         self.near_nullspace = near_nullspace
         self.direct_residual_tol = float(direct_residual_tol)
+        self.periodic = periodic
         self.a = _as_forms(a)
         self.L = _as_forms(L)
         p, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
@@ -331,7 +342,12 @@ class StokesSolver:
         """
         t0 = time.perf_counter()
         self._destroy()
-        if self.method == "mumps":
+        # petsc4py 3.18 only queues objects that Python drops (on a communicator other
+        # than COMM_SELF) for a collective clean-up: without it, 7 MB per call leaked.
+        PETSc.garbage_cleanup(self.comm)
+        if self.periodic is not None:
+            self._assemble_reduced()
+        elif self.method == "mumps":
             self.A = fem_petsc.assemble_matrix_block(self.a, bcs=self.bcs)
             self.A.assemble()
             if self.options.get("pc_type") == "cholesky":
@@ -362,6 +378,43 @@ class StokesSolver:
         self.setup_time = t2 - t0
         self._setup_pending = self.setup_time
         return self.setup_time
+
+    def _assemble_reduced(self) -> None:
+        """The operator of periodic sides: every block Pᵢᵀ Aᵢⱼ Pⱼ (see ``periodic``)."""
+        maps = self.periodic
+        reduced = [[None, None], [None, None]]
+        for i in range(2):
+            for j in range(2):
+                if self.a[i][j] is None:
+                    continue
+                full = fem_petsc.assemble_matrix(self.a[i][j], bcs=self.bcs)
+                full.assemble()
+                reduced[i][j] = maps[i].reduce(full, columns=maps[j])
+                full.destroy()
+        nest = PETSc.Mat().createNest(reduced, comm=self.comm)
+        nest.assemble()
+        if self.method == "mumps":
+            nest.convert("aij")  # in place
+            self.A = self.P = nest
+            return
+        self.A = nest
+        A00 = reduced[0][0]
+        if self._a_velocity_pc is not None:
+            full = fem_petsc.assemble_matrix(self._a_velocity_pc, bcs=self.bcs)
+            full.assemble()
+            P00 = maps[0].reduce(full)
+            full.destroy()
+        else:
+            P00 = A00
+        if self.near_nullspace:
+            P00.setNearNullSpace(rigid_body_modes(self.V, maps[0]))
+        full = fem_petsc.assemble_matrix(self._a_mass)
+        full.assemble()
+        M = maps[1].reduce(full)
+        full.destroy()
+        self.P = PETSc.Mat().createNest([[P00, None], [None, M]], comm=self.comm)
+        self.P.assemble()
+        self._pc_blocks = (P00, M)
 
     def _make_ksp(self) -> None:
         ksp = PETSc.KSP().create(self.comm)
@@ -395,7 +448,7 @@ class StokesSolver:
 
     # -- solve ------------------------------------------------------------------------------
     def _assemble_rhs(self) -> PETSc.Vec:
-        if self.method == "mumps":
+        if self.method == "mumps" and self.periodic is None:
             if self._b is None:
                 self._b = fem_petsc.create_vector_block(self.L)
             with self._b.localForm() as b_local:
@@ -425,6 +478,8 @@ class StokesSolver:
         if self.ksp is None:
             self.assemble_operator()
         b = self._assemble_rhs()
+        if self.periodic is not None:
+            return self._solve_reduced(b, u, p)
         if self.method == "mumps":
             x = self.A.createVecRight() if self._x is None else self._x
             self._x = x
@@ -441,6 +496,42 @@ class StokesSolver:
             p.x.array[: self._n_p_local] = x.array_r[self._n_u_local :]
         u.x.scatter_forward()
         p.x.scatter_forward()
+        record = self._record(b, x, solve_time)
+        if self.method != "mumps":
+            x.destroy()
+        return check(self.ksp, record)
+
+    def _solve_reduced(self, b: PETSc.Vec, u: fem.Function, p: fem.Function) -> SolveRecord:
+        """Fold b, solve the reduced system, expand into u and p (periodic sides)."""
+        maps = self.periodic
+        folded = [m.fold(part, m.create_vector())
+                  for m, part in zip(maps, b.getNestSubVecs(), strict=True)]
+        if self.method == "mumps":
+            b_hat, x_hat = self.A.createVecLeft(), self.A.createVecRight()
+            n_u = folded[0].getLocalSize()
+            b_hat.array[:n_u] = folded[0].array_r
+            b_hat.array[n_u:] = folded[1].array_r
+        else:
+            b_hat = PETSc.Vec().createNest(folded, comm=self.comm)
+            x_hat = PETSc.Vec().createNest([m.create_vector() for m in maps], comm=self.comm)
+        t0 = time.perf_counter()
+        self.ksp.solve(b_hat, x_hat)
+        solve_time = time.perf_counter() - t0
+        if self.method == "mumps":
+            n_u = folded[0].getLocalSize()
+            folded[0].array[:] = x_hat.array_r[:n_u]  # the folded vectors take the solution
+            folded[1].array[:] = x_hat.array_r[n_u:]
+            solution = folded
+        else:
+            solution = x_hat.getNestSubVecs()
+        maps[0].expand(solution[0], u)
+        maps[1].expand(solution[1], p)
+        record = self._record(b_hat, x_hat, solve_time)
+        for vec in (b_hat, x_hat, *folded):
+            vec.destroy()
+        return check(self.ksp, record)
+
+    def _record(self, b: PETSc.Vec, x: PETSc.Vec, solve_time: float) -> SolveRecord:
         true_residual = self._true_residual(b, x)
         b_norm = b.norm()
         residual = None if self.method != "mumps" else true_residual
@@ -460,9 +551,7 @@ class StokesSolver:
             },
         )
         self._setup_pending = 0.0
-        if self.method != "mumps":
-            x.destroy()
-        elif record.converged and not (
+        if self.method == "mumps" and record.converged and not (
             record.info["true_relative_residual"] <= self.direct_residual_tol
         ):
             record = dataclasses.replace(
@@ -470,7 +559,7 @@ class StokesSolver:
                 reason_name="TRUE_RESIDUAL_TOO_LARGE",
                 rtol=self.direct_residual_tol,
             )
-        return check(self.ksp, record)
+        return record
 
     def _true_residual(self, b: PETSc.Vec, x: PETSc.Vec) -> float:
         r = b.duplicate()

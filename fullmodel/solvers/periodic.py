@@ -1,0 +1,109 @@
+r"""Periodic sides y = 0 ≡ y = Ly by prolongation: u = P û.
+
+The dofs of a space on the side y = Ly ("images") are identified with their translates
+on y = 0 ("sources"); the reduced unknowns û are the values of all the other dofs.  P
+has one 1 per row: row i picks û of dof i itself, or of its source if i is an image.
+A linear system A u = b of the space (Dirichlet rows included, as dolfinx assembles
+them) becomes
+
+    Pᵀ A P û = Pᵀ b,      u = P û ,
+
+the Galerkin system of the periodic subspace (Pᵀ adds the image rows onto their
+sources).  A Dirichlet dof and its image carry the same value, so their folded row is
+2 (u - g) = 0: still the condition.  This is what dolfinx_mpc does for a periodic
+constraint, without its assembly kernels: any matrix dolfinx assembles (nest blocks,
+the order-parameter Jacobian) is reduced by ``MatPtAP`` and solved with the unchanged
+solvers, on any number of ranks.
+
+The sides must match: the chute's mesh is a structured slab whose side y = Ly is the
+translate of y = 0 (``geometry.chute``); dofs are paired by their (x, z) at set-up
+(a uniform surface), once.  ``P`` keeps the space's block size, so the reduced
+velocity block keeps its nodal (3 × 3) structure for BoomerAMG.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from dolfinx import fem
+from petsc4py import PETSc
+from scipy.spatial import cKDTree
+
+
+class PeriodicMap:
+    """The prolongation P of a space with y = Ly identified with y = 0 (collective)."""
+
+    def __init__(self, V: fem.FunctionSpace, Ly: float, tol: float | None = None):
+        comm = V.mesh.comm
+        index_map = V.dofmap.index_map
+        bs = V.dofmap.index_map_bs
+        n_owned = index_map.size_local
+        x = V.tabulate_dof_coordinates()[:n_owned]
+        tol = 1e-9 * max(Ly, float(np.abs(x).max(initial=1.0))) if tol is None else tol
+        image = np.abs(x[:, 1] - Ly) < tol
+        source = np.abs(x[:, 1]) < tol
+        keep = ~image
+        n_reduced = int(keep.sum())
+        start = comm.exscan(n_reduced) or 0
+        reduced = np.full(n_owned, -1, dtype=np.int64)
+        reduced[keep] = start + np.arange(n_reduced)
+
+        # Pair every owned image with its source, wherever that is owned.
+        keys = np.concatenate(comm.allgather(x[source][:, [0, 2]]))
+        targets = np.concatenate(comm.allgather(reduced[source]))
+        n_images = comm.allreduce(int(image.sum()))
+        if n_images != len(keys):
+            raise ValueError(f"periodic sides do not match: {n_images} dofs on y = Ly, "
+                             f"{len(keys)} on y = 0")
+        if image.any():
+            distance, nearest = cKDTree(keys).query(x[image][:, [0, 2]])
+            if distance.max() > tol:
+                raise ValueError(f"periodic sides do not match: a dof on y = Ly is "
+                                 f"{distance.max():.3g} from every dof on y = 0")
+            reduced[image] = targets[nearest]
+
+        self.comm, self.bs = comm, bs
+        self.n_owned, self.n_reduced = n_owned, n_reduced
+        self.size_global = comm.allreduce(n_reduced) * bs
+        self.images_global = n_images
+        self._keep = np.repeat(keep, bs)  # owned entries (scalars) that are reduced unknowns
+        columns = (bs * reduced[:, None] + np.arange(bs)).ravel().astype(PETSc.IntType)
+        indptr = np.arange(n_owned * bs + 1, dtype=PETSc.IntType)
+        self.P = PETSc.Mat().createAIJ(((n_owned * bs, None), (n_reduced * bs, None)),
+                                       bsize=bs, csr=(indptr, columns,
+                                                      np.ones(n_owned * bs)), comm=comm)
+        self.P.assemble()
+
+    # -- vectors -----------------------------------------------------------------------------
+    def create_vector(self) -> PETSc.Vec:
+        """A reduced vector (û)."""
+        return self.P.createVecRight()
+
+    def restrict(self, u: PETSc.Vec, out: PETSc.Vec) -> PETSc.Vec:
+        """û from a periodic u: its own values at the reduced dofs (local, no sum)."""
+        out.array[:] = u.array_r[: self.n_owned * self.bs][self._keep]
+        return out
+
+    def fold(self, b: PETSc.Vec, out: PETSc.Vec) -> PETSc.Vec:
+        """Pᵀ b: a residual or right-hand side of the space onto the reduced dofs."""
+        self.P.multTranspose(b, out)
+        return out
+
+    def expand(self, u_reduced: PETSc.Vec, u: fem.Function) -> None:
+        """u = P û, ghosts updated."""
+        self.P.mult(u_reduced, u.vector)
+        u.x.scatter_forward()
+
+    # -- matrices ----------------------------------------------------------------------------
+    def reduce(self, A: PETSc.Mat, result: PETSc.Mat | None = None,
+               columns: PeriodicMap | None = None) -> PETSc.Mat:
+        """Pᵀ A P (``columns``: the map of A's column space, if not this one's)."""
+        if columns is None or columns is self:
+            return A.ptap(self.P, result=result)
+        AP = A.matMult(columns.P)
+        out = self.P.transposeMatMult(AP, result=result)
+        AP.destroy()
+        return out
+
+    def destroy(self) -> None:
+        self.P.destroy()
+
