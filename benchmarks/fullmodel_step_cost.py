@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     m = case.mesh
     result = {
         "case": args.case, "ranks": comm.size, "stokes_method": case.solver.stokes,
-        "mesh": {"Lx": m.Lx, "Ly": m.Ly, "nx": m.nx, "ny": m.ny, "nz": m.nz},
+        "mesh": {"Lx": m.Lx, "Ly": m.Ly, "nx": m.nx, "ny": m.ny, "nz": m.nz, "sides": m.sides},
         "stokes_dofs": sim.stokes.dofs, "rho_dofs": sim.Vrho.dofmap.index_map.size_global,
         "stokes_dofs_per_rank": sim.stokes.dofs / comm.size,
         "setup_seconds": setup, "steps": args.steps, "warmup": args.warmup,

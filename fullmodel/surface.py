@@ -23,10 +23,10 @@ Weak form.  For every column i (test function ψ_i)
 (the side walls carry no flux, vy = 0).  With periodic sides the columns of the line
 y = Ly are the images of those of y = 0: every column vector (R, M) is folded onto the
 sources (ψ_i + ψ_image is the periodic hat) and the images take their sources'
-values — Σ_i R_i and the mass balance below are unchanged.  The inlet columns are Dirichlet (h = h0,
-the inflowing column state), so their equation is replaced by ∂t h_i = 0 and their
-residuals are the inlet flux, Q_in = Σ_{i ∈ inlet} ((M ∂t h)_i - R_i) (the reaction
-flux).  Because Σ_i ψ_i = 1, Σ_i R_i = -Q_out exactly, so
+values; Σ_i R_i and the mass balance below are unchanged.  The inlet columns are
+Dirichlet (h = h0, the inflowing column state), so their equation is replaced by
+∂t h_i = 0 and their residuals are the inlet flux, Q_in = Σ_{i ∈ inlet} ((M ∂t h)_i - R_i)
+(the reaction flux).  Because Σ_i ψ_i = 1, Σ_i R_i = -Q_out exactly, so
 
     d/dt ∫ h dA = Σ_ij M_ij ∂t h_j = Q_in - Q_out ,     Q_out = ∫_outlet Jx dy ,
 
