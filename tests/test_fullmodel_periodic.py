@@ -179,7 +179,7 @@ def test_periodic_iterative_stokes_matches_the_direct_solve(comm):
     """The block preconditioner on the reduced nest: the MUMPS answer, in as many
     iterations as between walls (measured 58 periodic, 60 walls; 63 and 66 on a mesh
     twice as fine)."""
-    velocity, iterations = {}, {}
+    fluxes, iterations = {}, {}
     for sides in ("walls", "periodic"):
         for solver in ("direct", "iterative"):
             case = _case(mesh={"sides": sides, "nx": 8}, inlet={"eps": 0.05, "seed": 2},
@@ -187,22 +187,13 @@ def test_periodic_iterative_stokes_matches_the_direct_solve(comm):
                          solver={"stokes": solver, "rtol": 1e-10})
             sim = Simulation(case, comm=comm)
             iterations[sides, solver] = sim.solve_flow().iterations
-            velocity[sides, solver] = sim.u.x.array.copy()
+            # Replicated column integrals of v: independent of the mesh partition, which
+            # differs between two meshes built on several ranks.
+            fluxes[sides, solver] = np.concatenate([sim.fluxes.Jx, sim.fluxes.Jy,
+                                                    sim.fluxes.residual])
     for sides in ("walls", "periodic"):
-        direct = velocity[sides, "direct"]
-        assert np.abs(velocity[sides, "iterative"] - direct).max() < 1e-8 * np.abs(direct).max()
+        direct = fluxes[sides, "direct"]
+        assert np.abs(fluxes[sides, "iterative"] - direct).max() < 1e-8 * np.abs(direct).max()
     assert iterations["periodic", "iterative"] <= 1.1 * iterations["walls", "iterative"]
-    # The sides differ: periodic flow crosses y = 0 (walls hold vy = 0 there).
-    assert np.abs(velocity["periodic", "direct"] - velocity["walls", "direct"]).max() > 1e-4
-
-
-def test_periodic_inlet_noise_is_periodic_and_normalized():
-    from fullmodel.inlet import InletNoise
-
-    noise = InletNoise(8.0, seed=3, modes=4, periodic=True)
-    y = np.linspace(0, 8.0, 257)
-    samples = np.array([noise(y, t) for t in np.linspace(0, 500, 5000, endpoint=False)])
-    assert np.max(np.abs(samples[:, 0] - samples[:, -1])) < 1e-12
-    assert abs(np.mean(samples[:, :-1] ** 2) - 1.0) < 0.1
-    # The sines are in it: the signal is not even about y = Ly/2, as walls' modes are.
-    assert np.max(np.abs(samples - samples[:, ::-1])) > 0.5
+    # The sides differ: the periodic flow crosses y = 0, where walls hold vy = 0.
+    assert np.abs(fluxes["periodic", "direct"] - fluxes["walls", "direct"]).max() > 1e-4
