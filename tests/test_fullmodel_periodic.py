@@ -197,3 +197,15 @@ def test_periodic_iterative_stokes_matches_the_direct_solve(comm):
     assert iterations["periodic", "iterative"] <= 1.1 * iterations["walls", "iterative"]
     # The sides differ: the periodic flow crosses y = 0, where walls hold vy = 0.
     assert np.abs(fluxes["periodic", "direct"] - fluxes["walls", "direct"]).max() > 1e-4
+
+
+def test_periodic_inlet_noise_is_periodic_and_normalized():
+    from fullmodel.inlet import InletNoise
+
+    noise = InletNoise(8.0, seed=3, modes=4, periodic=True)
+    y = np.linspace(0, 8.0, 257)
+    samples = np.array([noise(y, t) for t in np.linspace(0, 500, 5000, endpoint=False)])
+    assert np.max(np.abs(samples[:, 0] - samples[:, -1])) < 1e-12
+    assert abs(np.mean(samples[:, :-1] ** 2) - 1.0) < 0.1
+    # The sines are in it: the signal is not even about y = Ly/2, as walls' modes are.
+    assert np.max(np.abs(samples - samples[:, ::-1])) > 0.5
