@@ -395,6 +395,8 @@ class StokesSolver:
         nest.assemble()
         if self.method == "mumps":
             nest.convert("aij")  # in place
+            if self.options.get("pc_type") == "cholesky":  # Pᵀ keeps a01 = a10ᵀ
+                nest.setOption(PETSc.Mat.Option.SYMMETRIC, True)
             self.A = self.P = nest
             return
         self.A = nest
