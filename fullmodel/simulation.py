@@ -440,7 +440,6 @@ class Simulation:
             limits={k: float(v) for k, v in limits.items()},
             wall=time.perf_counter() - wall0)
         self.records.append(record)
-        PETSc.garbage_cleanup(self.chute.msh.comm)  # what petsc4py queued (collective)
         return record
 
     # -- the run ----------------------------------------------------------------------------

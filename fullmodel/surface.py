@@ -109,6 +109,8 @@ class ColumnGrid:
         self.periodic = bool(periodic)
         self.image = (self.j == self.ny) if self.periodic else np.zeros(self.ncol, bool)
         self.source_of = np.where(self.image, col - self.ny * (self.nx + 1), col)
+        # The lumped masses of the unknowns (the images' set to 1: they are not divided).
+        self.folded_mass = np.where(self.image, 1.0, self.fold(self.mass))
 
     def fold(self, values: np.ndarray) -> np.ndarray:
         """Pᵀ v: column sums of the images added onto their sources (images 0)."""
@@ -122,7 +124,7 @@ class ColumnGrid:
 
     def lumped(self, sums: np.ndarray) -> np.ndarray:
         """The lumped projection of column sums, Σ/m (folded with periodic sides)."""
-        return self.expand(self.fold(sums) / np.where(self.image, 1.0, self.fold(self.mass)))
+        return self.expand(self.fold(sums) / self.folded_mass)
 
     @property
     def comm(self) -> MPI.Comm:
@@ -299,7 +301,7 @@ class FreeSurface:
             # fixed set is the same on every line y, so the images' rows are in it).
             Q_in = float((self.M @ dhdt)[self.fixed].sum() - R[self.fixed].sum())
         else:
-            dhdt[self._free] = R_folded[self._free] / g.fold(g.mass)[self._free]
+            dhdt[self._free] = R_folded[self._free] / g.folded_mass[self._free]
             dhdt = g.expand(dhdt)
             Q_in = -float(R[self.fixed].sum())
         return dhdt, Q_in, fluxes.outlet

@@ -344,6 +344,7 @@ class StokesSolver:
         self._destroy()
         # petsc4py 3.18 only queues objects that Python drops (on a communicator other
         # than COMM_SELF) for a collective clean-up: without it, 7 MB per call leaked.
+        # It frees everything queued on the mesh's communicator, so once per time step.
         PETSc.garbage_cleanup(self.comm)
         if self.periodic is not None:
             self._assemble_reduced()
