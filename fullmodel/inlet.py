@@ -94,8 +94,13 @@ def inflow_column(J0: float, delta: float, *, G: float = 1.0, eta: float = 1.0, 
                          f"[{lo:.3g}, {hi:.3g}])")
     h0 = brentq(excess, lo, hi, xtol=xtol, rtol=4 * np.finfo(float).eps)
     state = column(h0)
-    if state is None:
-        raise InletError(f"the column at the root h0 = {h0} failed")
+    if state is None or abs(state.Jx - J0) > 1e-6 * J0:
+        # The bracket closed on the thinnest fluidized column, where the flux jumps from
+        # 0 (ρ ≡ 1) to a finite value: J0 is below what any fluidized column carries.
+        thinnest = state or column(h0 + 2 * xtol) or column(h0 * (1 + 1e-6))
+        smallest = f"{thinnest.Jx:.4g}" if thinnest is not None else "a larger flux"
+        raise InletError(f"no fluidized column at δ = {delta} carries J0 = {J0}: the "
+                         f"thinnest one (h ≈ {h0:.4g}) carries {smallest}")
     log.info("inlet column: J0 = %g carried by h0 = %.10g (A = %.6g, δ = %g)", J0, h0,
              state.A, delta)
     return state
