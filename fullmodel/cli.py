@@ -3,10 +3,23 @@
     python -m fullmodel coefficients --json [--nz 8] [--levels 2] [--k 0.2] [--ny 32]
     python -m fullmodel column --h 4.1 --delta 1.2 --json [--n 64] [--branch upper]
     mpirun -n N python -m fullmodel run case.toml [--output DIR] [--restart] [--overwrite]
+                                                  [--wall-time HH:MM:SS]
 
 Machine-readable output is one JSON object on stdout (``--json``); logs go
 to stderr.  Bad arguments: one message on stderr, exit code 2, nothing done.
-Under ``mpirun`` only rank 0 prints.
+Under ``mpirun`` only rank 0 prints, and every rank exits with the same code:
+
+    0   finished
+    1   failed (the run cannot continue, or an output file could not be written;
+        the last checkpoint is kept)
+    2   bad input: arguments, case file, a physically impossible case (nothing written)
+    75  checkpointed, not finished: SIGTERM or SIGUSR1 (to every rank; mpirun forwards
+        SIGUSR1) or --wall-time stopped the run after a step and a checkpoint;
+        continue with --restart
+
+An error is printed once, by rank 0, with the rank it came from.  (A rank that fails
+while the others wait in a collective operation cannot tell rank 0: it prints its
+error itself and aborts the job, exit code 1.)
 """
 
 from __future__ import annotations
@@ -15,8 +28,12 @@ import argparse
 import json
 import math
 import sys
+import time
+import traceback
 
 from mpi4py import MPI
+
+from . import batch
 
 
 def _positive(kind):
@@ -78,18 +95,79 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--t-end", type=_positive(float), help="end time (overrides time.t_end)")
     run.add_argument("--index", type=int, help="with a [sweep] table: run only this case "
                      "(independent jobs); default: every case in turn")
+    run.add_argument("--wall-time", type=_wall_time, metavar="HH:MM:SS",
+                     help="stop cleanly (checkpoint, exit code 75) before this much wall "
+                     "time since the program's start is spent, judged from the measured "
+                     "step and checkpoint cost; give a few minutes less than the job's "
+                     "limit")
     return parser
+
+
+def _wall_time(text):
+    try:
+        return batch.parse_wall_time(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+AGREE_TIMEOUT = 20.0  # seconds a failing rank waits for the others before it aborts
+
+
+def _finish(comm, code: int, error: str | None) -> int:
+    """Every rank's exit code and error, agreed on a communicator of their own.
+
+    A rank that failed waits ``AGREE_TIMEOUT`` seconds for the others; if they do not
+    come (they wait in a collective of the run), it prints its error and aborts the job.
+    """
+    import numpy as np
+
+    mine = np.array([code], dtype=np.int64)
+    codes = np.zeros(comm.size, dtype=np.int64)
+    request = comm.Iallgather(mine, codes)
+    if error is None:
+        request.Wait()
+    else:
+        deadline = time.monotonic() + AGREE_TIMEOUT
+        while not request.Test():
+            if time.monotonic() > deadline:
+                sys.stderr.write(f"python -m fullmodel: rank {comm.rank}: {error}\n"
+                                 f"(the other ranks wait in a collective operation: "
+                                 f"aborting the job)\n")
+                sys.stderr.flush()
+                MPI.COMM_WORLD.Abort(batch.EXIT_FAILED)
+            time.sleep(0.05)
+    errors = comm.gather(error, root=0)
+    if comm.rank == 0:
+        for rank, e in enumerate(errors):
+            if e is not None:
+                where = f"rank {rank}: " if comm.size > 1 else ""
+                print(f"python -m fullmodel: {where}{e}", file=sys.stderr)
+                break
+    return int(codes.max())
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     comm = MPI.COMM_WORLD
+    agree = comm.Dup()  # the final agreement never mixes with the run's collectives
+    code, error = batch.EXIT_FAILED, None
+    try:
+        code = _command(args, comm)
+    except Exception as exc:  # noqa: BLE001 - an unexpected error: agreed on below
+        error = f"{type(exc).__name__}: {exc}\n" + "".join(
+            traceback.format_exception(exc)).rstrip()
+    code = _finish(agree, code, error)
+    agree.Free()
+    return code
+
+
+def _command(args, comm) -> int:
     if args.command == "run":
         from .simulation import run_case_file
 
         return run_case_file(args.case, output=args.output, restart=args.restart,
                              overwrite=args.overwrite, t_end=args.t_end, index=args.index,
-                             comm=comm)
+                             wall_time=args.wall_time, comm=comm)
     if args.command == "coefficients":
         from .coefficients import measure_all
 

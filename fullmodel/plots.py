@@ -12,7 +12,6 @@ from __future__ import annotations
 import pathlib
 import sys
 
-import h5py
 import matplotlib
 
 matplotlib.use("Agg")
@@ -27,14 +26,13 @@ def _title(attrs) -> str:
 
 
 def plot_run(run_dir) -> list[pathlib.Path]:
+    from .output import read_series  # series.h5 and the records of its journal
+
     run_dir = pathlib.Path(run_dir)
-    path = run_dir / "series.h5"
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no series.h5 (is this a full-model run folder?)")
-    with h5py.File(path, "r", swmr=True) as f:
-        t = f["fields/time"][-1]
-        h, A = f["fields/h"][-1], f["fields/A"][-1]  # (ny+1, nx+1)
-        attrs = dict(f.attrs)
+    data = read_series(run_dir)
+    t = data["time"][-1]
+    h, A = data["h"][-1], data["A"][-1]  # (ny+1, nx+1)
+    attrs = data["attrs"]
     Lx, Ly = float(attrs["mesh.Lx"]), float(attrs["mesh.Ly"])
     x, y = np.linspace(0, Lx, h.shape[1]), np.linspace(0, Ly, h.shape[0])
     out = []

@@ -56,12 +56,14 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from geometry import MeshMotionError, Tags, build_chute, move_to_surface
+from thinlayer.config import ConfigError
 from thinlayer.logs import get_logger
 
+from .batch import OutputError, RunStopped, StopControl, fault_point, rank0_io
 from .case import Case
-from .column import solve_column
+from .column import ColumnError, solve_column
 from .flow import wall_bcs
-from .inlet import Inlet, InletMode, InletNoise, inflow_column, p2_interpolate
+from .inlet import Inlet, InletError, InletMode, InletNoise, inflow_column, p2_interpolate
 from .order_parameter import control_parameter, solid_bottom_bc, transient_residual
 from .solvers.newton import NewtonSolver
 from .solvers.periodic import PeriodicMap
@@ -83,6 +85,11 @@ class SimulationError(RuntimeError):
         self.checkpoint = checkpoint
         super().__init__(message + (f"; last checkpoint kept: {checkpoint}" if checkpoint
                                     else "; no checkpoint was written"))
+
+
+class CaseError(ConfigError):
+    """A case that is valid input but physically impossible (exit code 2); the message
+    names the key."""
 
 
 class StepRejected(RuntimeError):
@@ -135,21 +142,32 @@ class Simulation:
     (``fullmodel.output.RunOutput`` writes files that way).
     """
 
-    def __init__(self, case: Case, comm: MPI.Comm = MPI.COMM_WORLD, observers=()):
+    def __init__(self, case: Case, comm: MPI.Comm = MPI.COMM_WORLD, observers=(),
+                 stop: StopControl | None = None):
         self.case, self.comm = case, comm
         self.observers = list(observers)
+        self.stop_control = stop
         ph, m = case.physics, case.mesh
         t0 = time.perf_counter()
         n_col = case.inlet.column_cells
-        if m.ends == "inflow":
-            self.column = inflow_column(case.inlet.J0, ph.delta0, G=ph.G, eta=ph.eta,
-                                        n=n_col)
-        else:
-            self.column = solve_column(case.initial.h0, ph.delta0, G=ph.G, eta=ph.eta,
-                                       n=n_col)
+        # Physically impossible cases are refused here, before any file is written (a
+        # CaseError, the same on every rank: the column is solved on each).
+        try:
+            if m.ends == "inflow":
+                self.column = inflow_column(case.inlet.J0, ph.delta0, G=ph.G, eta=ph.eta,
+                                            n=n_col)
+            else:
+                self.column = solve_column(case.initial.h0, ph.delta0, G=ph.G, eta=ph.eta,
+                                           n=n_col)
+        except (InletError, ColumnError) as exc:
+            if m.ends == "inflow":
+                raise CaseError(f"inlet.J0 = {case.inlet.J0:g}: no fluidized inflow state "
+                                f"at physics.delta0 = {ph.delta0:g} carries it ({exc}); "
+                                f"raise inlet.J0 or lower physics.delta0") from None
+            raise CaseError(f"physics.delta0 = {ph.delta0:g}: no fluidized column state of "
+                            f"thickness initial.h0 = {case.initial.h0:g} ({exc}); lower "
+                            f"physics.delta0 or raise initial.h0") from None
         self.h0 = h0 = self.column.h
-        # Kinematic wave speed of the column state, dJx/dh at h0 (with A following h): the
-        # CFL limit uses it where it exceeds the frozen-ρ speed 3J/h.
         self.kinematic_speed0 = 0.0
         if self.column.Jx > 0:
             dh = 1e-4 * h0
@@ -231,8 +249,20 @@ class Simulation:
         h_init = h0 * (1 + ini.amplitude * np.cos(ini.mode_x * np.pi * grid.x / m.Lx)
                        * np.cos(ini.mode_y * np.pi * grid.y / m.Ly))
         h_init[fixed] = h0
+        tp = case.time
+        lo, hi = tp.h_min_factor * h0, tp.h_max_factor * h0
+        if not (h_init.min() >= lo and h_init.max() <= hi):
+            raise CaseError(f"initial.amplitude = {ini.amplitude:g}: the initial surface "
+                            f"spans [{h_init.min():.4g}, {h_init.max():.4g}], outside "
+                            f"[time.h_min_factor, time.h_max_factor]·h0 = [{lo:.4g}, "
+                            f"{hi:.4g}], where every step would be rejected")
         self.surface.h = h_init
-        self._move_mesh(h_init)
+        try:
+            self._move_mesh(h_init)
+        except MeshMotionError as exc:
+            raise CaseError(f"initial.amplitude = {ini.amplitude:g} (mode_x = {ini.mode_x}, "
+                            f"mode_y = {ini.mode_y}): the initial surface inverts or "
+                            f"collapses the mesh: {exc}") from None
         self._set_rho_from_column()
 
         self.t, self.step_count, self.last_dt = 0.0, 0, 0.0
@@ -243,6 +273,8 @@ class Simulation:
         self._previous: _Snapshot | None = None
         self.volume = self.forms.volume()
         self.last_checkpoint = None
+        self.last_checkpoint_step = None
+        self.restart_attrs: dict = {}
         self.records: list[StepRecord] = []
         self.mass_error_max = 0.0
         self.setup_time = time.perf_counter() - t0
@@ -389,6 +421,7 @@ class Simulation:
             dt = min(self.dt_next, tp.dt_max, *limits.values(), remaining)
             if 0 < remaining - dt < 0.25 * dt:  # no sliver of a last step
                 dt = remaining / 2
+            fault_point("step")
             damping = self.surface.hyperdiffusion(self.surface.h, self._speed_x,
                                                   tp.hyperdiffusion)
             dhdt, Q_in, Q_out = self.surface.rate(self.fluxes, damping)
@@ -448,15 +481,29 @@ class Simulation:
             if hasattr(obs, "checkpoint"):
                 self.last_checkpoint = obs.checkpoint(self)
 
+    def _stop_reason(self) -> str | None:
+        """Collective: why the run must stop at this step boundary (a signal or the
+        wall-time budget), or None."""
+        if self.stop_control is None:
+            return None
+        cost = max((getattr(obs, "checkpoint_wall", 0.0) for obs in self.observers),
+                   default=0.0)
+        return self.stop_control.should_stop(self.comm, [r.wall for r in self.records],
+                                             cost)
+
     def run(self, t_end: float | None = None) -> dict:
-        """Advance to t_end (default: the case's); returns a summary dict."""
+        """Advance to t_end (default: the case's); returns a summary dict.
+
+        Raises SimulationError (cannot continue), OutputError (a file could not be
+        written) or RunStopped (a stop request of ``stop_control``: checkpointed at a
+        step boundary), on every rank alike."""
         tp = self.case.time
         t_end = tp.t_end if t_end is None else t_end
         wall0 = time.perf_counter()
-        for obs in self.observers:
-            obs.start(self)
         every = self.case.output.log_interval
         try:
+            for obs in self.observers:
+                obs.start(self)
             while self.t < t_end * (1 - 1e-12):
                 if self.step_count >= tp.max_steps:
                     self.checkpoint_now()
@@ -470,7 +517,18 @@ class Simulation:
                              "mass err %.1e  wall %.1f s", record.t, record.step, record.dt,
                              record.stokes_iterations, record.newton_iterations,
                              record.mass_error, time.perf_counter() - wall0)
-        except SimulationError:
+                if self.t < t_end * (1 - 1e-12):
+                    reason = self._stop_reason()
+                    if reason is not None:
+                        for obs in self.observers:
+                            if hasattr(obs, "stop"):
+                                obs.stop(self)
+                        if self.last_checkpoint_step != self.step_count:
+                            self.checkpoint_now()
+                        log.warning("stopping at t = %.6g, step %d: %s; checkpoint %s",
+                                    self.t, self.step_count, reason, self.last_checkpoint)
+                        raise RunStopped(reason, self.last_checkpoint)
+        except (SimulationError, OutputError):
             for obs in self.observers:
                 if hasattr(obs, "abort"):
                     obs.abort(self)
@@ -508,35 +566,59 @@ class Simulation:
             raise RuntimeError("a P2 dof is at neither a layer level nor a midpoint")
         return (a * (2 * m.ny + 1) + b) * len(candidates) + c
 
-    def write_checkpoint(self, path) -> None:
+    def write_checkpoint(self, path, extra: dict | None = None) -> None:
         """Everything needed to continue exactly (collective; written by rank 0 to a
-        temporary name, then renamed)."""
-        import os
-
-        import h5py
-
+        temporary name, flushed to disk, then renamed: a kill, a full disk or any error
+        during the write leaves the previous checkpoint as it was).  ``extra``: more
+        attributes (the output's due times).  Raises OutputError on every rank."""
         n_owned = self.Vrho.dofmap.index_map.size_local
         keys = self.comm.gather(self._dof_keys[:n_owned], root=0)
         values = self.comm.gather(self.rho.x.array[:n_owned].copy(), root=0)
-        if self.comm.rank == 0:
-            keys, values = np.concatenate(keys), np.concatenate(values)
-            order = np.argsort(keys)
-            path = str(path)
-            tmp = path + ".tmp"
-            with h5py.File(tmp, "w") as f:
-                f.attrs.update({"t": self.t, "step": self.step_count, "dt_next": self.dt_next,
-                                "last_dt": self.last_dt, "h0": self.h0,
-                                "mass_error_max": self.mass_error_max, "ranks": self.comm.size})
-                for key, value in self.case.flat().items():
-                    f.attrs["case." + key] = value
-                f["h"] = self.surface.h
-                f["rho_keys"], f["rho"] = keys[order], values[order]
-                if self.ab2.previous is not None:
-                    F, Q, dt = self.ab2.previous
-                    f["ab2_rate"] = F
-                    f.attrs["ab2_flux"], f.attrs["ab2_dt"] = Q, dt
+
+        def write():
+            import os
+
+            import h5py
+
+            k, v = np.concatenate(keys), np.concatenate(values)
+            order = np.argsort(k)
+            tmp = str(path) + ".tmp"
+            try:
+                with h5py.File(tmp, "w") as f:
+                    f.attrs.update({"t": self.t, "step": self.step_count,
+                                    "dt_next": self.dt_next, "last_dt": self.last_dt,
+                                    "h0": self.h0, "mass_error_max": self.mass_error_max,
+                                    "ranks": self.comm.size})
+                    for key, value in self.case.flat().items():
+                        f.attrs["case." + key] = value
+                    for key, value in (extra or {}).items():
+                        f.attrs[key] = value
+                    f["h"] = self.surface.h
+                    fault_point("checkpoint-write")
+                    f["rho_keys"], f["rho"] = k[order], v[order]
+                    if self.ab2.previous is not None:
+                        F, Q, dt = self.ab2.previous
+                        f["ab2_rate"] = F
+                        f.attrs["ab2_flux"], f.attrs["ab2_dt"] = Q, dt
+                    f.attrs["complete"] = True
+                fd = os.open(tmp, os.O_RDONLY)
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+            except BaseException:
+                if os.path.exists(tmp):
+                    os.unlink(tmp)
+                raise
             os.replace(tmp, path)
-        self.comm.Barrier()
+
+        previous = f"; the last good checkpoint is kept: {path}" if (
+            self.last_checkpoint_step is not None) else ""
+        try:
+            rank0_io(self.comm, write, f"checkpoint {path}")
+        except OutputError as exc:
+            raise OutputError(f"{exc}{previous}") from None
+        self.last_checkpoint_step = self.step_count
 
     def read_checkpoint(self, path) -> None:
         """Continue from a checkpoint (any number of ranks wrote it)."""
@@ -553,6 +635,7 @@ class Simulation:
             ab2 = ((f["ab2_rate"][:], float(f.attrs["ab2_flux"]), float(f.attrs["ab2_dt"]))
                    if "ab2_rate" in f else None)
             self.mass_error_max = float(f.attrs["mass_error_max"])
+            self.restart_attrs = {k: f.attrs[k] for k in f.attrs if k.startswith("output.")}
         if h.shape != self.surface.h.shape:
             raise ValueError(f"{path}: the column grid does not match this case's mesh")
         where = np.searchsorted(keys, self._dof_keys)
@@ -568,6 +651,7 @@ class Simulation:
         self.volume = self.forms.volume()
         self.flow_current = False
         self._previous = None
+        self.last_checkpoint, self.last_checkpoint_step = str(path), step
         log.info("restarted from %s at t = %.6g, step %d", path, t, step)
 
     def rho_by_key(self) -> tuple[np.ndarray, np.ndarray]:
@@ -588,22 +672,36 @@ class Simulation:
                 "Jx": g.as_grid(self.fluxes.Jx), "Jy": g.as_grid(self.fluxes.Jy)}
 
 
-def run_case(case, *, restart=False, overwrite=False,
-             comm=MPI.COMM_WORLD) -> tuple[int, dict | None, str | None]:
+def run_case(case, *, restart=False, overwrite=False, comm=MPI.COMM_WORLD,
+             stop: StopControl | None = None) -> tuple[int, dict | None, str | None]:
     """Run a validated case into ``case.output.directory`` (``fullmodel.output``):
-    (exit code 0 or 1, the summary, the error message or None)."""
+    (exit code, the summary, the error message or None), the same on every rank.
+
+    Exit codes (``fullmodel.batch``): 0 done, 1 failed (SimulationError, or an output
+    file that could not be written), 2 a physically impossible case or a checkpoint that
+    does not fit it (nothing written), 75 stopped by ``stop`` after a checkpoint."""
+    from .batch import EXIT_BAD_INPUT, EXIT_CHECKPOINTED, EXIT_DONE, EXIT_FAILED
     from .output import RunOutput
 
     writer = RunOutput(case.output.directory, overwrite=overwrite, restart=restart)
-    sim = Simulation(case, comm=comm, observers=[writer])
-    if restart:
-        sim.read_checkpoint(pathlib_path(case.output.directory) / "checkpoint.h5")
+    try:
+        sim = Simulation(case, comm=comm, observers=[writer], stop=stop)
+        if restart:
+            path = pathlib_path(case.output.directory) / "checkpoint.h5"
+            try:
+                sim.read_checkpoint(path)
+            except (ValueError, KeyError, OSError) as exc:
+                raise ConfigError(f"--restart: {path}: {exc}") from None
+    except ConfigError as exc:
+        return EXIT_BAD_INPUT, None, str(exc)
     try:
         summary = sim.run()
-    except SimulationError as exc:
-        return 1, sim.summary(), str(exc)
+    except (SimulationError, OutputError) as exc:
+        return EXIT_FAILED, sim.summary(), str(exc)
+    except RunStopped as exc:
+        return EXIT_CHECKPOINTED, sim.summary() | {"stopped": exc.reason}, str(exc)
     summary["output"] = str(case.output.directory)
-    return 0, summary, None
+    return EXIT_DONE, summary, None
 
 
 def pathlib_path(p):
@@ -636,22 +734,51 @@ def write_sweep_table(base) -> None:
     os.replace(base / "summary.json.tmp", base / "summary.json")
 
 
+_STATUS = {0: "done", 1: "failed", 2: "invalid", 75: "checkpointed"}
+
+
+def _writable(directory) -> str | None:
+    """Why the output folder cannot be written (None if it can): a file is created and
+    removed in its nearest existing ancestor (permission bits do not tell for root)."""
+    import tempfile
+
+    p = pathlib_path(directory).absolute()
+    while not p.exists():
+        p = p.parent
+    if not p.is_dir():
+        return f"{p} is not a folder"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".chuteflow-probe-", dir=p)
+    except OSError as exc:
+        return f"{p} is not writable (a read-only disk or no permission: {exc})"
+    import os
+
+    os.close(fd)
+    os.unlink(probe)
+    return None
+
+
 def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=None,
-                  index=None, comm: MPI.Comm = MPI.COMM_WORLD) -> int:
+                  index=None, wall_time: float | None = None,
+                  comm: MPI.Comm = MPI.COMM_WORLD) -> int:
     """``python -m fullmodel run``: validate the case (nothing written on error), run it,
-    print a JSON summary on rank 0.  Exit codes: 0 done, 2 bad case, 1 run failed.
+    print a JSON summary on rank 0.  Exit codes (``fullmodel.batch``, the same on every
+    rank): 0 done, 1 run failed, 2 bad or impossible case, 75 checkpointed, not finished
+    (SIGTERM, SIGUSR1 or ``wall_time`` seconds after the program's start).
 
     A case file with a ``[sweep]`` table (:func:`fullmodel.case.load_sweep`) runs every
     case of the sweep in turn (``index``: only case ``index``, for independent jobs),
     each into its own folder, and keeps ``summary.csv``/``summary.json`` up to date in
-    the sweep's folder.
+    the sweep's folder; a case that cannot run is recorded there with its message
+    (status ``invalid`` or ``failed``) and the next ones run; a stop request ends the
+    sweep after the current case's checkpoint (status ``checkpointed``).
     """
     import json
     import sys
 
-    from thinlayer.config import ConfigError
-
+    from .batch import EXIT_BAD_INPUT, EXIT_CHECKPOINTED
     from .case import load_sweep
+    from .output import write_atomic
 
     def change(case, table, **values):
         return Case.from_dict(case.to_dict() | {table: getattr(case, table).to_dict() | values})
@@ -681,25 +808,45 @@ def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=No
                 raise ConfigError(f"{d / 'series.h5'} exists (a previous run): choose "
                                   f"another output.directory, or pass --overwrite or "
                                   f"--restart")
+            problem = _writable(d)
+            if problem:
+                raise ConfigError(f"output.directory = {d}: {problem}")
     except (ConfigError, OSError) as exc:
         if comm.rank == 0:
             print(f"python -m fullmodel run: {path}: {exc}", file=sys.stderr)
-        return 2
-    status, summaries = 0, []
-    for k, values, case in selected:
-        code, summary, error = run_case(case, restart=restart, overwrite=overwrite, comm=comm)
-        if error and comm.rank == 0:
-            print(f"python -m fullmodel run: {error}", file=sys.stderr)
-        status = max(status, code)
-        row = ({"index": k} | values | {"status": "done" if code == 0 else "failed"}
-               | (summary or {}))
-        summaries.append(row)
-        if sweep and comm.rank == 0:
-            d = pathlib_path(case.output.directory)
-            d.mkdir(parents=True, exist_ok=True)
-            (d / "summary.json").write_text(json.dumps(row, indent=1, default=float))
-            write_sweep_table(base)
-        comm.Barrier()
+        return EXIT_BAD_INPUT
+    stop = StopControl(wall_time=wall_time).install()
+    try:
+        codes, summaries = [], []
+        for k, values, case in selected:
+            code, summary, error = run_case(case, restart=restart, overwrite=overwrite,
+                                            comm=comm, stop=stop)
+            if error and comm.rank == 0:
+                where = f"{path}: " if code == EXIT_BAD_INPUT else ""
+                print(f"python -m fullmodel run: {where}{error}", file=sys.stderr)
+            codes.append(code)
+            row = ({"index": k} | values | {"status": _STATUS.get(code, "failed")}
+                   | ({"error": error} if error else {}) | (summary or {}))
+            summaries.append(row)
+            if sweep:
+                d = pathlib_path(case.output.directory)
+
+                def record(d=d, row=row):
+                    d.mkdir(parents=True, exist_ok=True)
+                    write_atomic(d / "summary.json", json.dumps(row, indent=1, default=float))
+                    write_sweep_table(base)
+
+                try:
+                    rank0_io(comm, record, f"the sweep table in {base}")
+                except OutputError as exc:
+                    if comm.rank == 0:
+                        print(f"python -m fullmodel run: {exc}", file=sys.stderr)
+                    codes.append(1)
+            comm.Barrier()
+            if code == EXIT_CHECKPOINTED:
+                break  # a stop request ends the job; the other cases wait for the next
+    finally:
+        stop.uninstall()
     if comm.rank == 0:
         print(json.dumps(summaries if sweep else summaries[0], indent=1, default=float))
-    return status
+    return EXIT_CHECKPOINTED if EXIT_CHECKPOINTED in codes else max(codes)
