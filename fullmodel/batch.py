@@ -175,6 +175,78 @@ def _describe(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
 
+# -- the FFCx JIT cache -------------------------------------------------------------------
+def jit_cache_dir():
+    """The FFCx cache folder dolfinx compiles into (its JIT parameters, or the default)."""
+    import pathlib
+
+    try:
+        from dolfinx import jit
+
+        return pathlib.Path(jit.get_parameters()["cache_dir"]).expanduser()
+    except Exception:  # noqa: BLE001 - fall back to dolfinx's documented default
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")
+        return pathlib.Path(base) / "fenics"
+
+
+def remove_stale_jit_entries(cache_dir=None, age: float = 60.0) -> list:
+    """Remove FFCx cache entries left by a killed compile.
+
+    FFCx 0.5 claims a module by creating ``libffcx_<kind>_<hash>.c`` exclusively, compiles
+    it (``.o``, ``.so`` beside it) and then writes ``<name>.c.cached``; every other process
+    that finds the ``.c`` waits up to dolfinx's JIT ``timeout`` (10 s) for the ``.cached``
+    file and then fails with "JIT compilation timed out". An entry whose ``.c`` has no
+    ``.cached`` and none of whose files changed for ``age`` seconds (longer than that
+    timeout: no live compile is that quiet) is stale: its files are removed, so that the
+    next compile claims it afresh. Returns the removed paths.
+    """
+    import pathlib
+
+    cache_dir = pathlib.Path(cache_dir) if cache_dir is not None else jit_cache_dir()
+    removed = []
+    if not cache_dir.is_dir():
+        return removed
+    now = time.time()
+    for c in cache_dir.glob("libffcx_*.c"):
+        if c.with_suffix(".c.cached").exists():
+            continue
+        stem = c.name[:-2]
+        files = [p for p in cache_dir.glob(stem + ".*") if p.name[len(stem):] != ".c.failed"]
+        try:
+            newest = max(p.stat().st_mtime for p in files)
+        except (OSError, ValueError):
+            continue  # removed meanwhile
+        if now - newest < age:
+            continue  # perhaps a compile in progress
+        for p in files:
+            try:
+                p.unlink()
+                removed.append(p)
+            except OSError:
+                pass
+    if removed:
+        log.warning("removed %d stale FFCx JIT cache file(s) left by a killed compile: %s",
+                    len(removed), ", ".join(p.name for p in removed))
+    return removed
+
+
+def clean_jit_cache(comm) -> None:
+    """:func:`remove_stale_jit_entries` on the first rank of every node, before any
+    compile; collective."""
+    from mpi4py import MPI
+
+    node = comm.Split_type(MPI.COMM_TYPE_SHARED)
+    try:
+        if node.rank == 0:
+            try:
+                remove_stale_jit_entries()
+            except Exception as exc:  # noqa: BLE001 - never stop a run for this
+                log.warning("could not check the FFCx JIT cache: %s", exc)
+    finally:
+        node.Free()
+    comm.Barrier()
+
+
 # -- fault injection (a test hook) -----------------------------------------------------------
 _counts: collections.Counter = collections.Counter()
 

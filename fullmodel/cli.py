@@ -19,7 +19,8 @@ Under ``mpirun`` only rank 0 prints, and every rank exits with the same code:
 
 An error is printed once, by rank 0, with the rank it came from.  (A rank that fails
 while the others wait in a collective operation cannot tell rank 0: it prints its
-error itself and aborts the job, exit code 1.)
+error itself and aborts the job, exit code 1.)  Before any form is compiled, stale
+entries of the FFCx JIT cache (left by a killed compile) are removed.
 """
 
 from __future__ import annotations
@@ -152,6 +153,7 @@ def main(argv=None) -> int:
     agree = comm.Dup()  # the final agreement never mixes with the run's collectives
     code, error = batch.EXIT_FAILED, None
     try:
+        batch.clean_jit_cache(comm)
         code = _command(args, comm)
     except Exception as exc:  # noqa: BLE001 - an unexpected error: agreed on below
         error = f"{type(exc).__name__}: {exc}\n" + "".join(

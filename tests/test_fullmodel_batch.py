@@ -354,3 +354,27 @@ def test_a_read_only_output_folder_is_refused_before_the_run(tmp_path, capsys):
     assert main(["run", str(case)]) == EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert "not writable" in err and "Traceback" not in err
+
+
+def test_a_stale_jit_cache_entry_is_removed_and_the_run_compiles(tmp_path):
+    """A killed compile leaves libffcx_*.c without its .c.cached: FFCx's next compile of
+    that form would wait 10 s and fail ("JIT compilation timed out")."""
+    env = _env(XDG_CACHE_HOME=str(tmp_path / "cache"))
+    cmd = [sys.executable, "-m", "fullmodel", "column", "--h", "4.1", "--delta", "1.2",
+           "--json", "--n", "16"]
+    assert subprocess.run(cmd, capture_output=True, env=env, timeout=600).returncode == 0
+    cache = tmp_path / "cache/fenics"
+    entries = sorted(cache.glob("libffcx_forms_*.c.cached"))
+    assert entries
+    for ready in entries:  # as a killed compile leaves them: .c only, old
+        stem = ready.name[: -len(".c.cached")]
+        for p in cache.glob(stem + ".*"):
+            if p.suffix != ".c":
+                p.unlink()
+        os.utime(cache / (stem + ".c"), (time.time() - 3600,) * 2)
+    t0 = time.monotonic()
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "timed out" not in done.stderr and "stale FFCx JIT cache" in done.stderr
+    assert all(p.exists() for p in entries)  # compiled again
+    assert time.monotonic() - t0 < 120
