@@ -491,6 +491,15 @@ class Simulation:
         return self.stop_control.should_stop(self.comm, [r.wall for r in self.records],
                                              cost)
 
+    def remaining_wall(self, t_end: float, window: int = 5) -> float | None:
+        """Seconds to t_end at the recent pace (wall per simulated time of the last
+        ``window`` steps), or None before the first step."""
+        recent = self.records[-window:]
+        simulated = sum(r.dt for r in recent)
+        if not recent or simulated <= 0:
+            return None
+        return max(t_end - self.t, 0.0) * sum(r.wall for r in recent) / simulated
+
     def run(self, t_end: float | None = None) -> dict:
         """Advance to t_end (default: the case's); returns a summary dict.
 
@@ -513,10 +522,12 @@ class Simulation:
                 for obs in self.observers:
                     obs.step(self, record)
                 if record.step % every == 0:
+                    left = self.remaining_wall(t_end)
                     log.info("t = %.5g  step %d  dt %.3g  Stokes %d its  Newton %d its  "
-                             "mass err %.1e  wall %.1f s", record.t, record.step, record.dt,
-                             record.stokes_iterations, record.newton_iterations,
-                             record.mass_error, time.perf_counter() - wall0)
+                             "mass err %.1e  wall %.1f s  left ~%s", record.t, record.step,
+                             record.dt, record.stokes_iterations, record.newton_iterations,
+                             record.mass_error, time.perf_counter() - wall0,
+                             _duration(left))
                 if self.t < t_end * (1 - 1e-12):
                     reason = self._stop_reason()
                     if reason is not None:
@@ -702,6 +713,14 @@ def run_case(case, *, restart=False, overwrite=False, comm=MPI.COMM_WORLD,
         return EXIT_CHECKPOINTED, sim.summary() | {"stopped": exc.reason}, str(exc)
     summary["output"] = str(case.output.directory)
     return EXIT_DONE, summary, None
+
+
+def _duration(seconds: float | None) -> str:
+    if seconds is None or not math.isfinite(seconds):
+        return "?"
+    seconds = int(round(seconds))
+    h, rest = divmod(seconds, 3600)
+    return f"{h}:{rest // 60:02d}:{rest % 60:02d}"
 
 
 def pathlib_path(p):
