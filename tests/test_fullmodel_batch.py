@@ -219,6 +219,7 @@ def test_sigusr1_and_sigterm_stop_with_a_checkpoint_and_exit_75(tmp_path, refere
         stderr = "".join(lines) + stderr
         assert proc.returncode == EXIT_CHECKPOINTED, stderr
         assert f"{sig.name} received" in stderr and "Traceback" not in stderr
+        assert re.search(r"wall [\d.]+ s  left ~\d+:\d\d:\d\d", stderr)  # the estimate
         import json
 
         summary = json.loads(stdout)
