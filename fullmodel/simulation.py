@@ -777,6 +777,15 @@ def _writable(directory) -> str | None:
     return None
 
 
+def _finished(directory) -> bool:
+    import json
+
+    try:
+        return json.loads((directory / "summary.json").read_text()).get("status") == "done"
+    except (OSError, ValueError):
+        return False
+
+
 def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=None,
                   index=None, wall_time: float | None = None,
                   comm: MPI.Comm = MPI.COMM_WORLD) -> int:
@@ -790,7 +799,9 @@ def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=No
     each into its own folder, and keeps ``summary.csv``/``summary.json`` up to date in
     the sweep's folder; a case that cannot run is recorded there with its message
     (status ``invalid`` or ``failed``) and the next ones run; a stop request ends the
-    sweep after the current case's checkpoint (status ``checkpointed``).
+    sweep after the current case's checkpoint (status ``checkpointed``); ``restart``
+    then continues the sweep: finished cases are skipped, the stopped one continues
+    from its checkpoint, the cases not started yet start.
     """
     import json
     import sys
@@ -819,9 +830,13 @@ def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=No
             selected = [(index, *runs[index])]
         else:
             selected = [(k, v, c) for k, (v, c) in enumerate(runs)]
-        for _, _, case in selected:
+        fresh = set()  # with --restart in a sweep: the cases not started yet
+        for k, _, case in selected:
             d = pathlib_path(case.output.directory)
             if restart and not (d / "checkpoint.h5").exists():
+                if sweep and not (d / "series.h5").exists():
+                    fresh.add(k)
+                    continue
                 raise ConfigError(f"--restart: no checkpoint at {d / 'checkpoint.h5'}")
             if (d / "series.h5").exists() and not (restart or overwrite):
                 raise ConfigError(f"{d / 'series.h5'} exists (a previous run): choose "
@@ -838,8 +853,11 @@ def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=No
     try:
         codes, summaries = [], []
         for k, values, case in selected:
-            code, summary, error = run_case(case, restart=restart, overwrite=overwrite,
-                                            comm=comm, stop=stop)
+            d = pathlib_path(case.output.directory)
+            if restart and sweep and _finished(d):
+                continue  # a case finished by an earlier job of this sweep
+            code, summary, error = run_case(case, restart=restart and k not in fresh,
+                                            overwrite=overwrite, comm=comm, stop=stop)
             if error and comm.rank == 0:
                 where = f"{path}: " if code == EXIT_BAD_INPUT else ""
                 print(f"python -m fullmodel run: {where}{error}", file=sys.stderr)
@@ -868,4 +886,4 @@ def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=No
         stop.uninstall()
     if comm.rank == 0:
         print(json.dumps(summaries if sweep else summaries[0], indent=1, default=float))
-    return EXIT_CHECKPOINTED if EXIT_CHECKPOINTED in codes else max(codes)
+    return EXIT_CHECKPOINTED if EXIT_CHECKPOINTED in codes else max(codes, default=0)

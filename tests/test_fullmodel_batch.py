@@ -317,6 +317,25 @@ def test_a_sweep_records_an_impossible_case_and_runs_the_others(tmp_path):
     assert (tmp_path / "sweep/run_001/series.h5").exists()
 
 
+def test_restart_continues_a_sweep_skipping_its_finished_cases(tmp_path, capsys):
+    import csv
+    import json
+
+    from fullmodel.cli import main
+
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(CASE.format(t_end=0.4, directory=tmp_path / "sweep", series_interval=0.0)
+                     + '\n[sweep]\n"inlet.eps" = [0.0, 0.1]\n')
+    assert main(["run", str(sweep), "--index", "0"]) == 0
+    capsys.readouterr()
+    stamp = (tmp_path / "sweep/run_000/series.h5").stat().st_mtime_ns
+    assert main(["run", str(sweep), "--restart"]) == 0  # case 1 starts, case 0 is done
+    assert [row["index"] for row in json.loads(capsys.readouterr().out)] == [1]
+    assert (tmp_path / "sweep/run_000/series.h5").stat().st_mtime_ns == stamp
+    with open(tmp_path / "sweep/summary.csv") as fh:
+        assert [r["status"] for r in csv.DictReader(fh)] == ["done", "done"]
+
+
 def test_two_ranks_failing_alike_print_one_error_and_exit_alike(tmp_path):
     out = tmp_path / "out"
     case = write_case(tmp_path / "case.toml", out)
