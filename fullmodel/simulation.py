@@ -168,6 +168,8 @@ class Simulation:
                             f"thickness initial.h0 = {case.initial.h0:g} ({exc}); lower "
                             f"physics.delta0 or raise initial.h0") from None
         self.h0 = h0 = self.column.h
+        # Kinematic wave speed of the column state, dJx/dh at h0 (with A following h): the
+        # CFL limit uses it where it exceeds the frozen-ρ speed 3J/h.
         self.kinematic_speed0 = 0.0
         if self.column.Jx > 0:
             dh = 1e-4 * h0
