@@ -3,6 +3,8 @@
     python -m fullmodel coefficients --json [--nz 8] [--levels 2] [--k 0.2] [--ny 32]
     python -m fullmodel column --h 4.1 --delta 1.2 --json [--n 64] [--branch upper]
     mpirun -n N python -m fullmodel run case.toml [--output DIR] [--restart] [--overwrite]
+    python -m fullmodel stability --delta0 1.5 --G 0.2 --alpha-y 0.5 --beta 3.14 --J0 0.2
+        [--eta 1] [--Gn 0] [--closure paper|traction_free] [--ky K …] [--kx K] [--n N] --json
 
 Machine-readable output is one JSON object on stdout (``--json``); logs go
 to stderr.  Bad arguments: one message on stderr, exit code 2, nothing done.
@@ -67,6 +69,28 @@ def _parser() -> argparse.ArgumentParser:
     col.add_argument("--branch", choices=("upper", "lower"), default="upper")
     col.add_argument("--json", action="store_true", help="print one JSON object")
 
+    st = sub.add_parser("stability", help="the exact linear theory of the layer: λ(kx, ky), "
+                        "band, spatial and absolute growth (fullmodel.stability)")
+    st.add_argument("--delta0", type=_delta, required=True, help="control parameter δ0")
+    st.add_argument("--G", type=float, default=1.0, help="g sin φ (≥ 0; > 0 with --J0)")
+    st.add_argument("--Gn", type=float, default=0.0, help="g cos φ in the static stress")
+    st.add_argument("--eta", type=float, default=1.0, help="viscosity η (> 0)")
+    st.add_argument("--alpha-y", type=float, default=0.0, help="αy (the paper's αy - αz)")
+    st.add_argument("--alpha-x", type=float, default=0.0, help="αx")
+    st.add_argument("--alpha-z", type=float, default=0.0, help="αz")
+    st.add_argument("--beta", type=float, default=0.0, help="β in δ = δ0 - β ∂x h")
+    st.add_argument("--closure", choices=("paper", "traction_free"), default="paper")
+    state = st.add_mutually_exclusive_group(required=True)
+    state.add_argument("--J0", type=_positive(float), help="inlet flux (upper branch)")
+    state.add_argument("--h0", type=_positive(float), help="layer thickness instead of J0")
+    st.add_argument("--ky", type=_positive(float), nargs="+",
+                    help="transverse wavenumbers (default k h0 = 0.1 0.25 0.5 1 2)")
+    st.add_argument("--kx", type=float, default=0.0, help="downhill wavenumber of 'growth'")
+    st.add_argument("--n", type=_positive(int), default=24, help="Chebyshev degree N in z")
+    st.add_argument("--no-spatial", action="store_true", help="skip the spatial growth rates")
+    st.add_argument("--no-absolute", action="store_true", help="skip the absolute growth rate")
+    st.add_argument("--json", action="store_true", help="print one JSON object")
+
     run = sub.add_parser("run", help="a time-dependent chute run from a case file "
                          "(format: fullmodel/case.py, fullmodel/cases/README.md)")
     run.add_argument("case", help="the case file (TOML)")
@@ -81,6 +105,49 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def json_dumps(result) -> str:
+    """Valid JSON: non-finite numbers become null (json.dumps would write NaN)."""
+    def clean(x):
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        if isinstance(x, complex):
+            return [clean(x.real), clean(x.imag)]
+        if hasattr(x, "item"):  # numpy scalars
+            x = x.item()
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        return x
+    return json.dumps(clean(result), indent=1, allow_nan=False)
+
+
+def _stability(args, comm) -> int:
+    from thinlayer.config import ConfigError
+
+    from .params import Physics
+    from .stability import StabilityError, summarize
+
+    try:
+        physics = Physics.from_dict({
+            "G": args.G, "Gn": args.Gn, "eta": args.eta, "alpha_x": args.alpha_x,
+            "alpha_y": args.alpha_y, "alpha_z": args.alpha_z, "delta0": args.delta0,
+            "beta": args.beta, "closure": args.closure})
+        result = summarize(physics, J0=args.J0, h0=args.h0, ky=args.ky, kx=args.kx, N=args.n,
+                           spatial=not args.no_spatial, absolute=not args.no_absolute)
+    except (ConfigError, StabilityError) as exc:
+        if comm.rank == 0:
+            print(f"python -m fullmodel stability: {exc}", file=sys.stderr)
+        return 2
+    if comm.rank == 0:
+        if args.json:
+            print(json_dumps(result))
+        else:
+            for key, value in result.items():
+                print(f"{key}: {value}")
+    return 0
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     comm = MPI.COMM_WORLD
@@ -90,6 +157,8 @@ def main(argv=None) -> int:
         return run_case_file(args.case, output=args.output, restart=args.restart,
                              overwrite=args.overwrite, t_end=args.t_end, index=args.index,
                              comm=comm)
+    if args.command == "stability":
+        return _stability(args, comm)
     if args.command == "coefficients":
         from .coefficients import measure_all
 
@@ -109,7 +178,7 @@ def main(argv=None) -> int:
         result = state.summary() | {"n": args.n, "branch": args.branch}
     if comm.rank == 0:
         if args.json:
-            print(json.dumps(result, indent=1, default=float))
+            print(json_dumps(result))
         else:
             for key, value in result.items():
                 print(f"{key}: {value}")

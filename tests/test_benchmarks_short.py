@@ -30,3 +30,18 @@ def test_thinlayer_benchmark_short(tmp_path):
     for key in ("window", "reference", "solver2d", "pypde", "comparison"):
         assert key in acc
     assert all(0 < m["error"] < 1 for m in acc["solver2d"])
+
+
+@pytest.mark.serial
+def test_fullmodel_stability_benchmark_short(tmp_path):
+    out = tmp_path / "fullmodel_stability.json"
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks/fullmodel_stability.py"),
+                          "--short", "--out", str(out)], cwd=ROOT, capture_output=True,
+                         text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    data = json.loads(out.read_text())  # valid JSON: no NaN
+    for key in ("timing", "points", "against_3d", "normal_gravity", "band_map", "wall_s"):
+        assert key in data
+    assert data["timing"]["lambda_ms"] > 0
+    assert len(data["band_map"]["points"]) == 9
+    assert data["against_3d"]["spatial"]["kappa_exact"] > 0

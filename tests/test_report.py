@@ -61,12 +61,19 @@ def test_report_compares_the_models(report_dir, comm):
         row = numbers["sections"]["growth"]["closures"][closure]["rows"][0]
         assert row["sign_kept"] and row["lambda_reduced"] > 0
         assert abs(row["lambda_full"] / row["lambda_reduced"] - 1) < 0.08  # 4.2 %, 3.5 %
+        # The full model's exact linear theory: the 3D runs at this tiny resolution are
+        # 7.3 % (paper) and 3.1 % (traction_free) above it (tests/test_fullmodel_stability
+        # shows them converge); its band is reported.
+        assert abs(row["lambda_full"] / row["lambda_exact"] - 1) < 0.1
+        band = numbers["sections"]["growth"]["closures"][closure]["exact_band"]
+        assert band["growth_max"] > row["lambda_exact"] and band["ky_band"] == "unbounded"
 
     # The reduced solver's forced chute grows at the reduced theory's spatial rate (two
     # independent code paths); the full model's κ needs a longer chute than this one
     # (benchmarks/results/fullmodel_growth_spatial.json).
     sp = numbers["spatial"]
     assert sp["kappa_reduced"] > 0
+    assert 0 < sp["kappa_exact"] < sp["kappa_reduced"] and sp["absolute_growth_exact"] < 0
     assert abs(sp["reduced_solver"]["kappa"] / sp["kappa_reduced"] - 1) < 0.02
     assert sp["mass_error_max"] < 1e-9
     assert numbers["chute"]["thin"]["t"] == pytest.approx(12.0)

@@ -22,6 +22,8 @@ from thinlayer import stability, steady
 from thinlayer.coefficients import ansatz_integrals
 from thinlayer.logs import get_logger
 
+from .. import stability as exact_stability
+from ..params import Physics
 from .config import ReportConfig, thin_layer_params
 
 log = get_logger(__name__)
@@ -159,9 +161,28 @@ def growth(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
         curve = [reduced_transverse_growth(k, h0=col.h, A0=A_red, delta0=P.delta0,
                                            alpha_y=P.alpha_y / P.eta, alpha1_shift=shift)
                  for k in ky_dense]
-        out["closures"][closure] = {"rows": rows, "reduced_curve": {"ky": ky_dense.tolist(),
-                                                                    "lambda": curve}}
+        # The full model's exact linear theory at the same h0 (G = 0 as in the 3D runs; at
+        # kx = 0 G does not enter).
+        layer = exact_layer(cfg, closure, h0=col.h)
+        for row in rows:
+            row["lambda_exact"] = layer.growth(0.0, row["ky"]).real
+        out["closures"][closure] = {
+            "rows": rows, "reduced_curve": {"ky": ky_dense.tolist(), "lambda": curve},
+            "exact_curve": {"ky": ky_dense.tolist(),
+                            "lambda": exact_stability.transverse_growth(layer, ky_dense)
+                            .tolist()},
+            "exact_band": exact_stability.transverse_band(layer)}
     return out
+
+
+def exact_layer(cfg: ReportConfig, closure: str, *, h0=None, N: int = 24):
+    """The full model's linearized layer (``fullmodel.stability``) at the report's point:
+    of thickness ``h0`` with G = 0 (the transverse runs), or carrying J0."""
+    P = cfg.point
+    kw = dict(eta=P.eta, alpha_y=P.alpha_y, delta0=P.delta0, closure=closure)
+    if h0 is not None:
+        return exact_stability.layer_for(Physics(G=0.0, **kw), h0=h0, N=N)
+    return exact_stability.layer_for(Physics(G=P.G, beta=P.beta, **kw), J0=P.J0, N=N)
 
 
 def spatial(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
@@ -181,6 +202,20 @@ def spatial(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
     res["reduced_curve"] = {"k0": k0s.tolist(),
                             "kappa": stability.spatial_growth(p, red, k0s).tolist()}
     res["absolute_growth_reduced"] = stability.absolute_growth(p, red, S.k0)
+    # The exact theory: κ at k0 and over the same k0 range (rank 0; every rank gets it).
+    exact = None
+    if comm.rank == 0:
+        layer = exact_layer(cfg, "paper")
+        k0_exact = np.linspace(0.05, 0.95, 10) * top
+        def kappa(k):
+            root = exact_stability.spatial_growth(layer, float(k))
+            return None if root is None else root[0]
+
+        exact = {"kappa_exact": kappa(S.k0),
+                 "absolute_growth_exact": exact_stability.absolute_growth(layer, S.k0),
+                 "exact_curve": {"k0": k0_exact.tolist(),
+                                 "kappa": [kappa(k) for k in k0_exact]}}
+    res.update(comm.bcast(exact, root=0))
     res["reduced_solver"] = reduced_forced_profile(S.k0, p, Lx=S.Lx, eps=S.eps,
                                                    t_end=S.t_end, fit=tuple(S.fit))
     return res

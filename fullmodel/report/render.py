@@ -381,7 +381,10 @@ def _fig_growth(inp, chute, path):
         a.plot(d["reduced_curve"]["ky"], d["reduced_curve"]["lambda"], "-", color=col,
                label=f"reduced ({closure})")
         a.plot([r["ky"] for r in d["rows"]], [r["lambda_full"] for r in d["rows"]], "o",
-               color=col, label=f"full ({closure})")
+               color=col, label=f"full 3D runs ({closure})")
+        if "exact_curve" in d:
+            a.plot(d["exact_curve"]["ky"], d["exact_curve"]["lambda"], "--", color=col,
+                   label=f"full, exact linear theory ({closure})")
     a.axhline(0, color="k", lw=0.5)
     a.set_xlabel("ky")
     a.set_ylabel("λ")
@@ -398,6 +401,9 @@ def _fig_growth(inp, chute, path):
     xs = np.linspace(x0, x[-1], 20)
     b.semilogy(xs, m0 * np.exp(sp["kappa_reduced"] * (xs - x0)), "b:",
                label=f"reduced theory: κ = {sp['kappa_reduced']:.4g}")
+    if sp.get("kappa_exact") is not None:
+        b.semilogy(xs, m0 * np.exp(sp["kappa_exact"] * (xs - x0)), "k--",
+                   label=f"full, exact theory: κ = {sp['kappa_exact']:.4g}")
     b.axvspan(sp["fit"][0] * x[-1], sp["fit"][1] * x[-1], color="0.9")
     b.set_xlabel("x")
     b.set_ylabel("|ĥ(x)| of the forced mode")
@@ -422,6 +428,10 @@ def _fig_growth(inp, chute, path):
     mo = chute["modal"]
     e.plot(mo["reduced_theory"]["k"], mo["reduced_theory"]["rate"], "b-",
            label="reduced theory κ(k0)")
+    if "exact_curve" in sp:
+        pts = [(k, v) for k, v in zip(sp["exact_curve"]["k0"], sp["exact_curve"]["kappa"],
+                                      strict=True) if v is not None]
+        e.plot(*zip(*pts, strict=True), "k--", label="full, exact theory κ(k0)")
     for key, style, label in (("full", "ks", "full model (walls modes)"),
                               ("thin", "r^", "reduced solver (Fourier modes)")):
         pts = [(k, r) for k, r in zip(mo[key]["k"], mo[key]["rate"], strict=False)
@@ -547,13 +557,31 @@ def render(out_dir) -> pathlib.Path:
           f"{gr['A0_full']:.4g}, reduced {gr['A0_reduced_at_h0']:.4g}); G = 0 runs, "
           f"nz = {cfg.growth.nz}, {cfg.growth.ny} cells per half wavelength.", "",
           f"![growth]({figs['growth']})", "",
-          "| closure | ky | ky h0 | λ full | ± | λ reduced | relative difference |",
-          "|---|---|---|---|---|---|---|"]
+          "λ exact is the full model's own linear theory (``fullmodel.stability``, Chebyshev "
+          "N = 24, no thin-layer approximation): the 3D runs converge to it, and the reduced "
+          "model's error is measured against it.", "",
+          "| closure | ky | ky h0 | λ full 3D | ± | λ exact | 3D - exact | λ reduced | "
+          "reduced - exact |", "|---|---|---|---|---|---|---|---|---|"]
     for closure, d in gr["closures"].items():
         for r in d["rows"]:
-            rel = (r["lambda_full"] - r["lambda_reduced"]) / abs(r["lambda_reduced"])
+            ex = r.get("lambda_exact")
+            ref = ex if ex is not None else r["lambda_full"]
+            rel3d = "—" if ex is None else f"{(r['lambda_full'] - ex) / abs(ex):+.2%}"
+            rel = (r["lambda_reduced"] - ref) / abs(ref)
             L.append(f"| {closure} | {r['ky']} | {r['ky_h0']:.3g} | {r['lambda_full']:.5g} | "
-                     f"{r['lambda_full_change']:.1g} | {r['lambda_reduced']:.5g} | {rel:+.1%} |")
+                     f"{r['lambda_full_change']:.1g} | {_g(ex)} | {rel3d} | "
+                     f"{r['lambda_reduced']:.5g} | {rel:+.1%} |")
+    for closure, d in gr["closures"].items():
+        band = d.get("exact_band")
+        if band and band["ky_max"]:
+            edge = band["ky_band"]
+            L.append("")
+            L.append(f"Exact band ({closure}): most unstable ky = {band['ky_max']:.4g} (ky h0 = "
+                     f"{band['ky_max'] * gr['h0']:.3g}, wavelength "
+                     f"{2 * math.pi / (band['ky_max'] * gr['h0']):.3g} h0), λ_max = "
+                     f"{band['growth_max']:.4g}; upper band edge: "
+                     + ("none — with Gn = 0 the rate stays positive and decays like ky⁻²"
+                        if edge == "unbounded" else f"{_g(edge)}") + ".")
     S = cfg.spatial
     rel = (sp["kappa_full"] - sp["kappa_reduced"]) / abs(sp["kappa_reduced"])
     L += ["", f"Steady inlet mode cos(k0 y), k0 = {sp['k0']}, in a {S.Lx} × "
@@ -562,7 +590,11 @@ def render(out_dir) -> pathlib.Path:
           f"{sp['kappa_change']:.1g}; two-exponential fit: "
           f"{_two(sp['kappa_two_mode'])}), κ reduced = {sp['kappa_reduced']:.5g} at its own "
           f"state, {sp['kappa_reduced_at_full_state']:.5g} at the full (h0, A0); "
-          f"difference {rel:+.1%}.  The reduced solver on the same chute (A forced, Δx = "
+          f"difference {rel:+.1%}."
+          + (f"  Exact linear theory of the full model: κ = {sp['kappa_exact']:.5g}, "
+             f"absolute growth rate at k0 {_g(sp.get('absolute_growth_exact'), 3)}."
+             if sp.get("kappa_exact") is not None else "")
+          + f"  The reduced solver on the same chute (A forced, Δx = "
           f"0.5): κ = {sp['reduced_solver']['kappa']:.5g}.  Reduced absolute growth rate at k0: "
           f"{sp['absolute_growth_reduced']:.3g} (< 0: convective).", "",
           f"Noise amplification in the pattern chute, rate of rms_y(h) over x in "
