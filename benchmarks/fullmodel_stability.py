@@ -194,22 +194,29 @@ def against_3d():
     return {"transverse": rows, "spatial": spatial}
 
 
-def _band_row(delta0, J0s, point, N):
-    """Full and reduced band at (δ0, J0) for each J0 (one fold search per δ0)."""
+def _band_row(delta0, J0s, point, N, clock):
+    """Full and reduced band at (δ0, J0) for each J0 (one fold search per δ0); the full
+    model's share of the time is added to clock[0]."""
     ph = physics(point, delta0=delta0)
     out = []
+    t0 = time.perf_counter()
     try:
         branch = st.FluxBranch(ph, N)
     except st.StabilityError:
         return [{"delta0": delta0, "J0": J0, "full": None, "reduced": None} for J0 in J0s]
+    finally:
+        clock[0] += time.perf_counter() - t0
     for J0 in J0s:
         row = {"delta0": delta0, "J0": J0, "full": None, "reduced": None}
+        t0 = time.perf_counter()
         try:
             layer = st.LinearLayer(branch.state(J0), ph)
         except st.StabilityError:
             out.append(row)
+            clock[0] += time.perf_counter() - t0
             continue
         band = st.transverse_band(layer, samples=24)
+        clock[0] += time.perf_counter() - t0
         h0 = layer.base.h0
         edge = band["ky_band"]
         row["full"] = {"h0": h0, "growth_max": band["growth_max"],
@@ -234,13 +241,52 @@ def band_map(points: int):
     deltas = np.linspace(1.1, 1.9, points)
     J0s = np.geomspace(0.05, 2.0, points)
     t0 = time.perf_counter()
-    rows = []
+    rows, clock = [], [0.0]
     for d in deltas:
-        rows.extend(_band_row(float(d), [float(j) for j in J0s], point, N=16))
+        rows.extend(_band_row(float(d), [float(j) for j in J0s], point, 16, clock))
     wall = time.perf_counter() - t0
     return {"deltas": deltas.tolist(), "J0s": J0s.tolist(), "fixed": point, "N": 16,
-            "closure": "paper", "points": rows, "wall_s": wall,
-            "s_per_point": wall / points**2}
+            "closure": "paper", "points": rows, "wall_s": wall, "full_model_s": clock[0],
+            "full_model_s_per_point": clock[0] / points**2}
+
+
+def plot_band_map(m, path):
+    """Full and reduced growth_max and most unstable ky h0 over the δ0-J0 plane."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    nd, nj = len(m["deltas"]), len(m["J0s"])
+
+    def grid(model, key):
+        out = np.full((nd, nj), np.nan)
+        for i, r in enumerate(m["points"]):
+            v = (r[model] or {}).get(key)
+            if isinstance(v, (int, float)) and v > 0:
+                out[i // nj, i % nj] = v
+        return out
+
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7.5), sharex=True, sharey=True)
+    for col, model in enumerate(("full", "reduced")):
+        for row, (key, label) in enumerate((("growth_max", "max transverse growth rate"),
+                                            ("ky_max_h0", "most unstable ky h0"))):
+            ax = axes[row, col]
+            pc = ax.pcolormesh(m["J0s"], m["deltas"], grid(model, key), shading="nearest")
+            fig.colorbar(pc, ax=ax, label=label)
+            ax.set_xscale("log")
+            ax.set_title(f"{'full (exact linear theory)' if model == 'full' else 'thin layer'}"
+                         f": {label}", fontsize=9)
+            if row == 1:
+                ax.set_xlabel("J0")
+            if col == 0:
+                ax.set_ylabel("δ0")
+    fig.suptitle(f"G = {m['fixed']['G']}, αy = {m['fixed']['alpha_y']}, β = "
+                 f"{m['fixed']['beta']}, paper closure, Gn = 0 (blank: no fluidized state or "
+                 "stable)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def normal_gravity(inclinations: bool = True):
@@ -299,9 +345,12 @@ def main(argv=None) -> int:
     result["band_map"] = band_map(n_map)
     result["wall_s"] = time.perf_counter() - t0
     pathlib.Path(args.out).write_text(json_dumps(result) + "\n")
-    print(f"wrote {args.out} in {result['wall_s']:.1f} s; λ in "
+    png = pathlib.Path(args.out).with_suffix(".png")
+    plot_band_map(result["band_map"], png)
+    print(f"wrote {args.out} and {png} in {result['wall_s']:.1f} s; λ in "
           f"{result['timing']['lambda_ms']:.2f} ms; map {n_map}² in "
-          f"{result['band_map']['wall_s']:.1f} s")
+          f"{result['band_map']['wall_s']:.1f} s (full model "
+          f"{result['band_map']['full_model_s']:.1f} s)")
     return 0
 
 

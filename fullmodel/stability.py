@@ -495,6 +495,19 @@ class LinearLayer:
         return ev[np.argsort(np.abs(ev))]
 
 
+def converged_eigenvalues(layer: LinearLayer, kx: complex, ky: complex, *, extra: int = 8,
+                          rtol: float = 1e-6) -> np.ndarray:
+    """The eigenvalues of ``layer`` that the column of N + ``extra`` points reproduces to
+    ``rtol`` (relative to max(1, |λ|)): the resolved part of the spectrum, largest real part
+    first.  The rest are the poorly resolved, strongly damped vertical modes."""
+    fine = LinearLayer(base_state(layer.base.h0, layer.physics, layer.base.column.N + extra,
+                                  rho_guess=None), layer.physics)
+    coarse, ref = layer.eigenvalues(kx, ky), fine.eigenvalues(kx, ky)
+    keep = [lam for lam in coarse
+            if np.min(np.abs(ref - lam)) < rtol * max(1.0, abs(lam))]
+    return np.array(keep)
+
+
 # --- long waves, the transverse band ---------------------------------------------------------
 
 
@@ -785,6 +798,9 @@ def summarize(physics: Physics, *, J0: float | None = None, h0: float | None = N
             res = spatial_growth(layer, k)
             rows.append([float(k), None if res is None else res[0]])
         out["spatial_growth"] = rows
+        fine_kappa = spatial_growth(fine, ky[0])
+        if rows[0][1] is not None and fine_kappa is not None:
+            conv["spatial_growth"] = abs(fine_kappa[0] - rows[0][1])
     if absolute and band["ky_max"] is not None:
         saddles = saddle_points(layer, band["ky_max"])
         out["absolute_growth"] = absolute_growth(layer, band["ky_max"], saddles)

@@ -53,6 +53,16 @@ def test_eigenvalues_converge_spectrally_in_z():
     assert errors[2] < 1e-10 * abs(lam[-1])
 
 
+def test_the_resolved_spectrum_is_the_part_two_resolutions_agree_on():
+    layer = _layer(N=16)
+    everything, resolved = layer.eigenvalues(0.1, 0.3), st.converged_eigenvalues(layer, 0.1, 0.3)
+    assert 3 <= len(resolved) < len(everything)
+    assert resolved[0] == everything[0]  # the leading mode is resolved
+    # What is kept agrees with N = 48 as well.
+    ref = _layer(N=48).eigenvalues(0.1, 0.3)
+    assert all(np.min(np.abs(ref - lam)) < 1e-5 * max(1, abs(lam)) for lam in resolved)
+
+
 def test_mass_mode_and_symmetries():
     layer = _layer()
     assert abs(layer.eigenvalues(0.0, 0.0)).min() < 1e-12  # the neutral mass mode at k = 0

@@ -83,8 +83,43 @@ def columns(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
                        "A_upper": [max(r) if r else None for r in roots],
                        "A_lower": [min(r) if len(r) > 1 else None for r in roots]})
     diagram = phase.phase_diagram(p, n_delta=C.phase_points, n_J=C.phase_points)
+    J_range = (min(diagram["grid"]["J0"]), max(diagram["grid"]["J0"]))
+    exact_lines = comm.bcast(_exact_B_line(cfg, J_range) if comm.rank == 0 else None, root=0)
     return {"sweep": sweep, "profiles": profiles, "folds": folds, "reduced_curves": curves,
-            "phase_diagram": diagram}
+            "phase_diagram": diagram, "exact_B_line": exact_lines}
+
+
+def _exact_B_line(cfg: ReportConfig, J_range, samples: int = 16) -> list[dict]:
+    """Where the full model's exact long-wave coefficient B changes sign on its upper branch
+    (paper closure, Gn = 0), for each of the fold δ's: J_B(δ0), the full model's B = 0 line
+    of the phase diagram (None where B keeps one sign over the diagram's J0 range)."""
+    from scipy.optimize import brentq
+
+    P = cfg.point
+    out = []
+    for delta in cfg.columns.fold_deltas:
+        ph = Physics(G=P.G, eta=P.eta, alpha_y=P.alpha_y, delta0=delta, beta=P.beta)
+        try:
+            branch = exact_stability.FluxBranch(ph, 16)
+        except exact_stability.StabilityError:
+            out.append({"delta0": delta, "J_B_full": None})
+            continue
+
+        def B(J, branch=branch, ph=ph):
+            layer = exact_stability.LinearLayer(branch.state(J), ph)
+            return exact_stability.longwave_B(layer)
+
+        lo = max(J_range[0], 1.0001 * branch.J_fold)
+        Js = np.geomspace(lo, J_range[1], samples) if lo < J_range[1] else []
+        values = [B(J) for J in Js]
+        J_B = None
+        for i in range(len(values) - 1):
+            if values[i] * values[i + 1] < 0:
+                J_B = brentq(B, Js[i], Js[i + 1], rtol=1e-8)
+                break
+        out.append({"delta0": delta, "J_B_full": J_B, "B_full_at_low_J": values[0] if values
+                    else None, "B_full_at_high_J": values[-1] if values else None})
+    return out
 
 
 def _follow_upper_branch(h_start, delta, P, cells, rel_step=0.03, rel_tol=1e-4):

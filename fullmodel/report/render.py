@@ -364,6 +364,11 @@ def _fig_steady(inp, path):
     folds = [(f["delta0"], f["J_fold_full"]) for f in res["folds"] if f["J_fold_full"]]
     if folds:
         b.plot(*zip(*folds, strict=False), "ks", mfc="w", label="full model fold")
+    exact_B = [(e["delta0"], e["J_B_full"]) for e in res.get("exact_B_line", [])
+               if e.get("J_B_full")]
+    if exact_B:
+        b.plot(*zip(*exact_B, strict=True), "r^", mfc="w",
+               label="full model B = 0 (exact linear theory)")
     b.plot([cfg.point.delta0], [cfg.point.J0], "r*", ms=12, label="operating point")
     b.legend(fontsize=7, loc="lower left")
     b.set_title(f"phase diagram (G = {cfg.point.G}, αy = {cfg.point.alpha_y}, "
@@ -552,6 +557,15 @@ def render(out_dir) -> pathlib.Path:
     for f in col["folds"]:
         L.append(f"| {f['delta0']} | {_g(f['J_fold_full'])} | {_g(f['J_fold_reduced'])} | "
                  f"{_g(f.get('h_fold_full'))} | {_g(f.get('h_fold_reduced'))} |")
+    if col.get("exact_B_line"):
+        L += ["", "The full model's own long-wave coefficient B (exact linear theory, paper "
+              "closure, Gn = 0) along its upper branch, at the fold δ's over the diagram's J0 "
+              "range — the reduced model's B = 0 line (red dashes) against the full model's:",
+              "", "| δ0 | J0 where the full B = 0 | full B at the lowest J0 | at the highest |",
+              "|---|---|---|---|"]
+        for e in col["exact_B_line"]:
+            L.append(f"| {e['delta0']} | {_g(e['J_B_full']) if e['J_B_full'] else 'none'} | "
+                     f"{_g(e.get('B_full_at_low_J'), 4)} | {_g(e.get('B_full_at_high_J'), 4)} |")
     L += ["", "## 4. Growth rates", "",
           f"Transverse modes of an x-uniform layer at h0 = {gr['h0']:.5g} (full A0 = "
           f"{gr['A0_full']:.4g}, reduced {gr['A0_reduced_at_h0']:.4g}); G = 0 runs, "
