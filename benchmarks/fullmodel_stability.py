@@ -140,9 +140,10 @@ def point_comparison(name, closure, k0_count):
                             "kappa_full": None if res is None else res[0],
                             "kappa_reduced": reduced})
         out["spatial"] = spatial
-        out["full"]["absolute_growth"] = st.absolute_growth(layer, band["ky_max"])
         out["reduced"]["absolute_growth"] = float(thin.absolute_growth(p, state,
                                                                        float(band["ky_max"])))
+    if band["ky_max"]:  # (the reduced model under traction_free is ill-posed: no pinch test)
+        out["full"]["absolute_growth"] = st.absolute_growth(layer, band["ky_max"])
     out["seconds"] = time.perf_counter() - t0
     return out
 
