@@ -22,6 +22,8 @@ from thinlayer import stability, steady
 from thinlayer.coefficients import ansatz_integrals
 from thinlayer.logs import get_logger
 
+from .. import stability as exact_stability
+from ..params import Physics
 from .config import ReportConfig, thin_layer_params
 
 log = get_logger(__name__)
@@ -81,8 +83,43 @@ def columns(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
                        "A_upper": [max(r) if r else None for r in roots],
                        "A_lower": [min(r) if len(r) > 1 else None for r in roots]})
     diagram = phase.phase_diagram(p, n_delta=C.phase_points, n_J=C.phase_points)
+    J_range = (min(diagram["grid"]["J0"]), max(diagram["grid"]["J0"]))
+    exact_lines = comm.bcast(_exact_B_line(cfg, J_range) if comm.rank == 0 else None, root=0)
     return {"sweep": sweep, "profiles": profiles, "folds": folds, "reduced_curves": curves,
-            "phase_diagram": diagram}
+            "phase_diagram": diagram, "exact_B_line": exact_lines}
+
+
+def _exact_B_line(cfg: ReportConfig, J_range, samples: int = 16) -> list[dict]:
+    """Where the full model's exact long-wave coefficient B changes sign on its upper branch
+    (paper closure, Gn = 0), for each of the fold δ's: J_B(δ0), the full model's B = 0 line
+    of the phase diagram (None where B keeps one sign over the diagram's J0 range)."""
+    from scipy.optimize import brentq
+
+    P = cfg.point
+    out = []
+    for delta in cfg.columns.fold_deltas:
+        ph = Physics(G=P.G, eta=P.eta, alpha_y=P.alpha_y, delta0=delta, beta=P.beta)
+        try:
+            branch = exact_stability.FluxBranch(ph, 16)
+        except exact_stability.StabilityError:
+            out.append({"delta0": delta, "J_B_full": None})
+            continue
+
+        def B(J, branch=branch, ph=ph):
+            layer = exact_stability.LinearLayer(branch.state(J), ph)
+            return exact_stability.longwave_B(layer)
+
+        lo = max(J_range[0], 1.0001 * branch.J_fold)
+        Js = np.geomspace(lo, J_range[1], samples) if lo < J_range[1] else []
+        values = [B(J) for J in Js]
+        J_B = None
+        for i in range(len(values) - 1):
+            if values[i] * values[i + 1] < 0:
+                J_B = brentq(B, Js[i], Js[i + 1], rtol=1e-8)
+                break
+        out.append({"delta0": delta, "J_B_full": J_B, "B_full_at_low_J": values[0] if values
+                    else None, "B_full_at_high_J": values[-1] if values else None})
+    return out
 
 
 def _follow_upper_branch(h_start, delta, P, cells, rel_step=0.03, rel_tol=1e-4):
@@ -159,9 +196,28 @@ def growth(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
         curve = [reduced_transverse_growth(k, h0=col.h, A0=A_red, delta0=P.delta0,
                                            alpha_y=P.alpha_y / P.eta, alpha1_shift=shift)
                  for k in ky_dense]
-        out["closures"][closure] = {"rows": rows, "reduced_curve": {"ky": ky_dense.tolist(),
-                                                                    "lambda": curve}}
+        # The full model's exact linear theory at the same h0 (G = 0 as in the 3D runs; at
+        # kx = 0 G does not enter).
+        layer = exact_layer(cfg, closure, h0=col.h)
+        for row in rows:
+            row["lambda_exact"] = layer.growth(0.0, row["ky"]).real
+        out["closures"][closure] = {
+            "rows": rows, "reduced_curve": {"ky": ky_dense.tolist(), "lambda": curve},
+            "exact_curve": {"ky": ky_dense.tolist(),
+                            "lambda": exact_stability.transverse_growth(layer, ky_dense)
+                            .tolist()},
+            "exact_band": exact_stability.transverse_band(layer)}
     return out
+
+
+def exact_layer(cfg: ReportConfig, closure: str, *, h0=None, N: int = 24):
+    """The full model's linearized layer (``fullmodel.stability``) at the report's point:
+    of thickness ``h0`` with G = 0 (the transverse runs), or carrying J0."""
+    P = cfg.point
+    kw = dict(eta=P.eta, alpha_y=P.alpha_y, delta0=P.delta0, closure=closure)
+    if h0 is not None:
+        return exact_stability.layer_for(Physics(G=0.0, **kw), h0=h0, N=N)
+    return exact_stability.layer_for(Physics(G=P.G, beta=P.beta, **kw), J0=P.J0, N=N)
 
 
 def spatial(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
@@ -181,6 +237,20 @@ def spatial(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
     res["reduced_curve"] = {"k0": k0s.tolist(),
                             "kappa": stability.spatial_growth(p, red, k0s).tolist()}
     res["absolute_growth_reduced"] = stability.absolute_growth(p, red, S.k0)
+    # The exact theory: κ at k0 and over the same k0 range (rank 0; every rank gets it).
+    exact = None
+    if comm.rank == 0:
+        layer = exact_layer(cfg, "paper")
+        k0_exact = np.linspace(0.05, 0.95, 10) * top
+        def kappa(k):
+            root = exact_stability.spatial_growth(layer, float(k))
+            return None if root is None else root[0]
+
+        exact = {"kappa_exact": kappa(S.k0),
+                 "absolute_growth_exact": exact_stability.absolute_growth(layer, S.k0),
+                 "exact_curve": {"k0": k0_exact.tolist(),
+                                 "kappa": [kappa(k) for k in k0_exact]}}
+    res.update(comm.bcast(exact, root=0))
     res["reduced_solver"] = reduced_forced_profile(S.k0, p, Lx=S.Lx, eps=S.eps,
                                                    t_end=S.t_end, fit=tuple(S.fit))
     return res
