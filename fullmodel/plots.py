@@ -13,11 +13,8 @@ import pathlib
 import sys
 
 import h5py
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure  # no pyplot: the caller's backend and figures untouched
 
 
 def _title(attrs) -> str:
@@ -38,7 +35,8 @@ def plot_run(run_dir) -> list[pathlib.Path]:
     Lx, Ly = float(attrs["mesh.Lx"]), float(attrs["mesh.Ly"])
     x, y = np.linspace(0, Lx, h.shape[1]), np.linspace(0, Ly, h.shape[0])
     out = []
-    fig, ax = plt.subplots(figsize=(8, 3))
+    fig = Figure(figsize=(8, 3))
+    ax = fig.subplots()
     im = ax.pcolormesh(x, y, h, cmap="gray", shading="gouraud")
     fig.colorbar(im, ax=ax, label="h")
     ax.set_xlabel("x (downhill)")
@@ -47,13 +45,13 @@ def plot_run(run_dir) -> list[pathlib.Path]:
     fig.tight_layout()
     out.append(run_dir / "surface_h.png")
     fig.savefig(out[-1], dpi=120)
-    plt.close(fig)
 
     hy, Ay = h[:, -1], A[:, -1]
     dh, dA = hy - hy.mean(), Ay - Ay.mean()
     denom = np.sqrt((dh**2).sum() * (dA**2).sum())
     corr = float((dh * dA).sum() / denom) if denom > 0 else float("nan")
-    fig, ax = plt.subplots(figsize=(6, 3))
+    fig = Figure(figsize=(6, 3))
+    ax = fig.subplots()
     ax.plot(y, hy, "k-", label="h")
     ax.set_xlabel("y")
     ax.set_ylabel("h")
@@ -64,7 +62,6 @@ def plot_run(run_dir) -> list[pathlib.Path]:
     fig.tight_layout()
     out.append(run_dir / "profiles_far_end.png")
     fig.savefig(out[-1], dpi=120)
-    plt.close(fig)
     return out
 
 

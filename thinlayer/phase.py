@@ -144,13 +144,11 @@ def draw(fig, ax, data: dict, *, prefix: str = "",
 
 
 def plot(data: dict, path) -> None:
-    """Write the phase diagram PNG (matplotlib, Agg)."""
-    import matplotlib
+    """Write the phase diagram PNG (a pyplot-free Figure: the caller's backend untouched)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig = Figure(figsize=(6, 4.5))
+    ax = fig.subplots()
     draw(fig, ax, data)
     pr = data["parameters"]
     if pr["flux_coeff"] == RECOMMENDED["flux_coeff"]:
@@ -162,7 +160,6 @@ def plot(data: dict, path) -> None:
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def write(p: ThinLayerParams, out_dir, **kwargs) -> dict:

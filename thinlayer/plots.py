@@ -1,18 +1,18 @@
-"""Figures of a thin-layer run (matplotlib, Agg): the paper's Figs. 3 and 4 and the
-downstream growth of the transverse modulation."""
+"""Figures of a thin-layer run (PNG files): the paper's Figs. 3 and 4 and the downstream
+growth of the transverse modulation.  Drawn on ``matplotlib.figure.Figure`` without pyplot,
+so writing them neither selects a backend nor touches the caller's figures (a notebook's
+inline ones)."""
 
 from __future__ import annotations
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
 
 
 def snapshot(x, y, h, path, title=""):
     """Grey-scale h(x, y), white = thick (paper Fig. 3); x downhill to the right."""
-    fig, ax = plt.subplots(figsize=(10, 2.8), constrained_layout=True)
+    fig = Figure(figsize=(10, 2.8), constrained_layout=True)
+    ax = fig.subplots()
     im = ax.imshow(np.asarray(h).T, origin="lower", aspect="auto", cmap="gray",
                    extent=(x[0], x[-1], y[0], y[-1]), interpolation="nearest")
     ax.set_xlabel("x (downhill)")
@@ -20,13 +20,13 @@ def snapshot(x, y, h, path, title=""):
     ax.set_title(title or "h(x, y)")
     fig.colorbar(im, ax=ax, label="h")
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def profiles(y, h, A, path, x_at):
     """h(y) and A(y) at one station (paper Fig. 4), with the crest correlation."""
     corr = crest_correlation(h, A)
-    fig, ax = plt.subplots(figsize=(7, 3.2), constrained_layout=True)
+    fig = Figure(figsize=(7, 3.2), constrained_layout=True)
+    ax = fig.subplots()
     ax.plot(y, h, color="k", label="h")
     ax.set_xlabel("y")
     ax.set_ylabel("h")
@@ -35,12 +35,12 @@ def profiles(y, h, A, path, x_at):
     ax2.set_ylabel("A", color="tab:red")
     ax.set_title(f"profiles at x = {x_at:.4g}; corr(h, A) = {corr:.3f}")
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def amplitude(x, rms_h, path, expected_rate=None, x_ref=None):
     """rms over y of h - mean_y h against x (log scale), optionally with exp(rate x)."""
-    fig, ax = plt.subplots(figsize=(7, 3.2), constrained_layout=True)
+    fig = Figure(figsize=(7, 3.2), constrained_layout=True)
+    ax = fig.subplots()
     ax.semilogy(x, np.maximum(rms_h, 1e-300), color="k", label="solver")
     if expected_rate is not None and x_ref is not None:
         i = int(np.argmin(np.abs(x - x_ref)))
@@ -53,7 +53,6 @@ def amplitude(x, rms_h, path, expected_rate=None, x_ref=None):
     ax.set_ylabel("rms_y (h - <h>_y)")
     ax.legend()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def crest_correlation(h, A) -> float:

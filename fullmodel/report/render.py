@@ -278,25 +278,22 @@ def paper_discrepancies(inp) -> list[dict]:
 # --- figures ---------------------------------------------------------------------------
 
 def _save(fig, path):
-    plt = _plt()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
-def _plt():
-    import matplotlib
+def _subplots(*args, figsize, **kwargs):
+    """Like pyplot's subplots, on a Figure made without pyplot: rendering a report neither
+    selects a backend nor adds to the caller's figures (a notebook's inline ones)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*args, **kwargs)
 
 
 def _fig_columns(inp, path):
-    plt = _plt()
     res = inp["data"]["columns"]["result"]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, (a, b) = _subplots(1, 2, figsize=(10, 3.8))
     for pr, c in zip(res["profiles"], ("C0", "C1", "C2"), strict=False):
         a.plot(pr["rho"], pr["zeta"], "-", color=c, label=f"full, h/h_c = {pr['h_over_hc']}")
         a.plot(pr["ansatz"], pr["zeta"], "--", color=c, label=f"ansatz, A = {pr['A']:.3f}")
@@ -317,9 +314,8 @@ def _fig_columns(inp, path):
 
 
 def _fig_coefficients(inp, path):
-    plt = _plt()
     co = inp["data"]["coefficients"]["result"]
-    fig, ax = plt.subplots(figsize=(6, 3.8))
+    fig, ax = _subplots(figsize=(6, 3.8))
     items = [("α2", co["alpha2"], co["alpha2"]["thin_layer"]),
              ("α1 paper", co["alpha1"]["paper"], co["alpha1"]["thin_layer"]),
              ("α1 traction-free", co["alpha1"]["traction_free"],
@@ -339,10 +335,9 @@ def _fig_coefficients(inp, path):
 
 
 def _fig_steady(inp, path):
-    plt = _plt()
     res = inp["data"]["columns"]["result"]
     cfg = inp["config"]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    fig, (a, b) = _subplots(1, 2, figsize=(11, 4))
     for cur, c in zip(res["reduced_curves"], ("C0", "C1", "C2", "C3"), strict=False):
         h = np.array(cur["h"])
         A = np.array([np.nan if v is None else v for v in cur["A_upper"]])
@@ -372,10 +367,9 @@ def _fig_steady(inp, path):
 
 
 def _fig_growth(inp, chute, path):
-    plt = _plt()
     gr = inp["data"]["growth"]["result"]
     sp = inp["data"]["spatial"]["result"]
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
+    fig, axes = _subplots(2, 2, figsize=(11, 7.5))
     (a, b), (c, e) = axes
     for (closure, d), col in zip(gr["closures"].items(), ("C0", "C3"), strict=False):
         a.plot(d["reduced_curve"]["ky"], d["reduced_curve"]["lambda"], "-", color=col,
@@ -437,10 +431,9 @@ def _fig_growth(inp, chute, path):
 
 
 def _fig_chute(inp, chute, path_maps, path_profiles):
-    plt = _plt()
     full, thin = inp["full"], inp["thin"]
     at = matched_full(full, thin["t"])
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8))
+    fig, axes = _subplots(3, 1, figsize=(9, 8))
     panels = ((at, f"full model h(x, y), t = {at['t']:.4g} (walls at y = 0, Ly)"),
               (None, f"thin-layer model h(x, y), t = {thin['t']:.4g} (periodic in y)"
                      + ("" if thin["completed"] else " — its last finite snapshot")),
@@ -455,7 +448,7 @@ def _fig_chute(inp, chute, path_maps, path_profiles):
     axes[-1].set_xlabel("x (downhill)")
     _save(fig, path_maps)
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
+    fig, axes = _subplots(1, 2, figsize=(11, 3.5))
     for ax, (name, y, h, A, key) in zip(axes, (
             (f"full, t = {at['t']:.4g}", at["y"], at["h"][:, -1], at["A"][:, -1], "full"),
             (f"thin layer, t = {thin['t']:.4g}", thin["y"], thin["h"][-1], thin["A"][-1],
