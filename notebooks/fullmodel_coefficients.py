@@ -1,40 +1,54 @@
 # ---
 # jupyter:
 #   jupytext:
-#     formats: py:percent
+#     formats: ipynb,py:percent
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #   kernelspec:
-#     display_name: Python 3
+#     display_name: chuteflow (dolfinx 0.5.2 venv)
 #     language: python
-#     name: python3
+#     name: chuteflow
 # ---
 
 # %% [markdown]
 # # The full model measures the thin-layer theory
 #
+# **Shows:** the thin-layer flux coefficients μ, α1 (both free-surface closures) and α2
+# measured by the layer-resolved model (3D Stokes with the ρ-dependent stress on a layered
+# gmsh chute, P2–P1), with mesh convergence, and the self-consistent flat-layer column
+# against the reduced cubic and the ansatz.
+#
+# **Time:** about 45 s in full mode, about 25 s in short mode (`CHUTEFLOW_SHORT=1`, coarse
+# meshes, the tests' mode), on one core.
+#
+# **Reads:** computes every number itself (serially, dolfinx); section 4 compares them with
+# the recorded benchmark `benchmarks/results/fullmodel_coefficients.json` (committed; if it
+# is missing, run `python benchmarks/fullmodel_coefficients.py` first to record it).
+#
+# **Run:** open it with `bash .ci/lab`; execute every notebook into `results/notebooks/`
+# with `bash .ci/notebooks` (`--short` for the short mode).
+#
 # The thin-layer model of Aranson & Tsimring rests on the ansatz
 # $\rho = 1 - A \sin(\pi z / 2h)$ and on three flux coefficients,
 # $J_x = \mu h^3 A$ and $J_y = -\alpha_1 h^2 A\, \partial_y h + \alpha_2 h^3 \partial_y A$.
-# Here the layer-resolved model (3D Stokes with the $\rho$-dependent stress on a
-# layered gmsh chute, P2–P1) measures each of them, with mesh convergence:
+# The layer-resolved model measures each of them:
 #
 # 1. $\mu$ from the exact ansatz on a flat layer, under layer refinement;
 # 2. $\alpha_2$ and $\alpha_1$ from prescribed $A(y)$ and $h(y)$ modes, extrapolated to
 #    $k \to 0$, under both free-surface closures (`paper`, `traction_free`);
 # 3. the self-consistent flat-layer column: $A$ against the reduced cubic, and the
 #    ansatz misfit as $A \to 0$.
-#
-# Run as a notebook (`jupytext --to notebook`) or as a script; with
-# `CHUTEFLOW_SHORT=1` it uses coarse meshes and takes seconds.
 
 # %%
+import json
 import os
+import pathlib
 
 import matplotlib.pyplot as plt
 import numpy as np
 
+import fullmodel
 from fullmodel.validation import alpha_table, column_sweep, mu_convergence
 from thinlayer.coefficients import ansatz_integrals, closed_forms
 
@@ -58,6 +72,7 @@ ax.set_xlabel("layers $n_z$")
 ax.set_ylabel("error (G/η)")
 ax.legend()
 fig.tight_layout()
+plt.show()
 print("observed rates:", [round(r, 2) for r in mu["rate"]])
 
 # %% [markdown]
@@ -81,6 +96,7 @@ ax.set_xlabel("$k^2$ (units $h^{-2}$)")
 ax.set_ylabel("coefficient (α_y/η)")
 ax.legend(fontsize=7)
 fig.tight_layout()
+plt.show()
 for name in ("alpha2", "alpha1/paper", "alpha1/traction_free"):
     a = alpha[name]
     print(f"{name:22s} k→0: {a['value']:+.5f}  expected {alpha['expected'][name]:+.5f}  "
@@ -113,3 +129,24 @@ axes[1].set_ylabel("A0 full column")
 axes[1].legend()
 fig.tight_layout()
 plt.show()
+
+# %% [markdown]
+# ## 4. Against the recorded benchmark
+# `benchmarks/fullmodel_coefficients.py` records the same tables (its full mode: μ up to
+# $n_z = 32$, α on meshes (4, 16) and (8, 32)) in `benchmarks/results/`.  The long-wave
+# values measured here should agree with it to within the mesh error.
+
+# %%
+root = pathlib.Path(fullmodel.__file__).resolve().parents[1]
+recorded_path = root / "benchmarks" / "results" / "fullmodel_coefficients.json"
+if not recorded_path.exists():
+    print(f"no {recorded_path}: run `python benchmarks/fullmodel_coefficients.py` first")
+else:
+    recorded = json.loads(recorded_path.read_text())
+    print(f"recorded ({recorded['mode']} mode, {recorded['ranks']} rank(s)) against this run:")
+    print(f"{'μ':22s} {recorded['mu']['value'][-1]:+.6f} (nz = {recorded['mu']['nz'][-1]})"
+          f"  here {mu['value'][-1]:+.6f} (nz = {mu['nz'][-1]})")
+    for name in ("alpha2", "alpha1/paper", "alpha1/traction_free"):
+        r = recorded["alpha"][name]
+        print(f"{name:22s} {r['value']:+.6f} ± {r['mesh_error']:.1e}  "
+              f"here {alpha[name]['value']:+.6f} ± {alpha[name]['mesh_error']:.1e}")

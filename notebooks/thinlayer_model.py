@@ -1,15 +1,33 @@
 # ---
 # jupyter:
 #   jupytext:
-#     formats: py:percent
+#     formats: ipynb,py:percent
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#   kernelspec:
+#     display_name: chuteflow (dolfinx 0.5.2 venv)
+#     language: python
+#     name: chuteflow
 # ---
 
 # %% [markdown]
 # # The thin-layer model of Aranson & Tsimring: coefficients, phase diagram, dispersion
 # relation against the solver, and the pattern run
+#
+# **Shows:** the reduced model's coefficients (quadrature against the printed closed forms),
+# its phase diagram in the δ0–J0 plane, the transverse dispersion relation against growth
+# rates measured with the 2D solver, the downstream (spatial) growth rate, a pattern run on
+# the default chute, and a periodic box where the transverse instability does not saturate.
+#
+# **Time:** about 1 minute in full mode, about 25 s in short mode (`CHUTEFLOW_SHORT=1`, the
+# tests' mode), on one core.
+#
+# **Reads:** nothing: it computes everything (the reduced model only; no dolfinx).  Figures
+# of the pattern run are written to a temporary folder (printed) and shown here.
+#
+# **Run:** open it with `bash .ci/lab`; execute every notebook into `results/notebooks/`
+# with `bash .ci/notebooks` (`--short` for the short mode).
 #
 # The reduced model (paper eqs. 12, 14-16):
 #
@@ -18,35 +36,24 @@
 #   \delta = \delta_0 - \beta\,\partial_x h,$$
 # $$\partial_t h = -\partial_x(\mu h^3 A)
 #   - \partial_y\!\left(-\alpha_1 h^2 A\,\partial_y h + \alpha_2 h^3 \partial_y A\right).$$
-#
-# Run as a script (`python notebooks/thinlayer_model.py`) or open with jupytext.
-# `CHUTEFLOW_SHORT=1` makes every section small (seconds).
 
 # %%
 import os
 import pathlib
-import sys
 import tempfile
 
-# The repository on the import path (a notebook runs from notebooks/).  This file is
-# not called thinlayer.py: in notebooks/ that name would shadow the package for every
-# script there.
-sys.path.insert(0, str(pathlib.Path(globals().get("__file__", "x")).resolve().parents[1]))
+import matplotlib.pyplot as plt
+import numpy as np
+from IPython.display import Image, display
 
-import matplotlib
-
-matplotlib.use(os.environ.get("MPLBACKEND", "Agg"))
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from thinlayer import coefficients, phase, runcase, stability  # noqa: E402
-from thinlayer.params import ThinLayerParams  # noqa: E402
-from thinlayer.solver2d import ChuteSolver, Domain  # noqa: E402
-from thinlayer.steady import stable_uniform_state  # noqa: E402
+from thinlayer import coefficients, phase, runcase, stability
+from thinlayer.params import ThinLayerParams
+from thinlayer.solver2d import ChuteSolver, Domain
+from thinlayer.steady import stable_uniform_state
 
 SHORT = os.environ.get("CHUTEFLOW_SHORT") == "1"
 OUT = pathlib.Path(tempfile.mkdtemp(prefix="thinlayer-notebook-"))
-print("short mode:", SHORT, "; figures in", OUT)
+print("short mode:", SHORT, "; run folders in", OUT)
 
 # %% [markdown]
 # ## 1. Coefficients: each one a definite integral of the ansatz ρ = 1 - A sin(πz/2h)
@@ -69,7 +76,13 @@ assert max(row["abs_diff"] for row in table.values()) < 1e-10
 paper = ThinLayerParams()  # the caption: δ0 = 1.5, μ = 0.025, β = 3.14, J0 = 1.75, αy = 0.04
 n = 9 if SHORT else 31
 diagram = phase.phase_diagram(paper, n_delta=n, n_J=n)
-phase.plot(diagram, OUT / "phase.png")
+fig, ax = plt.subplots(figsize=(6, 4.5))
+phase.draw(fig, ax, diagram)
+ax.plot([paper.delta0], [paper.J0], "k*", ms=10, label="paper's Fig. 3 caption")
+ax.plot([phase.RECOMMENDED["delta0"]], [phase.RECOMMENDED["J0"]], "wo", mec="k",
+        label="recommended pattern run")
+ax.legend(loc="lower left", fontsize=8)
+plt.show()
 b = phase.boundaries(paper, 1.5)
 print(f"δ0 = 1.5: band {b['J_fold']:.4g} < J0 < {b['J_B']:.4g}; caption J0 = {paper.J0}")
 caption_state = stable_uniform_state(paper)
@@ -113,8 +126,7 @@ ax.set_xlabel("ky")
 ax.set_ylabel("Re λ at kx = 0")
 ax.set_title(f"J0 = {band.J0}, δ0 = {band.delta0}")
 ax.legend()
-fig.savefig(OUT / "dispersion.png", dpi=110)
-plt.close(fig)
+plt.show()
 
 # %% [markdown]
 # Downstream (convective) amplification: the spatial growth rate -Im kx* of the response
@@ -145,7 +157,8 @@ print("rms of h - <h>_y at the far end:", far["rms_h_far_end"])
 print("crest correlation corr(h, A) at the far end:", far["crest_correlation_h_A_far_end"])
 print("mass defect (relative):",
       summary["mass"]["defect_vs_boundary_fluxes"] / summary["mass"]["initial"])
-print("figures:", sorted(str(OUT / "default" / f) for f in summary["files"]))
+for name in ("snapshot_h.png", "profiles_far_end.png", "amplitude_x.png"):
+    display(Image(filename=str(OUT / "default" / name)))  # the run's own figures
 
 # %% [markdown]
 # ## 5. Does the transverse instability saturate?
@@ -176,3 +189,13 @@ except RuntimeError as exc:
 for t, hmin, hmax, Amin in history:
     print(f"t = {t:6.0f}: h in [{hmin:.3f}, {hmax:.3f}], min A = {Amin:.2e}")
 assert history[-1][2] > 1.5 * box.h0  # the crests have grown far beyond h0
+t, hmin, hmax, Amin = np.array(history).T
+fig, ax = plt.subplots(figsize=(6, 3.2), constrained_layout=True)
+ax.plot(t, hmax / box.h0, "k-o", ms=3, label="max h / h0 (crests)")
+ax.plot(t, hmin / box.h0, "k--s", ms=3, label="min h / h0 (troughs)")
+ax.axhline(1, color="0.6", lw=0.5)
+ax.set_xlabel("t")
+ax.set_ylabel("h / h0")
+ax.set_title(f"periodic box, J0 = {box_p.J0}: no saturation")
+ax.legend()
+plt.show()

@@ -1,28 +1,39 @@
 # ---
 # jupyter:
 #   jupytext:
-#     formats: py:percent
+#     formats: ipynb,py:percent
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #   kernelspec:
-#     display_name: Python 3
+#     display_name: chuteflow (dolfinx 0.5.2 venv)
 #     language: python
-#     name: python3
+#     name: chuteflow
 # ---
 
 # %% [markdown]
 # # The same chute with both models
 #
-# The validation report (`python -m fullmodel.report`, the main job `bash .ci/main`)
-# interactively: one operating point shared by the layer-resolved model and the
-# thin-layer theory, and, section by section, where the theory holds.
+# **Shows:** the validation report (`python -m fullmodel.report`, the main job
+# `bash .ci/main`) interactively: one operating point shared by the layer-resolved model
+# and the thin-layer theory and, section by section, where the theory holds — the ansatz
+# against full columns, the flux coefficients from 3D Stokes flows, the fold of the steady
+# states, transverse and spatial growth rates, the chute pattern of both models, and where
+# the paper's printed formulas and numbers disagree.
 #
-# By default this notebook reads a finished report folder (`REPORT_DIR`, default
-# `results/main`, written by `bash .ci/main`).  With `CHUTEFLOW_SHORT=1`, or when the
-# folder does not exist, it computes the `tiny` preset itself (serially, about a minute):
-# far too coarse for conclusions, but every step runs.  To compute at another resolution,
-# `mpirun -n 2 python -m fullmodel.report run OUT --config coarse|full|FILE.toml`.
+# **Time:** a few seconds in full mode when the report folder exists; about 2 minutes in
+# short mode (`CHUTEFLOW_SHORT=1`, the tests' mode), which computes the `tiny` preset
+# serially instead (far too coarse for conclusions, but every step runs).
+#
+# **Reads:** the main job's report folder, `results/main/` by default (`REPORT_DIR=DIR` to
+# read another, e.g. `benchmarks/results/report_full`).  **If it is missing, run
+# `bash .ci/main` first** (about 6 minutes on 2 cores); without it this notebook falls back
+# to computing the `tiny` preset, and says so.  To compute at another resolution,
+# `mpirun -n 2 .venv/bin/python -m fullmodel.report run OUT --config coarse|full|FILE.toml`.
+#
+# **Run:** open it with `bash .ci/lab`; execute every notebook into `results/notebooks/`
+# with `bash .ci/notebooks` (`--short` for the short mode).  The main job writes its HTML
+# export next to the report (`results/main/notebooks/`).
 
 # %%
 import json
@@ -33,19 +44,25 @@ import tempfile
 import matplotlib.pyplot as plt
 import numpy as np
 
+import fullmodel
 from fullmodel.report.compute import compute_all
 from fullmodel.report.config import load
 from fullmodel.report.render import chute_numbers, load_inputs, paper_discrepancies, render
 
 SHORT = os.environ.get("CHUTEFLOW_SHORT") == "1"
-out = pathlib.Path(os.environ.get("REPORT_DIR", "results/main"))
+root = pathlib.Path(fullmodel.__file__).resolve().parents[1]  # the repository of this venv
+out = pathlib.Path(os.environ.get("REPORT_DIR", root / "results" / "main"))
 if SHORT or not (out / "config.json").exists():
+    if not SHORT:
+        print(f"*** {out} holds no report: run `bash .ci/main` first (or set REPORT_DIR). ***\n"
+              "*** Computing the tiny preset instead (about 2 minutes; too coarse for "
+              "conclusions). ***")
     out = pathlib.Path(tempfile.mkdtemp(prefix="report-"))
     compute_all(load("tiny"), out)
-render(out)
+    render(out)  # report.md and its figures in the temporary folder
 inp = load_inputs(out)  # checked: every section made with one configuration
 cfg, data = inp["config"], inp["data"]
-print(f"report '{cfg.name}' in {out}")
+print(f"report '{cfg.name}' in {out} (report.md: {out / 'report.md'})")
 print(json.dumps(cfg.point.to_dict()))
 
 # %% [markdown]
@@ -63,6 +80,7 @@ for pr in res["profiles"]:
 ax.set_xlabel("ρ")
 ax.set_ylabel("z/h")
 ax.legend()
+plt.show()
 for r in res["sweep"]["rows"]:
     if "A_full" in r:
         print(f"δ {r['delta']}, h/h_c {r['h_over_hc']} ({r['branch']}): A {r['A_full']:.4f} "
@@ -92,6 +110,7 @@ ax.semilogy(d, [f["J_fold_full"] for f in folds], "rs", mfc="none", label="full"
 ax.set_xlabel("δ0")
 ax.set_ylabel("fold flux J_fold")
 ax.legend()
+plt.show()
 
 # %% [markdown]
 # ## 4. Growth rates: transverse λ(ky) and the spatial rate of a forced inlet mode
@@ -112,6 +131,7 @@ b.set_xlabel("x")
 b.set_ylabel("|ĥ(x)|")
 b.set_title(f"reduced κ = {sp['kappa_reduced']:.4f}")
 b.legend()
+plt.show()
 
 # %% [markdown]
 # ## 5. The chute pattern, both models
@@ -127,6 +147,7 @@ a.set_title("full model h(x, y)")
 b.pcolormesh(inp["thin"]["x"], inp["thin"]["y"], inp["thin"]["h"].T, cmap="gray")
 b.set_title("thin-layer model h(x, y)")
 fig.tight_layout()
+plt.show()
 
 # %% [markdown]
 # ## 6. Where the paper's printed formulas and numbers disagree

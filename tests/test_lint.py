@@ -12,6 +12,6 @@ def test_ruff_finds_nothing():
     ruff = shutil.which("ruff", path=str(pathlib.Path(sys.executable).parent))
     assert ruff, "ruff is installed by .ci/install (the 'lint' extra)"
     out = subprocess.run([ruff, "check", "--no-cache", "fullmodel", "geometry", "thinlayer",
-                          "tests", "benchmarks", "notebooks"], cwd=ROOT, capture_output=True,
+                          "tests", "benchmarks", "notebooks", ".ci"], cwd=ROOT, capture_output=True,
                          text=True)
     assert out.returncode == 0, out.stdout + out.stderr
