@@ -8,7 +8,8 @@ its outputs and figures) and ``NAME.html`` (the same, figures inline: readable w
 Jupyter); ``summary.json`` lists each notebook's mode, wall time and problems.  The exit code
 is 1 when any notebook has a problem (all are run and exported anyway):
 
-- a code cell raised (execution stops there; the cells after it are reported as not run);
+- a code cell raised (execution stops there; the cells after it are reported as not run),
+  or timed out, or the kernel died;
 - a *figure cell* shows no figure.  A figure cell is a code cell whose source creates a
   pyplot figure (``plt.subplots(``, ``plt.figure(``, ``plt.subplot_mosaic(``) or displays an
   image file (``Image(``); it must have at least as many ``image/png`` outputs as it has
@@ -68,7 +69,7 @@ def execute(path, *, short: bool, cwd=None, timeout: int | None = None,
     Execution stops at the first cell that raises; the notebook keeps what ran."""
     import jupytext
     from nbclient import NotebookClient
-    from nbclient.exceptions import CellExecutionError
+    from nbclient.exceptions import CellExecutionError, CellTimeoutError, DeadKernelError
 
     path = pathlib.Path(path)
     nb = jupytext.read(path)
@@ -82,13 +83,15 @@ def execute(path, *, short: bool, cwd=None, timeout: int | None = None,
         client.execute(env=kernel_env(short))
     except CellExecutionError:
         pass  # recorded in the cell's outputs; problems() reports it
+    except (CellTimeoutError, DeadKernelError) as exc:  # no error output: say it here
+        nb.metadata["execution_failure"] = f"{type(exc).__name__}: {exc}"[:500]
     return nb, time.perf_counter() - t0
 
 
 def problems(nb) -> list[str]:
     """What is wrong with an executed notebook (empty: every code cell ran without error and
     every figure cell showed its figures)."""
-    out = []
+    out = [nb.metadata["execution_failure"]] if "execution_failure" in nb.metadata else []
     figures = figure_cells(nb)
     for i, cell in enumerate(nb.cells):
         if cell.cell_type != "code":
@@ -129,7 +132,7 @@ def main(argv=None) -> int:
     ap.add_argument("outdir", nargs="?", default=str(ROOT / "results" / "notebooks"))
     ap.add_argument("--short", action="store_true",
                     help="short mode (CHUTEFLOW_SHORT=1): coarse, seconds to minutes")
-    ap.add_argument("--only", nargs="*", default=None, metavar="NAME",
+    ap.add_argument("--only", nargs="+", default=None, metavar="NAME",
                     help="only these notebooks (file stems, e.g. thinlayer_model)")
     args = ap.parse_args(argv)
     paths = sources()

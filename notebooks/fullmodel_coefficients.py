@@ -19,7 +19,7 @@
 # gmsh chute, P2–P1), with mesh convergence, and the self-consistent flat-layer column
 # against the reduced cubic and the ansatz.
 #
-# **Time:** about 45 s in full mode, about 25 s in short mode (`CHUTEFLOW_SHORT=1`, coarse
+# **Time:** about 45 s in full mode, about 20 s in short mode (`CHUTEFLOW_SHORT=1`, coarse
 # meshes, the tests' mode), on one core.
 #
 # **Reads:** computes every number itself (serially, dolfinx); section 4 compares them with

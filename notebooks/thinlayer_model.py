@@ -12,8 +12,7 @@
 # ---
 
 # %% [markdown]
-# # The thin-layer model of Aranson & Tsimring: coefficients, phase diagram, dispersion
-# relation against the solver, and the pattern run
+# # The thin-layer model of Aranson & Tsimring: coefficients, stability, pattern run
 #
 # **Shows:** the reduced model's coefficients (quadrature against the printed closed forms),
 # its phase diagram in the δ0–J0 plane, the transverse dispersion relation against growth

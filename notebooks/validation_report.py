@@ -21,7 +21,7 @@
 # states, transverse and spatial growth rates, the chute pattern of both models, and where
 # the paper's printed formulas and numbers disagree.
 #
-# **Time:** a few seconds in full mode when the report folder exists; about 2 minutes in
+# **Time:** a few seconds in full mode when the report folder exists; 1–2 minutes in
 # short mode (`CHUTEFLOW_SHORT=1`, the tests' mode), which computes the `tiny` preset
 # serially instead (far too coarse for conclusions, but every step runs).
 #
