@@ -1,20 +1,20 @@
 # ---
 # jupyter:
 #   jupytext:
-#     formats: py:percent
+#     formats: ipynb,py:percent
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #   kernelspec:
-#     display_name: Python 3
+#     display_name: chuteflow (dolfinx 0.5.2 venv)
 #     language: python
-#     name: python3
+#     name: chuteflow
 # ---
 
 # %% [markdown]
 # # The dispersion relation of both models
 #
-# **What it shows.** The full model's exact linear theory (`fullmodel.stability`: the
+# **Shows:** the full model's exact linear theory (`fullmodel.stability`: the
 # layer-resolved model linearized about its uniform flowing layer and solved as an
 # eigenproblem in z by Chebyshev collocation — no thin-layer approximation) next to the
 # thin-layer dispersion relation (`thinlayer.stability`), at the validation report's
@@ -27,10 +27,16 @@
 # 4. the effect of the normal-gravity term Gn (the static shear of a surface slope);
 # 5. the band over the δ0–J0 plane (most unstable wavelength in units of h0).
 #
-# **Cost.** About 1 minute in full; seconds with `CHUTEFLOW_SHORT=1`. Everything is
-# computed here except the 3D points, which it reads from the committed
-# `benchmarks/results/report_full/data/growth.json` (skipped with a message if absent;
-# `bash .ci/main OUT --full` remakes it).
+# **Time:** about 1 minute in full mode, about 25 s in short mode (`CHUTEFLOW_SHORT=1`, the
+# tests' mode), on one core.
+#
+# **Reads:** computes everything here except the 3D points of section 1, which it reads
+# from the committed `benchmarks/results/report_full/data/growth.json` (the `--full`
+# validation report); if that file is missing it says so and draws the theory alone —
+# run `bash .ci/main benchmarks/results/report_full --full` (about an hour) to remake it.
+#
+# **Run:** open it with `bash .ci/lab`; execute every notebook into `results/notebooks/`
+# with `bash .ci/notebooks` (`--short` for the short mode).
 
 # %%
 import json
@@ -41,6 +47,7 @@ import pathlib
 import matplotlib.pyplot as plt
 import numpy as np
 
+import fullmodel
 from fullmodel import stability as st
 from fullmodel.params import Physics
 from thinlayer import stability as thin
@@ -86,16 +93,16 @@ for (closure, layer), color in zip(layers.items(), ("C0", "C3"), strict=True):
             label=f"full, exact ({closure})")
     ax.plot(ky * h0, reduced_rate(ky, closure), ":", color=color,
             label=f"thin layer ({closure})")
-data = pathlib.Path("benchmarks/results/report_full/data/growth.json")
-if not data.exists():  # run from the notebooks folder
-    data = pathlib.Path("..") / data
+root = pathlib.Path(fullmodel.__file__).resolve().parents[1]  # the repository of this venv
+data = root / "benchmarks" / "results" / "report_full" / "data" / "growth.json"
 if data.exists():
     growth = json.loads(data.read_text())["result"]
     for (closure, d), color in zip(growth["closures"].items(), ("C0", "C3"), strict=True):
         ax.plot([r["ky_h0"] for r in d["rows"]], [r["lambda_full"] for r in d["rows"]], "o",
                 color=color, mfc="none", label=f"3D runs ({closure})")
 else:
-    print(f"no 3D points: {data} is missing (bash .ci/main OUT --full makes it)")
+    print(f"no 3D points: {data} is missing "
+          "(bash .ci/main benchmarks/results/report_full --full makes it)")
 ax.axhline(0, color="k", lw=0.5)
 ax.set_xlabel("ky h0")
 ax.set_ylabel("Re λ")
