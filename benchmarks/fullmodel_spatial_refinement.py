@@ -6,9 +6,10 @@ from one exponential and 0.0558 from two, against the exact 0.05826; the exact t
 no nearly neutral downstream root (the next ones decay at 0.57 per unit x), so the 3D
 profile's slowly rising local rate is not a mode of the continuous layer.  This script
 runs ``fullmodel.growth.spatial_growth`` at k0 = 0.432 (k0 h0 = 1, κ ≈ 0.097, the other
-downstream and upstream roots decaying at ≥ 0.72: a window x ∈ [8, 32] of a chute of
-length 40 is clean) on a sequence of meshes, and records κ (one- and two-exponential fits),
-the local rate d ln|ĥ|/dx and the exact κ.
+downstream and upstream roots decaying at ≥ 0.72: the window x ∈ [6, 24] of a chute of
+length 30 is clean to e^-4; t = 120 is two transit times) on a coarse mesh refined once in
+each direction, and records κ (one- and two-exponential fits), the local rate
+d ln|ĥ|/dx and the exact κ.
 
     mpirun -n 2 python benchmarks/fullmodel_spatial_refinement.py [--short] [--out FILE]
 """
@@ -35,13 +36,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--short", action="store_true", help="one coarse mesh, short run")
     ap.add_argument("--k0", type=float, default=0.432)
-    ap.add_argument("--Lx", type=float, default=40.0)
-    ap.add_argument("--t-end", type=float, default=200.0)
-    ap.add_argument("--meshes", default="40x8x4,80x8x4,40x16x4,40x8x8",
+    ap.add_argument("--Lx", type=float, default=30.0)
+    ap.add_argument("--t-end", type=float, default=120.0)
+    ap.add_argument("--meshes", default="30x4x2,30x4x4",
                     help="comma-separated nx x ny x nz")
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/"
                                           "fullmodel_spatial_refinement.json"))
     ap.add_argument("--directory", default="runs/spatial-refinement")
+    ap.add_argument("--eps", type=float, default=2e-3, help="inlet forcing amplitude")
+    ap.add_argument("--no-background", action="store_true",
+                    help="do not run ε = 0 to subtract the mesh's own steady response")
     ap.add_argument("--note", default="")
     args = ap.parse_args(argv)
     comm = MPI.COMM_WORLD
@@ -54,29 +58,48 @@ def main(argv=None) -> int:
     roots = [complex(r) for r in layer.spatial_roots(0.0, args.k0)
              if abs(r) * layer.base.h0 < 3]
     runs = []
-    for spec in meshes:
+    def run(spec, eps):
         nx, ny, nz = (int(v) for v in spec.split("x"))
+        return spatial_growth(args.k0, "paper", J0=POINT["J0"], G=POINT["G"], beta=POINT["beta"],
+                              delta0=POINT["delta0"], alpha_y=POINT["alpha_y"], Lx=args.Lx,
+                              nx=nx, ny=ny, nz=nz, eps=eps, t_end=t_end, fit=(0.2, 0.8),
+                              solver="iterative", directory=f"{args.directory}/{spec}",
+                              comm=comm)
+
+    for spec in meshes:
         t0 = time.perf_counter()
-        res = spatial_growth(args.k0, "paper", J0=POINT["J0"], G=POINT["G"], beta=POINT["beta"],
-                             delta0=POINT["delta0"], alpha_y=POINT["alpha_y"], Lx=args.Lx,
-                             nx=nx, ny=ny, nz=nz, eps=2e-4, t_end=t_end, fit=(0.2, 0.8),
-                             solver="iterative", directory=f"{args.directory}/{spec}",
-                             comm=comm)
-        x, mode = np.array(res["x"]), np.abs(np.array(res["mode"]))
-        local = np.gradient(np.log(np.maximum(mode, 1e-300)), x)
-        runs.append({"mesh": spec, "kappa_one_exponential": res["kappa_full"],
-                     "kappa_two_exponentials": res["kappa_two_mode"],
-                     "kappa_change_last_20_percent": res["kappa_change"],
-                     "relative_to_exact": res["kappa_full"] / kappa_exact - 1,
-                     "x": x.tolist(), "local_rate": local.tolist(), "mode": res["mode"],
-                     "steps": res["steps"], "wall_s": time.perf_counter() - t0,
-                     "mass_error_max": res["mass_error_max"]})
+        res = run(spec, args.eps)
+        x, mode = np.array(res["x"]), np.array(res["mode"])
+        entry = {"mesh": spec, "kappa_one_exponential": res["kappa_full"],
+                 "kappa_two_exponentials": res["kappa_two_mode"],
+                 "kappa_change_last_20_percent": res["kappa_change"], "x": x.tolist(),
+                 "mode": mode.tolist(), "steps": res["steps"],
+                 "mass_error_max": res["mass_error_max"]}
+        if not args.no_background:
+            # The tetrahedral mesh's own steady response (ε = 0) projected on the mode:
+            # subtracted, the rest is the response to the forcing.
+            background = np.array(run(spec, 0.0)["mode"])
+            forced = mode - background
+            sel = (x >= 0.2 * args.Lx) & (x <= 0.8 * args.Lx)
+            entry["background_mode"] = background.tolist()
+            entry["background_over_forced_max"] = float(np.max(np.abs(background[sel]))
+                                                        / np.max(np.abs(forced[sel])))
+            entry["kappa_forced"] = float(np.polyfit(x[sel], np.log(np.abs(forced[sel])),
+                                                     1)[0])
+            mode = forced
+        local = np.gradient(np.log(np.maximum(np.abs(mode), 1e-300)), x)
+        entry["local_rate"] = local.tolist()
+        kappa = entry.get("kappa_forced", entry["kappa_one_exponential"])
+        entry["relative_to_exact"] = kappa / kappa_exact - 1
+        entry["wall_s"] = time.perf_counter() - t0
+        runs.append(entry)
         if comm.rank == 0:
-            print(f"{spec}: κ = {res['kappa_full']:.5g} (two: {res['kappa_two_mode']}), "
-                  f"exact {kappa_exact:.5g}, {runs[-1]['wall_s']:.0f} s", flush=True)
+            print(f"{spec}: κ = {entry['kappa_one_exponential']:.5g}, background-subtracted "
+                  f"{entry.get('kappa_forced')}, exact {kappa_exact:.5g}, "
+                  f"{entry['wall_s']:.0f} s", flush=True)
     if comm.rank == 0:
         out = {"benchmark": "fullmodel_spatial_refinement", "point": POINT, "k0": args.k0,
-               "Lx": args.Lx, "t_end": t_end, "eps": 2e-4, "fit": [0.2, 0.8],
+               "Lx": args.Lx, "t_end": t_end, "eps": args.eps, "fit": [0.2, 0.8],
                "sides": "walls (Ly = π/k0)", "ranks": comm.size, "note": args.note,
                "kappa_exact": kappa_exact, "exact_roots_within_3_over_h0": roots,
                "runs": runs}
