@@ -58,6 +58,15 @@ def main(argv=None) -> int:
     roots = [complex(r) for r in layer.spatial_roots(0.0, args.k0)
              if abs(r) * layer.base.h0 < 3]
     runs = []
+
+    def write(runs):
+        out = {"benchmark": "fullmodel_spatial_refinement", "point": POINT, "k0": args.k0,
+               "Lx": args.Lx, "t_end": t_end, "eps": args.eps, "fit": [0.2, 0.8],
+               "sides": "walls (Ly = π/k0)", "ranks": comm.size, "note": args.note,
+               "kappa_exact": kappa_exact, "exact_roots_within_3_over_h0": roots,
+               "meshes_requested": meshes, "runs": runs}
+        pathlib.Path(args.out).write_text(json_dumps(out) + "\n")
+
     def run(spec, eps):
         nx, ny, nz = (int(v) for v in spec.split("x"))
         return spatial_growth(args.k0, "paper", J0=POINT["J0"], G=POINT["G"], beta=POINT["beta"],
@@ -93,17 +102,11 @@ def main(argv=None) -> int:
         entry["relative_to_exact"] = kappa / kappa_exact - 1
         entry["wall_s"] = time.perf_counter() - t0
         runs.append(entry)
-        if comm.rank == 0:
+        if comm.rank == 0:  # after every mesh: a stopped study keeps what it measured
+            write(runs)
             print(f"{spec}: κ = {entry['kappa_one_exponential']:.5g}, background-subtracted "
                   f"{entry.get('kappa_forced')}, exact {kappa_exact:.5g}, "
                   f"{entry['wall_s']:.0f} s", flush=True)
-    if comm.rank == 0:
-        out = {"benchmark": "fullmodel_spatial_refinement", "point": POINT, "k0": args.k0,
-               "Lx": args.Lx, "t_end": t_end, "eps": args.eps, "fit": [0.2, 0.8],
-               "sides": "walls (Ly = π/k0)", "ranks": comm.size, "note": args.note,
-               "kappa_exact": kappa_exact, "exact_roots_within_3_over_h0": roots,
-               "runs": runs}
-        pathlib.Path(args.out).write_text(json_dumps(out) + "\n")
     return 0
 
 
