@@ -188,6 +188,16 @@ def json_dumps(result) -> str:
     return json.dumps(clean(result), indent=1, allow_nan=False)
 
 
+def _print_result(result: dict, as_json: bool, comm) -> None:
+    """One JSON object, or key: value lines, on rank 0's stdout."""
+    if comm.rank == 0:
+        if as_json:
+            print(json_dumps(result))
+        else:
+            for key, value in result.items():
+                print(f"{key}: {value}")
+
+
 def _stability(args, comm) -> int:
     from thinlayer.config import ConfigError
 
@@ -205,12 +215,7 @@ def _stability(args, comm) -> int:
         if comm.rank == 0:
             print(f"python -m fullmodel stability: {exc}", file=sys.stderr)
         return 2
-    if comm.rank == 0:
-        if args.json:
-            print(json_dumps(result))
-        else:
-            for key, value in result.items():
-                print(f"{key}: {value}")
+    _print_result(result, args.json, comm)
     return 0
 
 
@@ -256,10 +261,5 @@ def _command(args, comm) -> int:
             print(f"python -m fullmodel column: {exc}", file=sys.stderr)
             return 1
         result = state.summary() | {"n": args.n, "branch": args.branch}
-    if comm.rank == 0:
-        if args.json:
-            print(json_dumps(result))
-        else:
-            for key, value in result.items():
-                print(f"{key}: {value}")
+    _print_result(result, args.json, comm)
     return 0
