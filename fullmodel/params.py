@@ -41,10 +41,48 @@ class Physics(Record):
 
 @dataclasses.dataclass(frozen=True)
 class Solver(Record):
-    stokes: str = param("iterative", "Stokes solver: 'iterative' (Krylov + block AMG "
-                        "preconditioner) or 'direct' (MUMPS)", choices=("iterative", "direct"))
-    rtol: float = param(1e-10, "relative tolerance of the Stokes Krylov solve",
-                        range=(1e-16, 1e-2))
+    """How each step's linear and nonlinear problems are solved.
+
+    Today's (2026-12) configuration, kept as the baseline of
+    ``benchmarks/fullmodel_step_cost.py``: ``stokes = "iterative"``, ``warm_start = false``,
+    ``reuse_preconditioner = false``, ``newton_jacobian = "every"`` (see
+    :data:`BASELINE_SOLVER`).
+    """
+
+    stokes: str = param("factored", "Stokes solver: 'factored' (GMRES preconditioned by a "
+                        "MUMPS factorization kept across steps and rebuilt by the rules "
+                        "below), 'iterative' (GMRES + block AMG preconditioner, for meshes "
+                        "whose factorization does not fit) or 'direct' (a fresh MUMPS "
+                        "factorization every step)", choices=("factored", "iterative", "direct"))
+    rtol: float = param(1e-10, "relative tolerance of the Stokes Krylov solve (true residual "
+                        "against the right-hand side)", range=(1e-16, 1e-2))
+    warm_start: bool = param(True, "start the Stokes Krylov solve from the previous step's "
+                             "(v, p) (same tolerance, fewer iterations)")
+    reuse_preconditioner: bool = param(True, "'iterative': keep the AMG set-up of an "
+                                       "earlier mesh across steps, rebuilt by the rules "
+                                       "below ('factored' always keeps its factorization)")
+    rebuild_iterations: int = param(5, "'factored': refactorize after a solve that needed "
+                                    "more Krylov iterations than this ('iterative' with "
+                                    "reuse_preconditioner: than this or 20 % more than the "
+                                    "first solve after the set-up)", range=(1, 1000))
+    rebuild_surface_change: float = param(0.05, "'factored': refactorize once the surface "
+                                          "has moved by more than this fraction of h0 "
+                                          "since the factorization", range=(0.0, None),
+                                          open_low=True)
     newton_rtol: float = param(1e-10, "relative residual tolerance of Newton solves",
                                range=(1e-16, 1e-2))
     newton_max_it: int = param(50, "maximum Newton iterations", range=(1, 1000))
+    newton_jacobian: str = param("reuse", "order-parameter Newton: 'reuse' (the factorized "
+                                 "Jacobian of an earlier iteration or step is kept while "
+                                 "the iteration converges fast: a chord method) or 'every' "
+                                 "(a fresh Jacobian and factorization every iteration)",
+                                 choices=("reuse", "every"))
+    newton_reuse_iterations: int = param(6, "'reuse': a fresh Jacobian for the next step "
+                                         "after a solve that needed more iterations than "
+                                         "this", range=(1, 1000))
+
+
+# The configuration before the reused factorizations (2026-12; the step-cost benchmark's
+# baseline), selectable in a case file with these four keys.
+BASELINE_SOLVER = {"stokes": "iterative", "warm_start": False, "reuse_preconditioner": False,
+                   "newton_jacobian": "every"}

@@ -36,6 +36,18 @@ Time step: Δt = min(growth · Δt_prev, dt_max, and the limits of the current s
   ``traction_free`` α1 is that minus |αy - αz|/2η, negative: anti-diffusion, whose
   explicit step has the same bound for accuracy).
 
+Solvers (``case.solver``, ``fullmodel.params.Solver``).  ρ enters the Stokes problem only
+through its right-hand side, so from step to step the Stokes operator changes only with
+the mesh motion, and the ρ Jacobian only a little.  By default (``stokes = "factored"``,
+``newton_jacobian = "reuse"``) both factorizations are kept across steps: the Stokes
+matrix is reassembled in place and solved by GMRES preconditioned with the MUMPS factors
+of an earlier mesh (refactorized after a solve that needed more than
+``rebuild_iterations`` or once the surface has moved by ``rebuild_surface_change``·h0),
+from the previous step's (v, p); Newton becomes a chord iteration.  The tolerances are
+unchanged, so the results agree with fresh factorizations to solver tolerance
+(``tests/test_fullmodel_step_solvers.py``); the baseline configuration is
+``fullmodel.params.BASELINE_SOLVER``.
+
 A step is rejected and retried with Δt/2 when the ρ Newton solve fails, h would leave
 [h_min_factor h0, h_max_factor h0], or the mesh motion is refused; a failed Stokes
 solve rolls the state back one step and retries that step with half its Δt.  When
@@ -75,7 +87,7 @@ from .surface import AdamsBashforth2, ColumnGrid, FreeSurface, SurfaceFluxForms
 log = get_logger(__name__)
 
 ALPHA1_FACTOR = (math.pi**3 + 8 * math.pi - 48) / (2 * math.pi**3)
-_STOKES_METHOD = {"iterative": "gmres", "direct": "mumps"}
+_STOKES_METHOD = {"iterative": "gmres", "direct": "mumps", "factored": "factored"}
 
 
 class SimulationError(RuntimeError):
@@ -221,11 +233,16 @@ class Simulation:
         self.constants = StokesConstants(msh, ph)
         a, L = stokes_forms(self.V, self.Q, self.rho, self.h_fun, self.constants,
                             chute.ds()(Tags.SURFACE))
-        method = _STOKES_METHOD[case.solver.stokes]
-        opts = {} if method == "mumps" else {"ksp_rtol": case.solver.rtol}
+        sp = case.solver
+        method = _STOKES_METHOD[sp.stokes]
+        opts = {} if method == "mumps" else {"ksp_rtol": sp.rtol}
         self.stokes = StokesSolver(self.V, self.Q, a, L, v_bcs, self.constants.eta,
                                    method=method, options=opts, prefix="sim_stokes_",
-                                   periodic=None if self.periodic is None else self.periodic[:2])
+                                   periodic=None if self.periodic is None else self.periodic[:2],
+                                   warm_start=sp.warm_start,
+                                   reuse_preconditioner=sp.reuse_preconditioner,
+                                   rebuild_iterations=sp.rebuild_iterations)
+        self._h_factorized = None  # the surface of the factorization in use ('factored')
 
         # Order parameter (ALE θ-step).
         c = lambda value: fem.Constant(msh, PETSc.ScalarType(value))  # noqa: E731
@@ -234,8 +251,10 @@ class Simulation:
         self.advecting = self.u - ufl.as_vector([0, 0, self.w_z])
         F = transient_residual(self.rho, self.rho_old, ufl.TestFunction(self.Vrho), self.dt_c,
                                delta, self.advecting, theta=case.time.theta)
-        self.newton = NewtonSolver(F, self.rho, rho_bcs, rtol=case.solver.newton_rtol,
-                                   atol=1e-13, max_it=case.solver.newton_max_it,
+        self.newton = NewtonSolver(F, self.rho, rho_bcs, rtol=sp.newton_rtol,
+                                   atol=1e-13, max_it=sp.newton_max_it,
+                                   jacobian=sp.newton_jacobian,
+                                   reuse_iterations=sp.newton_reuse_iterations,
                                    prefix="sim_rho_",
                                    periodic=None if self.periodic is None else self.periodic[2])
 
@@ -327,7 +346,16 @@ class Simulation:
         """Stokes for the current ρ and h (inlet data at the current time)."""
         if self.inlet is not None:
             self.inlet.set_time(self.t)
-        self.stokes.assemble_operator()  # the mesh has moved since the last solve
+        # The mesh has moved since the last solve: a new operator ('factored': the
+        # factorization is kept until the surface has moved by rebuild_surface_change·h0).
+        h = self.surface.h
+        moved = (self._h_factorized is None or float(np.max(np.abs(
+            h - self._h_factorized), initial=0.0)) > self.case.solver.rebuild_surface_change
+            * self.h0)
+        factorizations = self.stokes.factorizations
+        self.stokes.update_operator(rebuild=moved)
+        if self.stokes.factorizations > factorizations:
+            self._h_factorized = h.copy()
         self.stokes_record = self.stokes.solve(self.u, self.p)
         self.fluxes = self.forms.fluxes()
         self.flow_current = True

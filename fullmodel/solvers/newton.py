@@ -8,10 +8,19 @@ AMG is not safe.  Every solve returns a :class:`SolveRecord` and raises
 
 With periodic sides (``periodic=`` a :class:`~fullmodel.solvers.periodic.PeriodicMap`)
 SNES iterates on the reduced unknowns û: residual Pᵀ F(P û), Jacobian Pᵀ J P.
+
+``jacobian="reuse"`` makes it a chord method across iterations and solves: the
+Jacobian is assembled and factorized once and kept while Newton converges within
+``reuse_iterations``; a slower or failed solve marks it stale, and a failed solve
+is retried once with a fresh Jacobian before :class:`SolverError` is raised.  In
+the time loop (Jacobian M/Δt + K + advection − R'(ρ)M, changing little from step
+to step) this replaces three factorizations per step by one every few steps; the
+tolerance is the same, so only the number of (cheap) iterations changes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import ufl
@@ -35,8 +44,14 @@ class NewtonSolver:
     """Solve ``F(u; φ) = 0`` for the dolfinx Function ``u`` (its value is the initial guess)."""
 
     def __init__(self, F, u, bcs, *, rtol=1e-10, atol=1e-12, max_it=50, options=None,
-                 prefix=None, periodic=None):
+                 prefix=None, periodic=None, jacobian="every", reuse_iterations=6):
         global _counter
+        if jacobian not in ("every", "reuse"):
+            raise ValueError(f"jacobian must be 'every' or 'reuse', got {jacobian!r}")
+        self.jacobian_mode = jacobian
+        self.reuse_iterations = int(reuse_iterations)
+        self._jacobian_stale = True  # 'reuse': assemble at the next Jacobian request
+        self.jacobians = 0  # Jacobian assemblies (factorizations) so far
         _counter += 1
         self.prefix = prefix or f"newton{_counter}_"
         V = u.function_space
@@ -88,6 +103,13 @@ class NewtonSolver:
             self.periodic.fold(b, b_reduced)
 
     def _jacobian(self, snes, x, J, P):
+        # 'reuse': an unchanged matrix is not refactorized (PCSetUp sees its state).
+        # A chord iteration that converges slowly gets a fresh Jacobian mid-solve.
+        slow = snes.getIterationNumber() >= self.reuse_iterations
+        if self.jacobian_mode == "reuse" and not (self._jacobian_stale or slow):
+            return
+        self._jacobian_stale = False
+        self.jacobians += 1
         # The Jacobian's form reads u: SNES has evaluated the residual (which sets u) at x.
         full = self._A
         full.zeroEntries()
@@ -99,6 +121,30 @@ class NewtonSolver:
     def solve(self) -> SolveRecord:
         """Run Newton from the current value of ``u``; raise SolverError on failure."""
         t0 = time.perf_counter()
+        jacobians = self.jacobians
+        start = self.u.vector.copy()
+        try:
+            record = self._solve_once(t0)
+        except SolverError:
+            if self.jacobian_mode != "reuse" or self.jacobians > jacobians:
+                raise
+            # The kept Jacobian was too far off: once more from the start, fresh.
+            start.copy(self.u.vector)
+            self.u.x.scatter_forward()
+            self._jacobian_stale = True
+            record = self._solve_once(t0)
+        finally:
+            start.destroy()
+        if record.iterations > self.reuse_iterations:
+            self._jacobian_stale = True
+        return dataclasses.replace(record, info=dict(record.info)
+                                   | {"jacobians": self.jacobians - jacobians})
+
+    def mark_jacobian_stale(self) -> None:
+        """'reuse': assemble and factorize the Jacobian at the next iteration."""
+        self._jacobian_stale = True
+
+    def _solve_once(self, t0) -> SolveRecord:
         self.u.vector.copy(self._x)
         # Dirichlet values in the initial guess, so every update keeps them.
         fem.petsc.set_bc(self._x, self.bcs)

@@ -38,6 +38,17 @@ Methods (``method=``):
 ``"mumps"``
     A direct LU factorization with MUMPS of the monolithic (block-assembled)
     matrix.
+``"factored"``
+    GMRES (right-preconditioned, true-residual ``rtol``) on the monolithic matrix,
+    preconditioned by a MUMPS factorization of an *earlier* operator: the time
+    loop's operator changes only through the mesh motion (ρ enters the right-hand
+    side alone), so a factorization made a few steps before is a near-exact
+    inverse and GMRES needs one to three iterations.  :meth:`StokesSolver.update_operator`
+    reassembles the matrix in place and keeps the factorization unless asked to
+    rebuild it (or the last solve needed more than ``rebuild_iterations``).  On the
+    report's 150k-DOF chute: 2 iterations per step against 66 for ``"gmres"``; memory
+    that of MUMPS (about 18 kB per DOF, measured), so it is the method up to a few
+    10⁵ DOFs per node (``benchmarks/fullmodel_step_cost.py``).
 
 The operator and the preconditioner are assembled and set up once by
 :meth:`StokesSolver.assemble_operator` and reused by every :meth:`StokesSolver.solve`
@@ -74,7 +85,7 @@ __all__ = [
     "stokes_block_forms",
 ]
 
-METHODS = ("gmres", "minres", "mumps")
+METHODS = ("gmres", "minres", "mumps", "factored")
 
 # Reason code of a direct solve whose true residual exceeds ``direct_residual_tol``
 # (outside PETSc's range of KSP reasons).
@@ -151,6 +162,17 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "fieldsplit_u_ksp_type": "preonly",
         **{f"fieldsplit_u_{k}": v for k, v in _BOOMERAMG_SYMMETRIC.items()},
         **_PRESSURE_MASS,
+    },
+    "factored": {
+        "ksp_type": "gmres",
+        "ksp_pc_side": "right",
+        "ksp_gmres_restart": 30,
+        "ksp_rtol": 1e-8,
+        "ksp_atol": 1e-50,
+        "ksp_max_it": 200,
+        "pc_type": "lu",
+        "pc_factor_mat_solver_type": "mumps",
+        "mat_mumps_icntl_14": 80,
     },
     "mumps": {
         "ksp_type": "preonly",
@@ -272,6 +294,19 @@ class StokesSolver:
         ``"mumps"`` only: the largest true relative residual ``‖b − Ax‖/‖b‖``
         accepted from the factorization (a singular or wrongly-declared
         symmetric matrix fails here rather than silently).
+    warm_start:
+        Start every Krylov solve from the current values of ``u`` and ``p``
+        (the previous solution in a time loop); the tolerance stays relative to
+        the right-hand side.
+    rebuild_iterations:
+        ``"factored"``: :meth:`update_operator` rebuilds the factorization after a
+        solve that needed more iterations than this.  With ``reuse_preconditioner``
+        (``"gmres"``, ``"minres"``): after a solve that needed more than this or 20 %
+        more than the first solve after the set-up, whichever is larger.
+    reuse_preconditioner:
+        ``"gmres"``, ``"minres"``: :meth:`update_operator` reassembles the operator in
+        place and keeps the AMG hierarchy and the pressure mass matrix of an earlier
+        mesh, rebuilt by the rule above (``"factored"`` always reuses).
     periodic:
         ``(map_V, map_Q)``, the :class:`~fullmodel.solvers.periodic.PeriodicMap` of
         each space for periodic sides: every block is reduced to Pᵢᵀ Aᵢⱼ Pⱼ, the
@@ -294,6 +329,9 @@ class StokesSolver:
         near_nullspace: bool = True,
         direct_residual_tol: float = 1e-8,
         periodic: tuple[Any, Any] | None = None,
+        warm_start: bool = False,
+        rebuild_iterations: int = 5,
+        reuse_preconditioner: bool = False,
     ):
         if method not in METHODS:
             raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
@@ -311,6 +349,15 @@ class StokesSolver:
         self.near_nullspace = near_nullspace
         self.direct_residual_tol = float(direct_residual_tol)
         self.periodic = periodic
+        self.warm_start = bool(warm_start)
+        self.rebuild_iterations = int(rebuild_iterations)
+        self.monolithic = method in ("mumps", "factored")
+        self.reuse = method == "factored" or (bool(reuse_preconditioner)
+                                              and method in ("gmres", "minres"))
+        self._first_iterations = None  # of the first solve after the set-up
+        self.factorizations = 0  # preconditioner set-ups so far
+        self.solves_since_setup = 0
+        self._rebuild_next = False
         self.a = _as_forms(a)
         self.L = _as_forms(L)
         p, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
@@ -348,7 +395,7 @@ class StokesSolver:
         PETSc.garbage_cleanup(self.comm)
         if self.periodic is not None:
             self._assemble_reduced()
-        elif self.method == "mumps":
+        elif self.monolithic:
             self.A = fem_petsc.assemble_matrix_block(self.a, bcs=self.bcs)
             self.A.assemble()
             if self.options.get("pc_type") == "cholesky":
@@ -394,7 +441,7 @@ class StokesSolver:
                 full.destroy()
         nest = PETSc.Mat().createNest(reduced, comm=self.comm)
         nest.assemble()
-        if self.method == "mumps":
+        if self.monolithic:
             nest.convert("aij")  # in place
             if self.options.get("pc_type") == "cholesky":  # Pᵀ keeps a01 = a10ᵀ
                 nest.setOption(PETSc.Mat.Option.SYMMETRIC, True)
@@ -430,7 +477,7 @@ class StokesSolver:
             opts[self.prefix + k] = v
         try:
             ksp.setFromOptions()
-            if self.method != "mumps":
+            if not self.monolithic:
                 nested_is = self.P.getNestISs()
                 pc.setType("fieldsplit")
                 pc.setFieldSplitIS(("u", nested_is[0][0]), ("p", nested_is[0][1]))
@@ -440,18 +487,66 @@ class StokesSolver:
                 ksp.setFromOptions()
             # Set the preconditioner up now (sub-solvers read their options here).
             pc.setUp()
-            if self.method != "mumps":
+            if not self.monolithic:
                 for sub in pc.getFieldSplitSubKSP():
                     sub.setFromOptions()
                     sub.setUp()
         finally:
             for k in keys:
                 opts.delValue(k)
+        if self.reuse:
+            # The factorization (AMG hierarchy) stays while update_operator() changes the
+            # operator; the splits' own PCs would otherwise rebuild on the changed blocks.
+            pc.setReusePreconditioner(True)
+            if not self.monolithic:
+                for sub in pc.getFieldSplitSubKSP():
+                    sub.getPC().setReusePreconditioner(True)
+        if self.warm_start and self.method != "mumps":
+            ksp.setInitialGuessNonzero(True)
         self.ksp = ksp
+        self.factorizations += 1
+        self.solves_since_setup = 0
+        self._rebuild_next = False
+        self._first_iterations = None
+
+    def update_operator(self, rebuild: bool = False) -> float:
+        """The operator for the current mesh and coefficients; returns the seconds taken.
+
+        ``"factored"`` (and the Krylov methods with ``reuse_preconditioner``): the matrix
+        is reassembled in place and the preconditioner of an earlier operator kept,
+        unless ``rebuild`` is set, none exists yet, or the last solve needed more than
+        the rebuild rule allows (see ``rebuild_iterations``); then it is rebuilt.  The
+        other methods rebuild everything (:meth:`assemble_operator`).
+        """
+        if not self.reuse or self.ksp is None or rebuild or self._rebuild_next:
+            return self.assemble_operator()
+        t0 = time.perf_counter()
+        if self.periodic is not None:
+            old_A, old_P = self.A, self.P
+            old_blocks = getattr(self, "_pc_blocks", None)
+            self._assemble_reduced()  # new reduced matrices; the preconditioner is kept
+            if not self.monolithic:  # keep the old preconditioning blocks
+                self.P.destroy()
+                self.P, self._pc_blocks = old_P, old_blocks
+            self.ksp.setOperators(self.A, self.P)
+            old_A.destroy()
+        elif self.monolithic:
+            self.A.zeroEntries()
+            fem_petsc.assemble_matrix_block(self.A, self.a, bcs=self.bcs)
+            self.A.assemble()
+        else:
+            self.A.zeroEntries()
+            fem_petsc.assemble_matrix_nest(self.A, self.a, bcs=self.bcs)
+            self.A.assemble()
+        t1 = time.perf_counter()
+        self.timings = {"assemble": t1 - t0, "setup": 0.0}
+        self.setup_time = t1 - t0
+        self._setup_pending = self.setup_time
+        return self.setup_time
 
     # -- solve ------------------------------------------------------------------------------
     def _assemble_rhs(self) -> PETSc.Vec:
-        if self.method == "mumps" and self.periodic is None:
+        if self.monolithic and self.periodic is None:
             if self._b is None:
                 self._b = fem_petsc.create_vector_block(self.L)
             with self._b.localForm() as b_local:
@@ -483,7 +578,7 @@ class StokesSolver:
         b = self._assemble_rhs()
         if self.periodic is not None:
             return self._solve_reduced(b, u, p)
-        if self.method == "mumps":
+        if self.monolithic:
             x = self.A.createVecRight() if self._x is None else self._x
             self._x = x
             if self.ksp.getInitialGuessNonzero():
@@ -494,14 +589,25 @@ class StokesSolver:
         t0 = time.perf_counter()
         self.ksp.solve(b, x)
         solve_time = time.perf_counter() - t0
-        if self.method == "mumps":
+        if self.monolithic:
             u.x.array[: self._n_u_local] = x.array_r[: self._n_u_local]
             p.x.array[: self._n_p_local] = x.array_r[self._n_u_local :]
         u.x.scatter_forward()
         p.x.scatter_forward()
         record = self._record(b, x, solve_time)
-        if self.method != "mumps":
+        if not self.monolithic:
             x.destroy()
+        return self._checked(record)
+
+    def _checked(self, record: SolveRecord) -> SolveRecord:
+        self.solves_since_setup += 1
+        if self._first_iterations is None:
+            self._first_iterations = record.iterations
+        limit = self.rebuild_iterations
+        if not self.monolithic:
+            limit = max(limit, int(1.2 * self._first_iterations))
+        if record.iterations > limit or not record.converged:
+            self._rebuild_next = True
         return check(self.ksp, record)
 
     def _solve_reduced(self, b: PETSc.Vec, u: fem.Function, p: fem.Function) -> SolveRecord:
@@ -509,18 +615,27 @@ class StokesSolver:
         maps = self.periodic
         folded = [m.fold(part, m.create_vector())
                   for m, part in zip(maps, b.getNestSubVecs(), strict=True)]
-        if self.method == "mumps":
+        warm = self.ksp.getInitialGuessNonzero()
+        guess = [m.create_vector() for m in maps]
+        if warm:
+            for m, f, g in zip(maps, (u, p), guess, strict=True):
+                m.restrict(f.vector, g)
+        if self.monolithic:
             b_hat, x_hat = self.A.createVecLeft(), self.A.createVecRight()
             n_u = folded[0].getLocalSize()
             b_hat.array[:n_u] = folded[0].array_r
             b_hat.array[n_u:] = folded[1].array_r
+            x_hat.array[:n_u] = guess[0].array_r
+            x_hat.array[n_u:] = guess[1].array_r
+            for g in guess:
+                g.destroy()
         else:
             b_hat = PETSc.Vec().createNest(folded, comm=self.comm)
-            x_hat = PETSc.Vec().createNest([m.create_vector() for m in maps], comm=self.comm)
+            x_hat = PETSc.Vec().createNest(guess, comm=self.comm)
         t0 = time.perf_counter()
         self.ksp.solve(b_hat, x_hat)
         solve_time = time.perf_counter() - t0
-        if self.method == "mumps":
+        if self.monolithic:
             n_u = folded[0].getLocalSize()
             folded[0].array[:] = x_hat.array_r[:n_u]  # the folded vectors take the solution
             folded[1].array[:] = x_hat.array_r[n_u:]
@@ -532,7 +647,7 @@ class StokesSolver:
         record = self._record(b_hat, x_hat, solve_time)
         for vec in (b_hat, x_hat, *folded):
             vec.destroy()
-        return check(self.ksp, record)
+        return self._checked(record)
 
     def _record(self, b: PETSc.Vec, x: PETSc.Vec, solve_time: float) -> SolveRecord:
         true_residual = self._true_residual(b, x)
@@ -551,6 +666,7 @@ class StokesSolver:
                 "true_residual_norm": true_residual,
                 "rhs_norm": b_norm,
                 "true_relative_residual": true_residual / b_norm if b_norm > 0 else 0.0,
+                "preconditioner_age": self.solves_since_setup,
             },
         )
         self._setup_pending = 0.0

@@ -1,0 +1,145 @@
+"""The time step's reused factorizations (``solver.stokes = "factored"``, the chord Newton)
+give the answers of fresh ones, on 1 to 4 ranks, with walls and with periodic sides."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from dolfinx import fem
+from mpi4py import MPI
+
+from fullmodel.case import Case
+from fullmodel.params import BASELINE_SOLVER
+from fullmodel.simulation import Simulation
+from fullmodel.solvers.stokes_solver import StokesSolver
+
+FRESH = BASELINE_SOLVER | {"stokes": "direct"}  # a fresh factorization everywhere
+
+
+def _case(solver, sides="walls", **tables):
+    base = {"mesh": {"Lx": 16.0, "Ly": 8.0, "nx": 6, "ny": 3, "nz": 3, "sides": sides},
+            "inlet": {"J0": 2.0, "eps": 0.05, "seed": 3, "column_cells": 48},
+            "initial": {"amplitude": 0.05, "mode_y": 2},  # even: periodic sides too
+            "time": {"t_end": 3.0, "dt_initial": 0.2},
+            "solver": solver}
+    for name, table in tables.items():
+        base[name] = base.get(name, {}) | table
+    return Case.from_dict(base)
+
+
+def _agree(a: Simulation, b: Simulation, tol=1e-8):
+    assert a.step_count == b.step_count
+    assert np.max(np.abs(a.surface.h - b.surface.h)) < tol * a.h0
+    assert np.max(np.abs(a.rho_by_key()[1] - b.rho_by_key()[1])) < tol
+
+
+@pytest.mark.parametrize("sides", ["walls", "periodic"])
+def test_reused_factorizations_reproduce_fresh_ones(sides):
+    fresh = Simulation(_case(FRESH, sides), comm=MPI.COMM_SELF)
+    fresh.run()
+    new = Simulation(_case({}, sides), comm=MPI.COMM_SELF)  # the defaults: factored, chord
+    new.run()
+    _agree(new, fresh)
+    steps = new.step_count
+    # One factorization (the surface moved less than 5 % of h0), every solve converged in
+    # a few iterations, and far fewer Jacobians than Newton iterations.
+    assert new.stokes.factorizations < steps / 2
+    assert max(r.stokes_iterations for r in new.records) <= 6
+    assert new.newton.jacobians < sum(r.newton_iterations for r in new.records) / 2
+    assert fresh.stokes.factorizations == steps
+
+
+def test_the_factorization_is_rebuilt_by_its_rules():
+    moved = Simulation(_case({"rebuild_surface_change": 1e-9}), comm=MPI.COMM_SELF)
+    moved.run(1.0)
+    assert moved.stokes.factorizations == moved.step_count  # every step: the surface moved
+    slow = Simulation(_case({"rebuild_iterations": 1}), comm=MPI.COMM_SELF)
+    slow.run(1.0)
+    # A solve with the kept factorization needs 2+ iterations: the next one refactorizes.
+    assert slow.stokes.factorizations >= 2
+    for before, after in zip(slow.records[:-1], slow.records[1:], strict=True):
+        if before.stokes_iterations > 1:
+            assert after.stokes_setup_time > 0 and after.stokes_iterations == 1
+    fresh = Simulation(_case(FRESH), comm=MPI.COMM_SELF)
+    fresh.run(1.0)
+    _agree(moved, fresh)
+    _agree(slow, fresh)
+
+
+def test_factored_solve_on_a_moved_mesh_meets_its_tolerance():
+    sim = Simulation(_case({}), comm=MPI.COMM_SELF)
+    sim.advance()
+    solver = sim.stokes
+    assert solver.factorizations == 1
+    h = sim.surface.h * (1 + 0.03 * np.cos(np.pi * sim.grid.y / 8.0))  # 3 % of h0
+    sim._move_mesh(h)
+    solver.update_operator()
+    assert solver.factorizations == 1  # kept
+    u, p = fem.Function(sim.V), fem.Function(sim.Q)
+    record = solver.solve(u, p)
+    assert record.converged and record.info["true_relative_residual"] < 1e-9
+    # From a zero guess: the kept factors are the inverse of an operator 3 % off, so
+    # each iteration gains a factor of about 0.03: 1e-10 in log(1e-10)/log(0.03) ≈ 7.
+    assert 2 <= record.iterations <= 8
+    exact = StokesSolver(sim.V, sim.Q, solver.a, solver.L, solver.bcs, sim.constants.eta,
+                         method="mumps", prefix="exact_")
+    ue, pe = fem.Function(sim.V), fem.Function(sim.Q)
+    exact.solve(ue, pe)
+    assert np.max(np.abs(u.x.array - ue.x.array)) < 1e-8 * np.max(np.abs(ue.x.array))
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("sides", ["walls", "periodic"])
+def test_reused_factorizations_agree_on_one_and_two_ranks(comm, sides):
+    world = Simulation(_case({}, sides, time={"t_end": 2.0}), comm=comm)
+    world.run()
+    alone = Simulation(_case({}, sides, time={"t_end": 2.0}), comm=MPI.COMM_SELF)
+    alone.run()
+    _agree(world, alone, tol=1e-9)
+
+
+_SCRIPT = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    from mpi4py import MPI
+    from fullmodel.case import Case
+    from fullmodel.simulation import Simulation
+    case = Case.from_dict(json.loads(sys.argv[1]))
+    sim = Simulation(case, comm=MPI.COMM_WORLD)
+    sim.run()
+    keys, rho = sim.rho_by_key()
+    if MPI.COMM_WORLD.rank == 0:
+        np.savez(sys.argv[2], h=sim.surface.h, keys=keys, rho=rho, steps=sim.step_count)
+""")
+
+
+@pytest.mark.serial  # launches its own mpirun
+@pytest.mark.parametrize("solver", [{}, {"stokes": "iterative"}], ids=["factored", "iterative"])
+def test_three_and_four_ranks_give_the_one_rank_results(tmp_path, solver):
+    case = _case(solver, time={"t_end": 1.5}).to_dict()
+    script = tmp_path / "run.py"
+    script.write_text(_SCRIPT)
+    # Oversubscribed on 2 cores: idle ranks yield instead of busy-polling.
+    env = os.environ | {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
+                        "OMPI_MCA_mpi_yield_when_idle": "1",
+                        "OMPI_MCA_rmaps_base_oversubscribe": "1", "OPENBLAS_NUM_THREADS": "1"}
+    results = {}
+    for n in (1, 3, 4):
+        out = tmp_path / f"np{n}.npz"
+        res = subprocess.run(["mpirun", "-n", str(n), sys.executable, str(script),
+                              json.dumps(case), str(out)], capture_output=True, text=True,
+                             timeout=600, env=env, cwd=pathlib.Path(__file__).parents[1])
+        assert res.returncode == 0, res.stderr[-3000:]
+        results[n] = np.load(out)
+    one = results[1]
+    for n in (3, 4):
+        r = results[n]
+        assert int(r["steps"]) == int(one["steps"])
+        assert np.array_equal(r["keys"], one["keys"])
+        assert np.max(np.abs(r["h"] - one["h"])) < 1e-9 * np.max(one["h"])
+        assert np.max(np.abs(r["rho"] - one["rho"])) < 1e-8
