@@ -1,86 +1,217 @@
-r"""Cost of one full-model time step against one Stokes solve, and steps per hour.
+r"""Cost of a full-model time step: today's solver configuration and the new one, side by side.
 
-A step (``fullmodel.simulation``) is one Stokes solve (operator assembly and
-preconditioner set-up, because the mesh moved, plus the solve), the column fluxes,
-the h update and mesh motion, one Newton solve of ρ, and the mass check.  The unit
-is the Stokes solve *as the step makes it* (set-up + solve); the goal is a whole step
-within 1.5 of them.  Timer regions per step: ``stokes_setup``, ``stokes_solve``,
-``newton``, ``other`` (= step - the three).  Warm-up steps (JIT, first factorization)
-are excluded.
+A step (``fullmodel.simulation``) is one Stokes solve (operator assembly and, when due,
+preconditioner set-up, because the mesh moved), the column fluxes, the h update and
+mesh motion, one Newton solve of ρ, and the mass check.  For every chute
+(``--chutes``) this runs every solver configuration (``--configs``) from the same
+initial state for ``--warmup`` + ``--steps`` steps, in one process, one after the
+other, and records per configuration:
 
-    python benchmarks/fullmodel_step_cost.py [case.toml] --steps 20 --json out.json
-    mpirun -n 2 python benchmarks/fullmodel_step_cost.py ...
+- seconds per step and per simulated time unit, mean Δt and the limit that binds;
+- the timer regions per step: ``stokes_setup`` (assembly + factorization or AMG set-up),
+  ``stokes_solve``, ``newton``, ``other``; the set-up share of the Stokes time;
+- Stokes iterations and SpMV-equivalents per solve (solve seconds over the seconds of
+  one product with the block operator), factorizations, Newton iterations and
+  Jacobians per step;
+- the peak resident memory per rank (reset before each configuration);
+- the state after the last step against the first configuration's: max|Δh|/h0 and
+  max|Δρ| (the configurations solve to the same tolerances, so these are at solver
+  tolerance);
+
+and ``simulated_time_speedup`` = (simulated time per wall second of each configuration)
+/ (that of the first).  Warm-up steps (JIT, the dt ramp) are excluded from the means;
+the factorization made in the warm-up is reported as ``first_setup_s``.
+
+Configurations (``fullmodel.params.Solver`` keys over the chute's case):
+
+- ``baseline``: today's (2026-12) configuration, :data:`fullmodel.params.BASELINE_SOLVER`
+  with the chute's own ``solver.stokes`` (``direct`` for the default case, ``iterative``
+  for the report's full chute): a fresh preconditioner or factorization every step,
+  zero initial guess, a fresh Jacobian and factorization every Newton iteration;
+- ``new``: the ``Solver`` defaults: ``factored`` Stokes (a MUMPS factorization kept as
+  the GMRES preconditioner across steps), warm start, chord Newton (``reuse``);
+- ``iterative-warm``: ``iterative`` (block AMG) with warm start, the AMG set-up kept
+  across steps and the chord Newton.
+
+Chutes: ``default`` (``fullmodel/cases/default.toml``) and ``report-full`` (the
+validation report's full chute, ``fullmodel/report/full.toml``: 64 × 20, 150k DOFs).
+
+    mpirun -n 2 python benchmarks/fullmodel_step_cost.py \
+        --json benchmarks/results/fullmodel_step_cost.json
+    python benchmarks/fullmodel_step_cost.py --short --json /tmp/s.json     # CI: seconds
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import logging
+import os
 import pathlib
+import platform
+import resource
 import sys
 import time
 
 import numpy as np
 from mpi4py import MPI
 
+from fullmodel.case import Case, load_case
+from fullmodel.params import BASELINE_SOLVER
+from fullmodel.report.compute import full_chute_case
+from fullmodel.report.config import load as load_report_config
+from fullmodel.simulation import Simulation
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("case", nargs="?",
-                    default=str(pathlib.Path(__file__).parents[1] / "fullmodel/cases/default.toml"))
-    ap.add_argument("--steps", type=int, default=20)
-    ap.add_argument("--warmup", type=int, default=2)
-    ap.add_argument("--stokes", choices=["direct", "iterative"], help="override solver.stokes")
-    ap.add_argument("--json", help="write the JSON here (default: stdout)")
-    args = ap.parse_args(argv)
-    logging.getLogger("fullmodel").setLevel(logging.WARNING)
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SCHEMA = "fullmodel_step_cost/2"
 
-    from fullmodel.case import Case, load_case
-    from fullmodel.simulation import Simulation
+CONFIGS = {
+    "baseline": lambda case: BASELINE_SOLVER | {"stokes": case.solver.stokes},
+    "new": lambda case: {"stokes": "factored", "warm_start": True, "newton_jacobian": "reuse"},
+    "iterative-warm": lambda case: {"stokes": "iterative", "warm_start": True,
+                                    "reuse_preconditioner": True, "newton_jacobian": "reuse"},
+}
 
-    comm = MPI.COMM_WORLD
-    case = load_case(args.case)
-    if args.stokes:
-        case = Case.from_dict(case.to_dict() | {"solver": case.solver.to_dict()
-                                                | {"stokes": args.stokes}})
+
+def chute_case(name: str) -> Case:
+    if name == "default":
+        return load_case(ROOT / "fullmodel/cases/default.toml")
+    if name.startswith("report-"):
+        d = full_chute_case(load_report_config(name.split("-", 1)[1]), "/tmp/step-cost")
+        return Case.from_dict(d)
+    return load_case(name)
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _reset_peak_rss() -> None:
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+
+
+def run_config(case: Case, solver: dict, steps: int, warmup: int, comm) -> tuple[dict, dict]:
+    case = Case.from_dict(case.to_dict() | {"solver": case.solver.to_dict() | solver})
+    import gc
+
+    gc.collect()
+    _reset_peak_rss()
     t0 = time.perf_counter()
     sim = Simulation(case, comm=comm)
     setup = time.perf_counter() - t0
-    for _ in range(args.warmup):
-        sim.advance(1e30)
-    walls, stokes_setup, stokes_solve, newton, dts, its = [], [], [], [], [], []
-    for _ in range(args.steps):
+    first_setup = 0.0
+    for _ in range(warmup):
+        r = sim.advance(1e30)
+        first_setup += r.stokes_setup_time
+    fact0, jac0 = sim.stokes.factorizations, sim.newton.jacobians
+    rows = []
+    for _ in range(steps):
         comm.Barrier()
         t = time.perf_counter()
         r = sim.advance(1e30)
         comm.Barrier()
-        walls.append(time.perf_counter() - t)
-        stokes_setup.append(r.stokes_setup_time)
-        stokes_solve.append(r.stokes_time)
-        newton.append(r.newton_time)
-        dts.append(r.dt)
-        its.append(r.stokes_iterations)
-    walls, ss, so, nw = map(np.array, (walls, stokes_setup, stokes_solve, newton))
-    stokes = ss + so
-    m = case.mesh
-    result = {
-        "case": args.case, "ranks": comm.size, "stokes_method": case.solver.stokes,
-        "mesh": {"Lx": m.Lx, "Ly": m.Ly, "nx": m.nx, "ny": m.ny, "nz": m.nz, "sides": m.sides},
-        "stokes_dofs": sim.stokes.dofs, "rho_dofs": sim.Vrho.dofmap.index_map.size_global,
-        "stokes_dofs_per_rank": sim.stokes.dofs / comm.size,
-        "setup_seconds": setup, "steps": args.steps, "warmup": args.warmup,
-        "seconds_per_step": float(walls.mean()),
+        rows.append((time.perf_counter() - t, r))
+    spmv = min(sim.stokes.matvec_time(10) for _ in range(3))
+    wall = np.array([w for w, _ in rows])
+    rec = [r for _, r in rows]
+    ss = np.array([r.stokes_setup_time for r in rec])
+    so = np.array([r.stokes_time for r in rec])
+    nw = np.array([r.newton_time for r in rec])
+    dt = np.array([r.dt for r in rec])
+    binding = [min(r.limits, key=r.limits.get) for r in rec]
+    peak = comm.allreduce(_peak_rss_mb(), op=MPI.MAX)
+    out = {
+        "solver": case.solver.to_dict(),
+        "setup_seconds": setup, "first_setup_s": first_setup,
+        "seconds_per_step": float(wall.mean()),
+        "seconds_per_simulated_time": float(wall.sum() / dt.sum()),
+        "simulated_time_per_wall_second": float(dt.sum() / wall.sum()),
+        "mean_dt": float(dt.mean()),
+        "binding_limit": max(set(binding), key=binding.count),
+        "limits_last_step": rec[-1].limits,
         "timers_per_step": {"stokes_setup": float(ss.mean()), "stokes_solve": float(so.mean()),
                             "newton": float(nw.mean()),
-                            "other": float((walls - stokes - nw).mean())},
-        "step_over_stokes_solve": float(walls.mean() / stokes.mean()),
-        "stokes_iterations_mean": float(np.mean(its)),
-        "mean_dt": float(np.mean(dts)),
-        "steps_per_hour": float(3600.0 / walls.mean()),
-        "simulated_time_per_hour": float(3600.0 / walls.mean() * np.mean(dts)),
+                            "other": float((wall - ss - so - nw).mean())},
+        "stokes_setup_share": float(ss.sum() / (ss.sum() + so.sum())),
+        "stokes_iterations_mean": float(np.mean([r.stokes_iterations for r in rec])),
+        "stokes_iterations_max": int(max(r.stokes_iterations for r in rec)),
+        "spmv_seconds": spmv,
+        "spmv_equivalents_per_solve": float(so.mean() / spmv),
+        "spmv_equivalents_per_step": float(wall.mean() / spmv),
+        "factorizations_in_window": sim.stokes.factorizations - fact0,
+        "newton_iterations_mean": float(np.mean([r.newton_iterations for r in rec])),
+        "jacobians_per_step": (sim.newton.jacobians - jac0) / steps,
+        "peak_rss_MB_per_rank": peak,
+        "kb_per_stokes_dof": peak * comm.size * 1024 / sim.stokes.dofs,
         "mass_error_max": sim.mass_error_max,
+        "t_end": sim.t,
     }
+    keys, rho = sim.rho_by_key()
+    state = {"h": sim.surface.h.copy(), "rho": rho, "h0": sim.h0, "t": sim.t}
+    info = {"stokes_dofs": sim.stokes.dofs, "rho_dofs": sim.Vrho.dofmap.index_map.size_global,
+            "mesh": case.mesh.to_dict()}
+    del sim
+    gc.collect()
+    return out | {"_info": info}, state
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--chutes", default="default,report-full",
+                    help="comma-separated: default, report-full, report-coarse or a case file")
+    ap.add_argument("--configs", default="baseline,new",
+                    help=f"comma-separated, the first is the reference: {', '.join(CONFIGS)}")
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--warmup", type=int, default=3)
+    ap.add_argument("--short", action="store_true", help="CI: the default chute, 4 + 2 steps")
+    ap.add_argument("--note", default="", help="what else ran on the machine (recorded)")
+    ap.add_argument("--json", help="write the JSON here (default: stdout only)")
+    args = ap.parse_args(argv)
+    if args.short:
+        args.chutes, args.steps, args.warmup = "default", 4, 2
+    logging.getLogger("fullmodel").setLevel(logging.WARNING)
+    logging.getLogger("geometry").setLevel(logging.WARNING)
+    comm = MPI.COMM_WORLD
+    configs = args.configs.split(",")
+    unknown = [c for c in configs if c not in CONFIGS]
+    if unknown:
+        ap.error(f"unknown configuration(s) {unknown}; choose from {list(CONFIGS)}")
+    result = {
+        "schema": SCHEMA, "ranks": comm.size, "steps": args.steps, "warmup": args.warmup,
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "machine": {"node": platform.node(), "cpus": os.cpu_count(),
+                    "load_before": os.getloadavg()},
+        "note": args.note, "chutes": {},
+    }
+    wall0 = time.perf_counter()
+    for chute in args.chutes.split(","):
+        case = chute_case(chute)
+        entry, states = {"configs": {}}, {}
+        for name in configs:
+            if comm.rank == 0:
+                print(f"[step-cost] {chute}: {name} ...", file=sys.stderr, flush=True)
+            out, states[name] = run_config(case, CONFIGS[name](case), args.steps, args.warmup,
+                                           comm)
+            entry |= out.pop("_info")
+            entry["configs"][name] = out
+        ref = configs[0]
+        entry["simulated_time_speedup"] = {
+            name: entry["configs"][name]["simulated_time_per_wall_second"]
+            / entry["configs"][ref]["simulated_time_per_wall_second"] for name in configs}
+        entry["state_difference"] = {
+            name: {"max_dh_over_h0": float(np.max(np.abs(states[name]["h"] - states[ref]["h"]))
+                                           / states[ref]["h0"]),
+                   "max_drho": float(np.max(np.abs(states[name]["rho"] - states[ref]["rho"]))),
+                   "dt_end": states[name]["t"] - states[ref]["t"]}
+            for name in configs}
+        result["chutes"][chute] = entry
+    result["machine"]["load_after"] = os.getloadavg()
+    result["wall_s"] = time.perf_counter() - wall0
     if comm.rank == 0:
         text = json.dumps(result, indent=1)
         if args.json:

@@ -152,7 +152,14 @@ VARIANTS = {
     "mumps": ("mumps", {}),
     # LDL^T of the symmetric indefinite matrix: the strongest direct baseline.
     "mumps_ldlt": ("mumps", {"pc_type": "cholesky"}),
+    # GMRES preconditioned by the MUMPS factorization of the operator *before* the mesh
+    # moved (the time loop's solver): factorized on the flat layer, then the surface is
+    # moved by 3 % of h (z stretched by 1 + 0.03 cos(πx/Lx) cos(πy/Ly)) and the solve is
+    # timed on the new operator with the old factorization, from a zero guess
+    # ("iterations") and from the flat layer's solution ("warm_iterations": a step).
+    "factored": ("factored", {}),
 }
+MOVED_SURFACE = 0.03
 
 
 def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Regions) -> dict:
@@ -164,6 +171,26 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
     with regions("setup_total"):
         solver.assemble_operator()
     u, p = fem.Function(V), fem.Function(Q)
+    warm = None
+    if method == "factored":
+        timings = dict(solver.timings)
+        solver.solve(u, p)  # on the flat layer
+        flat_u, flat_p = u.x.array.copy(), p.x.array.copy()
+        msh = V.mesh
+        x = msh.geometry.x
+        Lx, Ly = x[:, 0].max(), x[:, 1].max()
+        Lx, Ly = comm.allreduce(Lx, op=MPI.MAX), comm.allreduce(Ly, op=MPI.MAX)
+        x[:, 2] *= 1 + MOVED_SURFACE * np.cos(np.pi * x[:, 0] / Lx) * np.cos(np.pi * x[:, 1] / Ly)
+        with regions("update_operator"):
+            solver.update_operator()
+        assert solver.factorizations == 1
+        solver.ksp.setInitialGuessNonzero(True)
+        u.x.array[:], p.x.array[:] = flat_u, flat_p
+        with regions("warm_solve"):
+            warm = solver.solve(u, p)
+        warm = (warm, regions.times["warm_solve"], regions.times["update_operator"])
+        solver.ksp.setInitialGuessNonzero(False)
+        solver.timings = timings
     records = []
     for _ in range(repeats):
         with regions("solve"):
@@ -204,6 +231,12 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
         "p_norm": float(p.vector.norm()),
         "options": {k: str(v) for k, v in (default_options(method) | options).items()},
     }
+    if warm is not None:
+        record_w, time_w, update = warm
+        result |= {"moved_surface": MOVED_SURFACE, "warm_iterations": record_w.iterations,
+                   "warm_true_relative_residual": record_w.info["true_relative_residual"],
+                   "time_warm_solve": time_w, "warm_solve_matvec_units": time_w / matvec,
+                   "time_update_operator": update}
     solver._destroy()
     del solver, u, p
     _release_memory()
@@ -241,7 +274,7 @@ def main(argv=None) -> int:
     # Methods outer, sizes inner, iterative before direct: a method's peak memory is
     # not inflated by what an earlier (bigger) factorization left in the heap.
     cases = []
-    order = sorted(args.methods, key=lambda m: m.startswith("mumps"))
+    order = sorted(args.methods, key=lambda m: m.startswith("mumps") or m == "factored")
     for method in order:
         for nz in args.sizes:
             regions = Regions(comm)
@@ -255,7 +288,7 @@ def main(argv=None) -> int:
                     + Q.dofmap.index_map.size_global)
             base = {"nz": nz, "cells": list(cells), "ranks": comm.size,
                     "time_mesh": regions.times["mesh"]}
-            if method.startswith("mumps") and dofs > args.mumps_max_dofs:
+            if (method.startswith("mumps") or method == "factored") and dofs > args.mumps_max_dofs:
                 reason = (f"skipped: {dofs} DOFs > {args.mumps_max_dofs:.3g} "
                           "(MUMPS LU needed 5.7 GB at 2.2e5 DOFs; fill grows ~N^(4/3) in 3D)")
                 cases.append(base | {"method": method, "dofs": dofs, "skipped": reason})
