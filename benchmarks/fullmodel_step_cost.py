@@ -31,7 +31,9 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
 - ``new``: the ``Solver`` defaults: ``factored`` Stokes (a MUMPS factorization kept as
   the GMRES preconditioner across steps), warm start, chord Newton (``reuse``);
 - ``iterative-warm``: ``iterative`` (block AMG) with warm start, the AMG set-up kept
-  across steps and the chord Newton.
+  across steps and the chord Newton;
+- ``new-rtol1e-8``: ``new`` with both tolerances 1e-8 instead of 1e-10 (what a looser
+  tolerance would buy, and how far the state moves).
 
 Chutes: ``default`` (``fullmodel/cases/default.toml``) and ``report-full`` (the
 validation report's full chute, ``fullmodel/report/full.toml``: 64 × 20, 150k DOFs).
@@ -71,6 +73,9 @@ CONFIGS = {
     "new": lambda case: {"stokes": "factored", "warm_start": True, "newton_jacobian": "reuse"},
     "iterative-warm": lambda case: {"stokes": "iterative", "warm_start": True,
                                     "reuse_preconditioner": True, "newton_jacobian": "reuse"},
+    # The tolerance lever alone: 'new' with Stokes and Newton tolerances 1e-8, not 1e-10.
+    "new-rtol1e-8": lambda case: {"stokes": "factored", "warm_start": True,
+                                  "newton_jacobian": "reuse", "rtol": 1e-8, "newton_rtol": 1e-8},
 }
 
 
@@ -84,11 +89,24 @@ def chute_case(name: str) -> Case:
 
 
 def _peak_rss_mb() -> float:
+    """The peak resident memory since the last reset (VmHWM; getrusage's is never reset)."""
+    try:
+        for line in pathlib.Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _reset_peak_rss() -> None:
+    """Hand freed heap pages back (glibc), then reset the peak to the current size."""
+    import ctypes
+    import gc
+
+    gc.collect()
     try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
         with open("/proc/self/clear_refs", "w") as f:
             f.write("5")
     except OSError:
@@ -97,10 +115,8 @@ def _reset_peak_rss() -> None:
 
 def run_config(case: Case, solver: dict, steps: int, warmup: int, comm) -> tuple[dict, dict]:
     case = Case.from_dict(case.to_dict() | {"solver": case.solver.to_dict() | solver})
-    import gc
-
-    gc.collect()
     _reset_peak_rss()
+    rss_before = comm.allreduce(_peak_rss_mb(), op=MPI.MAX)
     t0 = time.perf_counter()
     sim = Simulation(case, comm=comm)
     setup = time.perf_counter() - t0
@@ -147,7 +163,9 @@ def run_config(case: Case, solver: dict, steps: int, warmup: int, comm) -> tuple
         "newton_iterations_mean": float(np.mean([r.newton_iterations for r in rec])),
         "jacobians_per_step": (sim.newton.jacobians - jac0) / steps,
         "peak_rss_MB_per_rank": peak,
+        "rss_before_MB_per_rank": rss_before,
         "kb_per_stokes_dof": peak * comm.size * 1024 / sim.stokes.dofs,
+        "kb_per_stokes_dof_solver": (peak - rss_before) * comm.size * 1024 / sim.stokes.dofs,
         "mass_error_max": sim.mass_error_max,
         "t_end": sim.t,
     }
@@ -155,8 +173,9 @@ def run_config(case: Case, solver: dict, steps: int, warmup: int, comm) -> tuple
     state = {"h": sim.surface.h.copy(), "rho": rho, "h0": sim.h0, "t": sim.t}
     info = {"stokes_dofs": sim.stokes.dofs, "rho_dofs": sim.Vrho.dofmap.index_map.size_global,
             "mesh": case.mesh.to_dict()}
+    sim.stokes._destroy()
     del sim
-    gc.collect()
+    _reset_peak_rss()
     return out | {"_info": info}, state
 
 
@@ -164,7 +183,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--chutes", default="default,report-full",
                     help="comma-separated: default, report-full, report-coarse or a case file")
-    ap.add_argument("--configs", default="baseline,new",
+    ap.add_argument("--configs", default="baseline,iterative-warm,new",
                     help=f"comma-separated, the first is the reference: {', '.join(CONFIGS)}")
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--warmup", type=int, default=3)

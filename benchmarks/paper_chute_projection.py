@@ -31,6 +31,8 @@ import math
 import pathlib
 import sys
 
+import numpy as np
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
@@ -38,6 +40,28 @@ def taylor_hood_dofs(nx: int, ny: int, nz: int) -> int:
     p2 = (2 * nx + 1) * (2 * ny + 1) * (2 * nz + 1)
     p1 = (nx + 1) * (ny + 1) * (nz + 1)
     return 3 * p2 + p1
+
+
+def _scaling(cfg: dict, n0: int, ranks: int, steps_per_factorization: float):
+    """(core-seconds per step, bytes) as functions of the DOFs N, from one measurement."""
+    core_s = cfg["seconds_per_step"] * ranks  # core-seconds per step at n0
+    mem = cfg["kb_per_stokes_dof"] * 1024 * n0
+    if cfg["solver"]["stokes"] not in ("factored", "direct"):
+        return (lambda m: core_s * m / n0), (lambda m: mem * m / n0), \
+            "linear in N (bounded iterations)"
+    setup_share = cfg["timers_per_step"]["stokes_setup"] / cfg["seconds_per_step"]
+    first = cfg["first_setup_s"] * ranks
+
+    def cost(m):
+        r = m / n0
+        log_r = math.log(m) / math.log(n0)
+        return (core_s * (1 - setup_share) * r * log_r  # solves: N log N
+                + core_s * setup_share * r  # the in-place reassembly: linear
+                + first * r**1.5 / steps_per_factorization)
+
+    return cost, (lambda m: mem * (m / n0) * math.log(m) / math.log(n0)), (
+        f"solves N log N, factorization N^1.5 every {steps_per_factorization:g} steps, "
+        "memory N log N")
 
 
 def main(argv=None) -> int:
@@ -63,43 +87,35 @@ def main(argv=None) -> int:
     mesh0 = chute["mesh"]
     nx, ny = round(args.Lx / args.dx), round(args.Ly / args.dx)
     n = taylor_hood_dofs(nx, ny, args.nz)
-    ratio = n / n0
-    rows = {}
+    rows, per_step_at = {}, {}
     for name, cfg in chute["configs"].items():
         dt = cfg["mean_dt"] * args.dt_scale
         cfl = cfg["limits_last_step"]["cfl"]
         speed = args.wave_speed or 0.5 * (mesh0["Lx"] / mesh0["nx"]) / cfl  # cfl = 0.5 dx / c
         transit = args.Lx / speed
         steps = transit / dt
-        core_s = cfg["seconds_per_step"] * ranks  # core-seconds per step at n0
-        mem = cfg["kb_per_stokes_dof"] * 1024 * n0  # bytes at n0 (all ranks)
-        if cfg["solver"]["stokes"] in ("factored", "direct"):
-            log_ratio = math.log(n) / math.log(n0)
-            setup_share = cfg["timers_per_step"]["stokes_setup"] / cfg["seconds_per_step"]
-            first = cfg["first_setup_s"] * ranks
-            per_step = (core_s * (1 - setup_share) * ratio * log_ratio
-                        + core_s * setup_share * ratio  # the in-place reassembly: linear
-                        + first * ratio**1.5 / args.steps_per_factorization)
-            memory = mem * ratio * log_ratio
-            scaling = "solves N log N, factorization N^1.5 every "
-            scaling += f"{args.steps_per_factorization:g} steps, memory N log N"
-        else:
-            per_step = core_s * ratio
-            memory = mem * ratio
-            scaling = "linear in N (bounded iterations)"
-        core_hours = steps * per_step / 3600
+        cost, memory, scaling = _scaling(cfg, n0, ranks, args.steps_per_factorization)
+        per_step_at[name] = cost
+        core_hours = steps * cost(n) / 3600
         rows[name] = {
             "solver": cfg["solver"]["stokes"], "scaling": scaling,
-            "dofs": n, "memory_GB": memory / 1e9, "dt": dt, "wave_speed": speed,
+            "dofs": n, "memory_GB": memory(n) / 1e9, "dt": dt, "wave_speed": speed,
             "transit_time": transit, "steps_per_transit": steps,
-            "core_seconds_per_step": per_step,
+            "core_seconds_per_step": cost(n),
             "core_hours_per_transit": core_hours,
             "ranks_for_one_transit_per_day": math.ceil(core_hours / (24 * args.efficiency)),
         }
+    # Up to which size the kept factorization pays against the block-AMG solver.
+    crossover = None
+    if "new" in per_step_at and "iterative-warm" in per_step_at:
+        sizes = n0 * np.logspace(-1, 4, 400)
+        worse = [m for m in sizes if per_step_at["new"](m) > per_step_at["iterative-warm"](m)]
+        crossover = float(worse[0]) if worse else None
     doc = {"assumptions": vars(args) | {"measured_dofs": n0, "measured_ranks": ranks,
                                         "measured_mesh": mesh0, "cells": [nx, ny, args.nz],
                                         "measured_date": measured.get("date")},
-           "projection": rows}
+           "projection": rows,
+           "factored_pays_up_to_dofs": crossover}
     pathlib.Path(args.out + ".json").write_text(json.dumps(doc, indent=1) + "\n")
     lines = [f"# The paper's chute ({args.Lx:g} × {args.Ly:g}) in the full model",
              "",
@@ -115,6 +131,10 @@ def main(argv=None) -> int:
                      f"{r['dt']:.2f} | {r['steps_per_transit']:.0f} | "
                      f"{r['core_seconds_per_step']:.3g} | {r['core_hours_per_transit']:.3g} | "
                      f"{r['ranks_for_one_transit_per_day']} |")
+    if crossover:
+        lines += ["", f"The kept factorization ('new') costs less per step than the block-AMG "
+                  f"solver ('iterative-warm') up to about {crossover:.2g} Stokes DOFs "
+                  f"(with these scalings)."]
     pathlib.Path(args.out + ".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -9,7 +9,8 @@ elsewhere, a smooth body force:
 
 For every size (``--sizes``: numbers of layers ``nz``; ``nx = Lx nz / (aspect h)``,
 ``ny = Ly nz / (aspect h)``, about ``200 nz³`` DOFs with the defaults) and method
-(``--methods``: ``gmres``, ``minres``, ``mumps`` (LU), ``mumps_ldlt``) it records, in
+(``--methods``: ``gmres``, ``minres``, ``mumps`` (LU), ``mumps_ldlt``, ``factored`` (GMRES on
+the MUMPS factors of a 3 %-moved mesh, the time loop's solver)) it records, in
 named timer regions,
 ``mesh``, ``assemble`` (matrices), ``setup`` (preconditioner or factorization) and
 ``solve`` (the best of ``--repeats`` solves with the set-up reused), plus the
@@ -152,11 +153,11 @@ VARIANTS = {
     "mumps": ("mumps", {}),
     # LDL^T of the symmetric indefinite matrix: the strongest direct baseline.
     "mumps_ldlt": ("mumps", {"pc_type": "cholesky"}),
-    # GMRES preconditioned by the MUMPS factorization of the operator *before* the mesh
-    # moved (the time loop's solver): factorized on the flat layer, then the surface is
-    # moved by 3 % of h (z stretched by 1 + 0.03 cos(πx/Lx) cos(πy/Ly)) and the solve is
-    # timed on the new operator with the old factorization, from a zero guess
-    # ("iterations") and from the flat layer's solution ("warm_iterations": a step).
+    # GMRES preconditioned by the MUMPS factorization of the operator of another mesh
+    # (the time loop's solver): factorized with the surface moved by 3 % of h (z stretched
+    # by 1 + 0.03 cos(πx/Lx) cos(πy/Ly)), then timed on the benchmark's flat layer with
+    # that factorization, from a zero guess ("iterations", the same problem as the other
+    # methods) and from the moved mesh's solution ("warm_iterations": a time step).
     "factored": ("factored", {}),
 }
 MOVED_SURFACE = 0.03
@@ -168,24 +169,25 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
     reset = _reset_peak_rss()
     solver = StokesSolver(V, Q, a, L, bcs, eta, method=method, options=options,
                           prefix=f"bench_{variant}_")
+    z_flat = None
+    if method == "factored":  # factorize on the moved mesh, solve on the benchmark's
+        x = V.mesh.geometry.x
+        Lx = comm.allreduce(x[:, 0].max(), op=MPI.MAX)
+        Ly = comm.allreduce(x[:, 1].max(), op=MPI.MAX)
+        z_flat = x[:, 2].copy()
+        x[:, 2] *= 1 + MOVED_SURFACE * np.cos(np.pi * x[:, 0] / Lx) * np.cos(np.pi * x[:, 1] / Ly)
     with regions("setup_total"):
         solver.assemble_operator()
     u, p = fem.Function(V), fem.Function(Q)
     warm = None
-    if method == "factored":
+    if z_flat is not None:
         timings = dict(solver.timings)
-        solver.solve(u, p)  # on the flat layer
-        flat_u, flat_p = u.x.array.copy(), p.x.array.copy()
-        msh = V.mesh
-        x = msh.geometry.x
-        Lx, Ly = x[:, 0].max(), x[:, 1].max()
-        Lx, Ly = comm.allreduce(Lx, op=MPI.MAX), comm.allreduce(Ly, op=MPI.MAX)
-        x[:, 2] *= 1 + MOVED_SURFACE * np.cos(np.pi * x[:, 0] / Lx) * np.cos(np.pi * x[:, 1] / Ly)
+        solver.solve(u, p)  # on the moved mesh: the previous step's solution
+        V.mesh.geometry.x[:, 2] = z_flat
         with regions("update_operator"):
             solver.update_operator()
         assert solver.factorizations == 1
         solver.ksp.setInitialGuessNonzero(True)
-        u.x.array[:], p.x.array[:] = flat_u, flat_p
         with regions("warm_solve"):
             warm = solver.solve(u, p)
         warm = (warm, regions.times["warm_solve"], regions.times["update_operator"])

@@ -45,3 +45,23 @@ def test_fullmodel_stability_benchmark_short(tmp_path):
     assert data["timing"]["lambda_ms"] > 0
     assert len(data["band_map"]["points"]) == 9
     assert data["against_3d"]["spatial"]["kappa_exact"] > 0
+
+
+@pytest.mark.serial
+def test_fullmodel_step_cost_benchmark_short(tmp_path):
+    out = tmp_path / "step_cost.json"
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks/fullmodel_step_cost.py"),
+                          "--short", "--configs", "baseline,new", "--json", str(out)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    chute = json.loads(out.read_text())["chutes"]["default"]
+    assert set(chute["simulated_time_speedup"]) == {"baseline", "new"}
+    for name, cfg in chute["configs"].items():
+        for key in ("seconds_per_step", "seconds_per_simulated_time", "timers_per_step",
+                    "stokes_iterations_mean", "spmv_equivalents_per_solve", "mean_dt",
+                    "binding_limit", "newton_iterations_mean", "jacobians_per_step",
+                    "peak_rss_MB_per_rank", "stokes_setup_share"):
+            assert key in cfg, (name, key)
+    # The two configurations solve to the same tolerances: the same state.
+    assert chute["state_difference"]["new"]["max_dh_over_h0"] < 1e-8
+    assert chute["configs"]["new"]["solver"]["stokes"] == "factored"

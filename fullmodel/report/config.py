@@ -121,9 +121,11 @@ class ReportConfig(Record):
     """The whole validation report."""
 
     name: str = param("coarse", "label of this configuration (shown in the report)")
-    stokes: str = param("direct", "Stokes solver of the chute runs: 'direct' (MUMPS) or "
-                        "'iterative' (Krylov + block AMG, for large meshes)",
-                        choices=("direct", "iterative"))
+    stokes: str = param("direct", "Stokes solver of the chute runs (fullmodel.params.Solver): "
+                        "'factored' (a MUMPS factorization kept across steps), 'direct' "
+                        "(MUMPS every step) or 'iterative' (Krylov + block AMG, for meshes "
+                        "whose factorization does not fit)",
+                        choices=("factored", "direct", "iterative"))
     point: Point = param(Point(), "the operating point")
     columns: Columns = param(Columns(), "flat-layer columns")
     coefficients: Coefficients = param(Coefficients(), "flux coefficients")
