@@ -24,10 +24,11 @@ the factorization made in the warm-up is reported as ``first_setup_s``.
 
 Configurations (``fullmodel.params.Solver`` keys over the chute's case):
 
-- ``baseline``: today's (2026-12) configuration, :data:`fullmodel.params.BASELINE_SOLVER`
-  with the chute's own ``solver.stokes`` (``direct`` for the default case, ``iterative``
-  for the report's full chute): a fresh preconditioner or factorization every step,
-  zero initial guess, a fresh Jacobian and factorization every Newton iteration;
+- ``baseline``: the configuration before 2026-12-16, :data:`fullmodel.params.BASELINE_SOLVER`
+  with the Stokes solver the chute's case file named then (``direct`` for the default
+  case, ``iterative`` for the report's full chute): a fresh preconditioner or
+  factorization every step, zero initial guess, a fresh Jacobian and factorization every
+  Newton iteration;
 - ``new``: the ``Solver`` defaults: ``factored`` Stokes (a MUMPS factorization kept as
   the GMRES preconditioner across steps), warm start, chord Newton (``reuse``);
 - ``iterative-warm``: ``iterative`` (block AMG) with warm start, the AMG set-up kept
@@ -68,13 +69,18 @@ from fullmodel.simulation import Simulation
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCHEMA = "fullmodel_step_cost/2"
 
+# The Stokes solver each chute's case file named before 2026-12-16 (they name 'factored'
+# now): the baseline's.
+BASELINE_STOKES = {"default": "direct", "report-full": "iterative", "report-coarse": "direct"}
+
 CONFIGS = {
-    "baseline": lambda case: BASELINE_SOLVER | {"stokes": case.solver.stokes},
-    "new": lambda case: {"stokes": "factored", "warm_start": True, "newton_jacobian": "reuse"},
-    "iterative-warm": lambda case: {"stokes": "iterative", "warm_start": True,
+    "baseline": lambda chute: BASELINE_SOLVER | {"stokes": BASELINE_STOKES.get(chute,
+                                                                             "iterative")},
+    "new": lambda chute: {"stokes": "factored", "warm_start": True, "newton_jacobian": "reuse"},
+    "iterative-warm": lambda chute: {"stokes": "iterative", "warm_start": True,
                                     "reuse_preconditioner": True, "newton_jacobian": "reuse"},
     # The tolerance lever alone: 'new' with Stokes and Newton tolerances 1e-8, not 1e-10.
-    "new-rtol1e-8": lambda case: {"stokes": "factored", "warm_start": True,
+    "new-rtol1e-8": lambda chute: {"stokes": "factored", "warm_start": True,
                                   "newton_jacobian": "reuse", "rtol": 1e-8, "newton_rtol": 1e-8},
 }
 
@@ -214,8 +220,8 @@ def main(argv=None) -> int:
         for name in configs:
             if comm.rank == 0:
                 print(f"[step-cost] {chute}: {name} ...", file=sys.stderr, flush=True)
-            out, states[name] = run_config(case, CONFIGS[name](case), args.steps, args.warmup,
-                                           comm)
+            out, states[name] = run_config(case, CONFIGS[name](chute), args.steps,
+                                           args.warmup, comm)
             entry |= out.pop("_info")
             entry["configs"][name] = out
         ref = configs[0]
