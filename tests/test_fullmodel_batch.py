@@ -43,7 +43,12 @@ t_end = {t_end}
 dt_initial = 0.2
 dt_max = 0.25
 [solver]
-stokes = "direct"
+stokes = "factored"
+# The solvers keep factorizations across steps, which a restart resets: the continued run
+# equals the uninterrupted one to solver tolerance, so that is set below the 1e-10 the
+# tests ask for.
+rtol = 1e-12
+newton_rtol = 1e-12
 [output]
 directory = "{directory}"
 series_interval = {series_interval}
@@ -52,6 +57,9 @@ checkpoint_interval = 3
 """
 # Timing columns differ between runs; everything else must agree.
 TIMINGS = ("stokes_time", "stokes_setup_time", "newton_time", "wall")
+# Iteration counts depend on the age of the factorizations the solvers keep across steps
+# (fullmodel.params.Solver), which a restart resets; the physics columns are compared.
+SOLVER_HISTORY = ("stokes_iterations", "newton_iterations")
 
 
 def _env(**extra):
@@ -72,9 +80,11 @@ def run2(*args, timeout=300, **env):
                           env=_env(**env))
 
 
-def write_case(path, directory, t_end=2.0, series_interval=0.0):
-    path.write_text(CASE.format(t_end=t_end, directory=directory,
-                                series_interval=series_interval))
+def write_case(path, directory, t_end=2.0, series_interval=0.0, fresh_solvers=False):
+    text = CASE.format(t_end=t_end, directory=directory, series_interval=series_interval)
+    if fresh_solvers:  # a fresh factorization every step and Newton iteration: exact solves
+        text = text.replace('stokes = "factored"', 'stokes = "direct"\nnewton_jacobian = "every"')
+    path.write_text(text)
     return path
 
 
@@ -87,7 +97,7 @@ def result(out):
     """What a run leaves: its series (h5py only), final checkpoint and snapshots."""
     with h5py.File(out / "series.h5", "r") as f:
         cols = f["steps"].attrs["columns"].split(",")
-        keep = [k for k, c in enumerate(cols) if c not in TIMINGS]
+        keep = [k for k, c in enumerate(cols) if c not in TIMINGS + SOLVER_HISTORY]
         series = {"time": f["fields/time"][:], "h": f["fields/h"][:], "A": f["fields/A"][:],
                   "steps": f["steps"][:][:, keep]}
     with h5py.File(out / "checkpoint.h5", "r") as f:
@@ -239,11 +249,15 @@ def test_wall_time_stops_before_the_budget_and_the_run_continues(tmp_path, capsy
     from fullmodel.simulation import run_case
 
     ref_out = tmp_path / "ref"
-    ref_case = Case.from_toml(write_case(tmp_path / "ref.toml", ref_out))
+    # Long enough (120 steps) that the 6 s budget ends it early.  Over 120 steps the kept
+    # factorizations' solver tolerance adds up to 2e-10 in h; this test is about the stop,
+    # so it solves exactly (the kill tests above check continuation with kept ones).
+    ref_case = Case.from_toml(write_case(tmp_path / "ref.toml", ref_out, t_end=30.0,
+                                         fresh_solvers=True))
     assert run_case(ref_case, comm=MPI.COMM_SELF)[0] == 0
     ref = result(ref_out)
     out = tmp_path / "out"
-    case = write_case(tmp_path / "case.toml", out)
+    case = write_case(tmp_path / "case.toml", out, t_end=30.0, fresh_solvers=True)
     # A budget that the setup nearly spends: the run must stop early, cleanly.
     budget = time.monotonic() - START + 6.0
     t0 = time.monotonic()
@@ -253,7 +267,7 @@ def test_wall_time_stops_before_the_budget_and_the_run_continues(tmp_path, capsy
     captured = capsys.readouterr()
     assert "wall-time" in captured.err and time.monotonic() - t0 > 0
     with h5py.File(out / "checkpoint.h5", "r") as f:
-        assert 0 < f.attrs["t"] < 2.0
+        assert 0 < f.attrs["t"] < 30.0
     assert main(["run", str(out / "case.toml"), "--output", str(out), "--restart"]) == 0
     assert assert_same_run(out, ref) < 1e-10
 

@@ -75,7 +75,10 @@ class NewtonSolver:
         snes.setOptionsPrefix(self.prefix)
         snes.setFunction(self._residual, residual)
         snes.setJacobian(self._jacobian, jacobian)
-        snes.setTolerances(rtol=rtol, atol=atol, max_it=max_it)
+        # A chord iteration converges linearly: SNES's default step test (‖Δx‖ < 1e-8 ‖x‖)
+        # would stop it at ~1e-10 errors before rtol is reached, so only rtol/atol decide.
+        snes.setTolerances(rtol=rtol, atol=atol, max_it=max_it,
+                           stol=0.0 if jacobian == "reuse" else 1e-8)
         opts = PETSc.Options()
         merged = _DEFAULTS | dict(options or {})
         for key, value in merged.items():
