@@ -50,8 +50,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from common.logs import get_logger  # noqa: E402
 from fullmodel.solvers import StokesSolver, default_options, stokes_block_forms  # noqa: E402
-from thinlayer.logs import get_logger  # noqa: E402
 
 log = get_logger("benchmarks.stokes_solver")
 

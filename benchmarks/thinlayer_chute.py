@@ -59,8 +59,8 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from common.logs import get_logger  # noqa: E402
 from thinlayer.coefficients import ModelCoefficients  # noqa: E402
-from thinlayer.logs import get_logger  # noqa: E402
 from thinlayer.runcase import load_case  # noqa: E402
 from thinlayer.solver2d import ChuteSolver, Domain, Inlet  # noqa: E402
 from thinlayer.steady import stable_uniform_state  # noqa: E402

@@ -1,7 +1,7 @@
 """The full (layer-resolved) 3D model: ρ(x, y, z, t), Stokes flow with the
 ρ-dependent stress, and the free surface z = h(x, y, t) (MODEL.md)."""
 
-from thinlayer import logs as _logs
+from common import logs as _logs
 
 from . import compat as _compat  # refuses another dolfinx release, clearly
 

@@ -41,7 +41,7 @@ import os
 import signal
 import time
 
-from thinlayer.logs import get_logger
+from common.logs import get_logger
 
 log = get_logger(__name__)
 
@@ -265,7 +265,7 @@ def fault_point(phase: str) -> None:
     """The test hook (module docstring): act if ``CHUTEFLOW_FAULT`` asks for ``phase``."""
     if "CHUTEFLOW_FAULT" not in os.environ:
         return
-    from thinlayer.logs import _rank
+    from common.logs import _rank
 
     target = int(os.environ.get("CHUTEFLOW_FAULT_RANK", "0"))
     if target not in (-1, _rank()):

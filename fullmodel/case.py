@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from thinlayer.config import ConfigError, Record, param
+from common.records import ConfigError, Record, param
 
 from .params import Physics, Solver
 

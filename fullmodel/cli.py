@@ -199,7 +199,7 @@ def _print_result(result: dict, as_json: bool, comm) -> None:
 
 
 def _stability(args, comm) -> int:
-    from thinlayer.config import ConfigError
+    from common.records import ConfigError
 
     from .params import Physics
     from .stability import StabilityError, summarize

@@ -35,8 +35,8 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from common.logs import get_logger
 from geometry import build_chute
-from thinlayer.logs import get_logger
 
 from .flow import FlowProblem
 from .params import CLOSURES, Physics

@@ -34,8 +34,8 @@ import math
 import numpy as np
 from dolfinx import fem
 
+from common.logs import get_logger
 from geometry import Chute, Tags
-from thinlayer.logs import get_logger
 
 from .column import ColumnError, ColumnState, solve_column
 

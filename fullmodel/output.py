@@ -52,7 +52,7 @@ import zlib
 
 import numpy as np
 
-from thinlayer.logs import get_logger
+from common.logs import get_logger
 
 from .batch import fault_point, rank0_io
 

@@ -55,9 +55,9 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from common.logs import get_logger
+from common.records import ConfigError
 from geometry import MeshMotionError, Tags, build_chute, move_to_surface
-from thinlayer.config import ConfigError
-from thinlayer.logs import get_logger
 
 from .batch import OutputError, RunStopped, StopControl, fault_point, rank0_io
 from .case import Case

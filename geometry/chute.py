@@ -54,7 +54,7 @@ import ufl
 from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
-from thinlayer.logs import get_logger
+from common.logs import get_logger
 
 log = get_logger(__name__)
 

@@ -2,8 +2,8 @@
 
 import pytest
 
+from common.records import ConfigError
 from fullmodel.case import Case
-from thinlayer.config import ConfigError
 from thinlayer.params import ThinLayerParams
 
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
+from common.records import ConfigError
 from fullmodel.case import Case, load_case
 from fullmodel.cli import main
 from fullmodel.simulation import Simulation, SimulationError
-from thinlayer.config import ConfigError
 
 TINY = """
 [mesh]

@@ -9,8 +9,8 @@ import h5py
 import numpy as np
 import pytest
 
+from common.records import ConfigError
 from thinlayer import runcase
-from thinlayer.config import ConfigError
 
 pytestmark = pytest.mark.serial
 

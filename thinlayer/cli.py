@@ -22,7 +22,8 @@ import sys
 
 import numpy as np
 
-from .config import ConfigError
+from common.records import ConfigError
+
 from .params import ThinLayerParams
 
 _PARAM_FLAGS = {  # flag -> ThinLayerParams field

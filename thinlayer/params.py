@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from .config import ConfigError, Record, param
+from common.records import ConfigError, Record, param
 
 
 @dataclasses.dataclass(frozen=True)

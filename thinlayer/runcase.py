@@ -36,8 +36,9 @@ import time
 
 import numpy as np
 
-from .config import ConfigError, Record, param
-from .logs import get_logger
+from common.logs import get_logger
+from common.records import ConfigError, Record, param
+
 from .params import ThinLayerParams
 from .solver2d import ChuteSolver, Domain, Inlet, TimeStepping
 

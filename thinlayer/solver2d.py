@@ -66,10 +66,11 @@ import scipy.fft as sfft
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from common.logs import get_logger
+from common.records import ConfigError, Record, param
+
 from . import equations as eq
 from . import kernels
-from .config import ConfigError, Record, param
-from .logs import get_logger
 
 log = get_logger(__name__)
 

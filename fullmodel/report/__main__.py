@@ -7,8 +7,8 @@ import sys
 
 from mpi4py import MPI
 
-from thinlayer.config import ConfigError
-from thinlayer.logs import get_logger
+from common.logs import get_logger
+from common.records import ConfigError
 
 log = get_logger("fullmodel.report")
 

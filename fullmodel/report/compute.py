@@ -18,9 +18,9 @@ import time
 import numpy as np
 from mpi4py import MPI
 
+from common.logs import get_logger
 from thinlayer import stability, steady
 from thinlayer.coefficients import ansatz_integrals
-from thinlayer.logs import get_logger
 
 from .. import stability as exact_stability
 from ..params import Physics

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 
-from thinlayer.config import ConfigError, Record, param
+from common.records import ConfigError, Record, param
 
 PRESETS = {name: pathlib.Path(__file__).with_name(f"{name}.toml")
            for name in ("tiny", "coarse", "full")}
