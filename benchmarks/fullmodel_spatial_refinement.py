@@ -23,8 +23,8 @@ import time
 import numpy as np
 from mpi4py import MPI
 
+from common.serialize import json_dumps
 from fullmodel import stability as st
-from fullmodel.cli import json_dumps
 from fullmodel.growth import spatial_growth
 from fullmodel.params import Physics
 

@@ -36,8 +36,8 @@ import time
 
 import numpy as np
 
+from common.serialize import json_dumps
 from fullmodel import stability as st
-from fullmodel.cli import json_dumps
 from fullmodel.params import Physics
 from thinlayer import stability as thin
 from thinlayer.coefficients import ansatz_integrals

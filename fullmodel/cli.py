@@ -28,13 +28,14 @@ entries of the FFCx JIT cache (left by a killed compile) are removed.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
 import traceback
 
 from mpi4py import MPI
+
+from common.serialize import json_dumps
 
 from . import batch
 
@@ -169,23 +170,6 @@ def _finish(comm, code: int, error: str | None) -> int:
                 print(f"python -m fullmodel: {where}{e}", file=sys.stderr)
                 break
     return int(codes.max())
-
-
-def json_dumps(result) -> str:
-    """Valid JSON: non-finite numbers become null (json.dumps would write NaN)."""
-    def clean(x):
-        if isinstance(x, dict):
-            return {k: clean(v) for k, v in x.items()}
-        if isinstance(x, (list, tuple)):
-            return [clean(v) for v in x]
-        if isinstance(x, complex):
-            return [clean(x.real), clean(x.imag)]
-        if hasattr(x, "item"):  # numpy scalars
-            x = x.item()
-        if isinstance(x, float) and not math.isfinite(x):
-            return None
-        return x
-    return json.dumps(clean(result), indent=1, allow_nan=False)
 
 
 def _print_result(result: dict, as_json: bool, comm) -> None:

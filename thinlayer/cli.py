@@ -15,7 +15,6 @@ defaults (the paper's Fig. 3 caption, μ = 0.025 read as the flux coefficient).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import pathlib
 import sys
@@ -23,6 +22,7 @@ import sys
 import numpy as np
 
 from common.records import ConfigError
+from common.serialize import json_dumps
 
 from .params import ThinLayerParams
 
@@ -72,22 +72,6 @@ def _params(args) -> ThinLayerParams:
         raise UsageError(" ".join(str(exc).split())) from None
 
 
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (complex, np.complexfloating)):
-        return [float(obj.real), float(obj.imag)]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        return None if not math.isfinite(obj) else float(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
 
 
 def _cmd_coefficients(args) -> dict:
@@ -200,5 +184,5 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps(_jsonable(result), indent=1, allow_nan=False))
+    print(json_dumps(result))
     return 0

@@ -38,6 +38,7 @@ import numpy as np
 
 from common.logs import get_logger
 from common.records import ConfigError, Record, param
+from common.serialize import json_dumps, write_attrs
 
 from .params import ThinLayerParams
 from .solver2d import ChuteSolver, Domain, Inlet, TimeStepping
@@ -240,8 +241,7 @@ def run(case: Case, out_dir) -> dict:
     attrs.update({"state.h0": state.h0, "state.A0": state.A0})
     attrs.update({f"coefficients.{k}": v for k, v in solver.c.to_dict().items()})
     with h5py.File(out / "fields.h5", "w") as f:
-        for k, v in attrs.items():
-            f.attrs[k] = v
+        write_attrs(f, attrs)
         f.attrs["model"] = "thin-layer (paper eqs. 12, 14-16), thinlayer.solver2d SBDF2"
         f.attrs["sides"] = "periodic in y"
         f["x"], f["y"] = g.x, g.y
@@ -276,20 +276,9 @@ def run(case: Case, out_dir) -> dict:
         plots.amplitude(g.x, rms, out / "amplitude_x.png", lin.get("spatial_growth_max"),
                         x_ref=0.25 * g.domain.Lx)
         summary["files"] += ["snapshot_h.png", "profiles_far_end.png", "amplitude_x.png"]
-    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
+    (out / "summary.json").write_text(json_dumps(summary))
     return summary
 
-
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, (np.floating, float)):
-        return None if not math.isfinite(float(o)) else float(o)
-    if isinstance(o, np.integer):
-        return int(o)
-    return o
 
 
 def main(argv=None) -> int:
@@ -312,7 +301,7 @@ def main(argv=None) -> int:
         return 2
     out = args.out or case.output.dir
     summary = run(case, out)
-    print(json.dumps(_jsonable(summary), indent=1))
+    print(json_dumps(summary))
     return 0 if summary["completed"] else 1
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from mpi4py import MPI
 
 from common.logs import get_logger
+from common.serialize import json_dumps
 from thinlayer import stability, steady
 from thinlayer.coefficients import ansatz_integrals
 
@@ -351,21 +352,12 @@ def compute_all(cfg: ReportConfig, out_dir, sections=SECTIONS, comm=MPI.COMM_WOR
         if comm.rank == 0:
             path = data / f"{name}.json"
             tmp = path.with_suffix(".json.tmp")
-            tmp.write_text(json.dumps({"section": name, "format": FORMAT,
+            tmp.write_text(json_dumps({"section": name, "format": FORMAT,
                                        "config": cfg.to_dict(),
                                        "ranks": comm.size, "wall_s": wall, "result": result},
-                                      indent=1, default=_jsonable))
+                                      default=str))
             tmp.replace(path)
             written.append(path)
         comm.Barrier()
     return written
 
-
-def _jsonable(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, complex):
-        return [o.real, o.imag]
-    return str(o)

@@ -15,6 +15,7 @@ import pathlib
 
 import numpy as np
 
+from common.serialize import json_dumps
 from thinlayer import phase, stability, steady
 from thinlayer.params import ThinLayerParams
 
@@ -662,5 +663,5 @@ def render(out_dir) -> pathlib.Path:
         "spatial": {k: v for k, v in sp.items() if k not in ("history",)},
         "chute": chute, "paper_discrepancies": disc,
         "wall_s": {k: data[k]["wall_s"] for k in data}}
-    (out / "report.json").write_text(json.dumps(numbers, indent=1, default=str))
+    (out / "report.json").write_text(json_dumps(numbers, default=str))
     return out / "report.md"
