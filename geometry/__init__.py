@@ -18,16 +18,15 @@ Per-node arrays (``chute.zeta``, ``chute.layer``, ``chute.column``,
   from coordinates (``BoundingBoxTree``, tabulated dof coordinates) must be rebuilt.
 """
 
+from geometry.cells import corner_jacobians, signed_volumes
 from geometry.chute import Chute, Tags, build_chute, layer_levels
 from geometry.motion import (
     MeshMotionError,
     Quality,
     check_quality,
-    corner_jacobians,
     heights_at_nodes,
     move_to_surface,
     quality,
-    signed_volumes,
 )
 
 __all__ = [

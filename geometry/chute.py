@@ -35,7 +35,7 @@ The mesh is built on rank 0 of ``comm`` and distributed by dolfinx.  The dolfinx
 0.5.2–specific calls of the package are ``dolfinx.io.gmshio.model_to_mesh(model, comm,
 rank, gdim)``, ``msh.geometry.input_global_indices`` and ``V.dofmap.list.array``
 (here), and the geometry accessors ``_coordinates`` and ``_cell_nodes`` in
-:mod:`geometry.motion`.
+:mod:`geometry.cells`.
 """
 
 from __future__ import annotations
@@ -46,7 +46,6 @@ import os
 import signal
 import threading
 import time
-from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
@@ -55,10 +54,10 @@ from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
 from common.logs import get_logger
+from geometry.cells import _cell_nodes, _coordinates, corner_jacobians, signed_volumes
+from geometry.motion import Surface, move_to_surface
 
 log = get_logger(__name__)
-
-Surface = Callable[[np.ndarray, np.ndarray], np.ndarray] | float | np.ndarray
 
 _DIAGONALS = ("alternating", "alternating-left", "left", "right")
 
@@ -151,8 +150,6 @@ class Chute:
         array into a P1 function (P1 dofs and P1 geometry nodes share the cell-local
         ordering).
         """
-        from geometry.motion import _cell_nodes
-
         cells = _cell_nodes(self.msh)
         if (V.mesh is not self.msh or V.dofmap.dof_layout.num_dofs != cells.shape[1]
                 or V.dofmap.bs != 1):
@@ -246,8 +243,6 @@ def _structured_slab(Lx, Ly, nx, ny, levels, diagonal, cell):
     cut along ``s_k - t_k+1`` from either side (conforming), and the same way on ``y = 0``
     and ``y = Ly`` (and on ``x = 0`` and ``x = Lx``), so opposite sides match.
     """
-    from geometry.motion import signed_volumes
-
     nz = len(levels) - 1
     ncol = (nx + 1) * (ny + 1)
     i, j = (a.ravel() for a in np.meshgrid(np.arange(nx + 1), np.arange(ny + 1), indexing="xy"))
@@ -337,8 +332,6 @@ def build_chute(Lx: float, Ly: float, surface: Surface, nx: int, ny: int, nz: in
     unused), on which a flat layer's z-only states are discretized column-independently.
     Raises :class:`geometry.motion.MeshMotionError` if ``surface`` is not admissible.
     """
-    from geometry.motion import _cell_nodes, _coordinates, corner_jacobians, move_to_surface
-
     if cell not in ("tetrahedron", "hexahedron"):
         raise ValueError(f"cell must be 'tetrahedron' or 'hexahedron', got {cell!r}")
     if diagonal not in _DIAGONALS:

@@ -22,61 +22,38 @@ and ``q`` is the ratio of that edge's column height to ``h̄``: no cell inverts,
 only ``h ≤ 0`` or an ``h`` that changes by a factor ``1/min_quality`` across one cell
 is refused.  ``h`` given per node may vary along a column and then invert cells.
 
-The dolfinx 0.5.2–specific calls are confined to :func:`_coordinates` and
-:func:`_cell_nodes` (``msh.geometry.x`` of shape (N, 3), ``msh.geometry.dofmap`` an
-``AdjacencyList``).
+The dolfinx 0.5.2–specific geometry accessors are in :mod:`geometry.cells`.  A motion
+reads and writes only what :class:`Layered` lists, so this module does not import
+:mod:`geometry.chute` (which builds the mesh and calls :func:`move_to_surface`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 from mpi4py import MPI
 
-if TYPE_CHECKING:
-    from geometry.chute import Chute, Surface
+from geometry.cells import _cell_nodes, _coordinates, corner_jacobians
+
+#: A surface height: a vectorized h(x, y), a number, or h at the local geometry nodes.
+Surface = Callable[[np.ndarray, np.ndarray], np.ndarray] | float | np.ndarray
+
+
+class Layered(Protocol):
+    """What a motion uses of a layered mesh (:class:`geometry.chute.Chute` is one)."""
+
+    comm: MPI.Comm
+    msh: object            # dolfinx.mesh.Mesh
+    zeta: np.ndarray       # ζ of every local geometry node
+    slab_jacobians: np.ndarray  # corner Jacobians of the flat unit slab
+    h_nodes: np.ndarray    # h at the nodes, as last moved to
 
 
 class MeshMotionError(ValueError):
     """A mesh motion that would make a degenerate mesh; the mesh is left unchanged."""
-
-
-def _coordinates(msh) -> np.ndarray:
-    """The local geometry nodes' coordinates, a writable (N, 3) view (dolfinx 0.5.2)."""
-    return msh.geometry.x
-
-
-def _cell_nodes(msh) -> np.ndarray:
-    """Geometry nodes of every local cell, shape (num_cells, 4 or 8) (dolfinx 0.5.2)."""
-    nodes_per_cell = {"tetrahedron": 4, "hexahedron": 8}[msh.topology.cell_type.name]
-    return msh.geometry.dofmap.array.reshape(-1, nodes_per_cell)
-
-
-def signed_volumes(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    """Signed volume ``det[x1 - x0, x2 - x0, x3 - x0] / 6`` of every tetrahedron."""
-    x0 = x[cells[:, 0]]
-    e1, e2, e3 = (x[cells[:, k]] - x0 for k in (1, 2, 3))
-    return np.einsum("ij,ij->i", np.cross(e1, e2), e3) / 6.0
-
-
-def corner_jacobians(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    """Jacobian determinants of the cells' maps at their corners, shape (num_cells, m).
-
-    A tetrahedron (4 nodes) has one, ``6 × volume``; a trilinear hexahedron (8 nodes, in
-    DOLFINx's tensor-product order, node ``a + 2b + 4c`` at reference ``(a, b, c)``) has
-    one at each of its 8 corners: the cell is valid when all are positive.
-    """
-    if cells.shape[1] == 4:
-        return 6.0 * signed_volumes(x, cells)[:, None]
-    out = np.empty((cells.shape[0], 8))
-    for corner in range(8):
-        sign = [1.0 if not corner & bit else -1.0 for bit in (1, 2, 4)]
-        e = [sign[k] * (x[cells[:, corner ^ bit]] - x[cells[:, corner]])
-             for k, bit in enumerate((1, 2, 4))]
-        out[:, corner] = np.einsum("ij,ij->i", np.cross(e[0], e[1]), e[2])
-    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,7 +69,7 @@ class Quality:
     lowest_node: tuple[float, float]  # (x, y) of the node with the smallest h
 
 
-def heights_at_nodes(chute: Chute, surface: Surface) -> np.ndarray:
+def heights_at_nodes(chute: Layered, surface: Surface) -> np.ndarray:
     """``h`` at every local geometry node from a callable ``h(x, y)``, a number or an array."""
     n = chute.zeta.shape[0]
     if callable(surface):
@@ -109,7 +86,7 @@ def heights_at_nodes(chute: Chute, surface: Surface) -> np.ndarray:
     return h
 
 
-def quality(chute: Chute, h: np.ndarray | None = None, min_quality: float = 1e-3) -> Quality:
+def quality(chute: Layered, h: np.ndarray | None = None, min_quality: float = 1e-3) -> Quality:
     """Quality of the chute stretched to heights ``h`` at the nodes (collective).
 
     ``h`` defaults to the current surface, :meth:`Chute.surface_height_at_nodes`.
@@ -150,7 +127,7 @@ def quality(chute: Chute, h: np.ndarray | None = None, min_quality: float = 1e-3
                    lowest_node=tuple(float(c) for c in lowest_xy))
 
 
-def check_quality(chute: Chute, h: np.ndarray | None = None,
+def check_quality(chute: Layered, h: np.ndarray | None = None,
                   min_quality: float = 1e-3) -> Quality:
     """:func:`quality`, raising :class:`MeshMotionError` if the mesh would be degenerate."""
     report = quality(chute, h, min_quality)
@@ -170,7 +147,7 @@ def check_quality(chute: Chute, h: np.ndarray | None = None,
     return report
 
 
-def move_to_surface(chute: Chute, surface: Surface, min_quality: float = 1e-3) -> Quality:
+def move_to_surface(chute: Layered, surface: Surface, min_quality: float = 1e-3) -> Quality:
     """Stretch every column to the surface ``h``: ``z = ζ h`` (collective).
 
     ``surface`` is a vectorized ``h(x, y)``, a number, or an array of ``h`` at the local

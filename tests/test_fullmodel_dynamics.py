@@ -67,7 +67,7 @@ def test_column_sums_are_exact_depth_integrals(comm):
     assert abs(total - Lx * Ly) < 1e-13
     h_col = 1 + grid.x * grid.y / 4
     # Σ_i of the column sums = ∫ h³/3 dA of the P1 interpolant; compare with 2D quadrature.
-    from geometry.motion import _cell_nodes  # noqa: F401  (the mesh is the reference)
+    from geometry.cells import _cell_nodes  # noqa: F401  (the mesh is the reference)
 
     vol = comm.allreduce(fem.assemble_scalar(fem.form(z**2 * ufl.dx)), op=MPI.SUM)
     assert abs(got.sum() - vol) < 1e-12 * vol
