@@ -60,7 +60,7 @@ from fullmodel.growth import reduced_transverse_growth, spatial_growth, transver
 
 def run(kys, closures, *, h0, delta0, alpha_y, nz, ny, amplitude, t_end, dt_max,
         comm=MPI.COMM_WORLD) -> dict:
-    from thinlayer.steady import amplitude_roots
+    from common.ansatz import amplitude_roots
 
     A_thin = max(amplitude_roots(h0, delta0))
     out = {"parameters": {"h0": h0, "delta0": delta0, "alpha_y": alpha_y, "eta": 1.0,

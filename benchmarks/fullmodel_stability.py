@@ -36,11 +36,11 @@ import time
 
 import numpy as np
 
+from common.ansatz import ansatz_integrals
 from common.serialize import json_dumps
 from fullmodel import stability as st
 from fullmodel.params import Physics
 from thinlayer import stability as thin
-from thinlayer.coefficients import ansatz_integrals
 from thinlayer.params import ThinLayerParams
 from thinlayer.steady import stable_uniform_state
 

@@ -35,6 +35,7 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from common.ansatz import ansatz_integrals
 from common.logs import get_logger
 from geometry import build_chute
 
@@ -154,8 +155,6 @@ def measure_all(nz: int = 8, *, k: float = 0.2, ny: int = 32, levels: int = 2,
     the faceted surface makes an O(Δy²) error (ny 16 → 32 → 64 at k = 0.1:
     α1 changes by 1.2e-3, then 3.0e-4).
     """
-    from thinlayer.coefficients import ansatz_integrals
-
     ref = ansatz_integrals()
     nzs = [max(1, nz // 2**m) for m in reversed(range(levels))]
     out: dict = {"units": {"mu": "G/eta", "alpha1": "alpha_y/eta", "alpha2": "alpha_y/eta"},

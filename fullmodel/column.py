@@ -30,7 +30,7 @@ from dolfinx import fem, mesh
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from thinlayer.steady import amplitude_roots
+from common.ansatz import amplitude_roots
 
 from .order_parameter import steady_residual
 from .solvers.newton import NewtonSolver

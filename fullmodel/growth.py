@@ -27,6 +27,8 @@ import types
 import numpy as np
 from mpi4py import MPI
 
+from common.ansatz import MU
+
 
 def mode_amplitude(sim, ky: float) -> float:
     """ĥ = ∫ (h - h̄) cos(ky y) dA / ∫ cos² dA with the surface grid's mass."""
@@ -83,7 +85,7 @@ def transverse_growth(ky: float, closure: str, *, h0: float, delta0: float, alph
 def reduced_transverse_growth(ky: float, *, h0: float, A0: float, delta0: float,
                               alpha_y: float, alpha1_shift: float = 0.0) -> float:
     """Largest real part of the kx = 0 thin-layer eigenvalues at (h0, A0); α1 shifted by
-    ``alpha1_shift`` αy/η (the traction-free closure: -1/2)."""
+    ``alpha1_shift`` αy/η (the traction-free closure: ``TRACTION_FREE_ALPHA1_SHIFT``)."""
     from thinlayer import stability
     from thinlayer.coefficients import ModelCoefficients
     from thinlayer.params import ThinLayerParams
@@ -136,7 +138,7 @@ def thin_layer_params(*, delta0: float, beta: float, G: float, eta: float, alpha
     from thinlayer.params import ThinLayerParams
 
     return ThinLayerParams(delta0=delta0, beta=beta,
-                           flux_coeff=2 * (math.pi**2 - 8) / math.pi**3 * G / eta,
+                           flux_coeff=MU * G / eta,
                            alpha_y=alpha_y, eta=eta, J0=J0)
 
 

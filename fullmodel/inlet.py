@@ -34,6 +34,7 @@ import math
 import numpy as np
 from dolfinx import fem
 
+from common.ansatz import MU
 from common.logs import get_logger
 from geometry import Chute, Tags
 
@@ -48,7 +49,7 @@ class InletError(RuntimeError):
 
 def thin_layer_mu(G: float, eta: float) -> float:
     """μ = 2(π² - 8)/π³ · G/η, the thin-layer flux coefficient (only for the first guess)."""
-    return 2 * (math.pi**2 - 8) / math.pi**3 * G / eta
+    return MU * G / eta
 
 
 def inflow_column(J0: float, delta: float, *, G: float = 1.0, eta: float = 1.0, n: int = 64,

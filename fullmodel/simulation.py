@@ -55,6 +55,8 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from common.ansatz import ALPHA1 as ALPHA1_FACTOR
+from common.ansatz import TRACTION_FREE_ALPHA1_SHIFT
 from common.logs import get_logger
 from common.records import ConfigError
 from geometry import MeshMotionError, Tags, build_chute, move_to_surface
@@ -74,7 +76,6 @@ from .surface import AdamsBashforth2, ColumnGrid, FreeSurface, SurfaceFluxForms
 
 log = get_logger(__name__)
 
-ALPHA1_FACTOR = (math.pi**3 + 8 * math.pi - 48) / (2 * math.pi**3)
 _STOKES_METHOD = {"iterative": "gmres", "direct": "mumps"}
 
 
@@ -354,7 +355,8 @@ class Simulation:
         out["reaction"] = tp.reaction_safety / dR_max if dR_max > 0 else math.inf
         alpha1 = ALPHA1_FACTOR * abs(ph.alpha_y - ph.alpha_z) / ph.eta
         if ph.closure == "traction_free":  # its α1 is the paper's minus αy/2η (measured)
-            alpha1 = abs(ALPHA1_FACTOR - 0.5) * abs(ph.alpha_y - ph.alpha_z) / ph.eta
+            alpha1 = (abs(ALPHA1_FACTOR + TRACTION_FREE_ALPHA1_SHIFT)
+                      * abs(ph.alpha_y - ph.alpha_z) / ph.eta)
         if alpha1 > 0:
             A = np.abs(self.forms.amplitude())
             D = alpha1 * h**2 * A

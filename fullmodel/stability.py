@@ -77,6 +77,8 @@ import math
 import numpy as np
 import scipy.linalg
 
+from common.ansatz import amplitude_roots
+
 from .params import CLOSURES, Physics
 
 
@@ -180,8 +182,7 @@ class BaseState:
 
 
 def _amplitude_guess(h: float, delta: float, branch: str) -> float:
-    from thinlayer.steady import amplitude_roots  # the reduced cubic: Newton's first guess
-
+    """Newton's first guess of A: a root of the reduced cubic (``common.ansatz``)."""
     positive = [A for A in amplitude_roots(h, delta) if A > 0]
     if branch == "lower":
         return positive[0] if len(positive) == 2 else 0.05

@@ -19,8 +19,7 @@ import math
 import numpy as np
 from mpi4py import MPI
 
-from thinlayer.coefficients import ansatz_integrals
-from thinlayer.steady import amplitude_roots
+from common.ansatz import TRACTION_FREE_ALPHA1_SHIFT, amplitude_roots, ansatz_integrals
 
 from .coefficients import long_wave_limit, measure_alpha1, measure_alpha2, measure_mu
 from .column import ColumnError, solve_column
@@ -46,7 +45,7 @@ def alpha_table(ks=(0.2, 0.1, 0.05), meshes=((4, 16), (8, 32)), comm=MPI.COMM_WO
     """α2 (paper closure; flat surface: both closures agree) and α1 per closure."""
     ref = ansatz_integrals()
     expected = {"alpha2": ref.alpha2, "alpha1/paper": ref.alpha1,
-                "alpha1/traction_free": ref.alpha1 - 0.5}
+                "alpha1/traction_free": ref.alpha1 + TRACTION_FREE_ALPHA1_SHIFT}
     out = {"k": list(ks), "meshes": [list(m) for m in meshes], "expected": expected,
            "expected_note": "alpha1/traction_free = alpha1 - 1/2: the surface stress "
                             "(1-rho) alpha_y dh/dy of the traction-free closure adds "

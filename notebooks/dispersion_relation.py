@@ -48,10 +48,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import fullmodel
+from common.ansatz import ansatz_integrals
 from fullmodel import stability as st
 from fullmodel.params import Physics
 from thinlayer import stability as thin
-from thinlayer.coefficients import ModelCoefficients, ansatz_integrals
+from thinlayer.coefficients import ModelCoefficients
 from thinlayer.params import ThinLayerParams
 from thinlayer.steady import stable_uniform_state
 

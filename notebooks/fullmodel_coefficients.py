@@ -49,8 +49,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import fullmodel
+from common.ansatz import ansatz_integrals, closed_forms
 from fullmodel.validation import alpha_table, column_sweep, mu_convergence
-from thinlayer.coefficients import ansatz_integrals, closed_forms
 
 SHORT = os.environ.get("CHUTEFLOW_SHORT") == "1"
 ref, printed = ansatz_integrals(), closed_forms()

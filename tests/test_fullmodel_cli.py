@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from thinlayer.coefficients import ansatz_integrals
+from common.ansatz import ansatz_integrals
 
 
 def run(*args):

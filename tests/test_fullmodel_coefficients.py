@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
+from common.ansatz import ansatz_integrals
 from fullmodel.coefficients import long_wave_limit, measure_all, measure_alpha2, measure_mu
-from thinlayer.coefficients import ansatz_integrals
 
 REF = ansatz_integrals()
 

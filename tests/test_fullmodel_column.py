@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_bvp
 
+from common.ansatz import ansatz_integrals
 from fullmodel.column import ColumnError, solve_column
-from thinlayer.coefficients import ansatz_integrals
 
 
 def reference_column(h, delta, A_guess):

@@ -16,9 +16,9 @@ give 4), as the long-wave theory requires.
 
 import pytest
 
+from common.ansatz import amplitude_roots
 from fullmodel.growth import reduced_transverse_growth as reduced
 from fullmodel.growth import transverse_growth as measure
-from thinlayer.steady import amplitude_roots
 
 H0, DELTA, ALPHA_Y = 1.9, 1.7, 0.5
 

@@ -18,13 +18,13 @@ from dolfinx.fem import petsc as fem_petsc
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from common.ansatz import amplitude_roots
 from common.records import ConfigError
 from fullmodel.case import Case
 from fullmodel.growth import reduced_transverse_growth, transverse_growth
 from fullmodel.simulation import Simulation
 from fullmodel.solvers.periodic import PeriodicMap
 from geometry import Tags, build_chute
-from thinlayer.steady import amplitude_roots
 
 
 def _poisson_error(n, comm):

@@ -11,11 +11,11 @@ import sys
 import numpy as np
 import pytest
 
+from common.ansatz import ansatz_integrals
 from fullmodel import stability as st
 from fullmodel.column import solve_column
 from fullmodel.params import Physics
 from thinlayer import stability as thin
-from thinlayer.coefficients import ansatz_integrals
 from thinlayer.params import ThinLayerParams
 
 REPORT = dict(G=0.2, eta=1.0, alpha_y=0.5, delta0=1.5, beta=3.14)  # the report's point

@@ -7,8 +7,8 @@ import types
 
 import pytest
 
+from common.ansatz import closed_forms
 from thinlayer import cli, stability, steady
-from thinlayer.coefficients import closed_forms
 from thinlayer.params import ThinLayerParams
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]

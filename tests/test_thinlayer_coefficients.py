@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy.integrate import cumulative_trapezoid, trapezoid
 
-from thinlayer.coefficients import ModelCoefficients, ansatz_integrals, closed_forms
+from common.ansatz import ansatz_integrals, closed_forms
+from thinlayer.coefficients import ModelCoefficients
 from thinlayer.params import ThinLayerParams
 
 π = math.pi

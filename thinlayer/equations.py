@@ -24,6 +24,8 @@ from typing import Protocol
 
 import numpy as np
 
+from common.ansatz import amplitude_rate
+
 
 class Derivatives(Protocol):
     """The discrete operators a discretization supplies to ``tendencies``."""
@@ -78,7 +80,7 @@ def tendencies(A, h, ops: Derivatives, p, c):
 def relaxation_rate(h0, A0, p, c):
     """σ = ∂/∂A of the local amplitude law at (h0, A0), δ = δ0: Λ0 + 2 q0 A0 - 3 c3 A0²."""
     Λ0 = p.delta0 - 1.0 - c.linear / h0**2
-    return Λ0 + 2.0 * c.quadratic * (2.0 - p.delta0) * A0 - 3.0 * c.cubic * A0**2
+    return amplitude_rate(Λ0, c.quadratic * (2.0 - p.delta0), c.cubic, A0)
 
 
 def amplitude_reaction_linearized(A, h0, A0, p, c):

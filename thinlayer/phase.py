@@ -35,6 +35,8 @@ import pathlib
 import numpy as np
 from scipy.optimize import brentq
 
+from common.ansatz import ansatz_integrals, quadratic_coefficient
+
 from . import stability, steady
 from .params import ThinLayerParams
 
@@ -83,8 +85,8 @@ def boundaries(p: ThinLayerParams, delta0: float) -> dict:
 
 def delta_min() -> float:
     """The least δ0 with a fluidized state: δ - 1 + q(δ)²/(4 c3) = 0 (the fold at h → ∞)."""
-    c3 = steady.ansatz_integrals().cubic
-    return brentq(lambda d: d - 1.0 + steady._quad_coeff(d) ** 2 / (4 * c3), 0.0, 1.0,
+    c3 = ansatz_integrals().cubic
+    return brentq(lambda d: d - 1.0 + quadratic_coefficient(d) ** 2 / (4 * c3), 0.0, 1.0,
                   xtol=1e-14)
 
 

@@ -55,6 +55,8 @@ import dataclasses
 
 import numpy as np
 
+from common.ansatz import amplitude_rate
+
 from .coefficients import ModelCoefficients
 from .params import ThinLayerParams
 
@@ -79,7 +81,7 @@ def _lin(p: ThinLayerParams, h0: float, A0: float, coeffs: ModelCoefficients | N
     c = coeffs or ModelCoefficients.from_params(p)
     q = c.quadratic * (2.0 - p.delta0)
     Λ = p.delta0 - 1.0 - c.linear / h0**2
-    σ = Λ + 2 * q * A0 - 3 * c.cubic * A0**2
+    σ = amplitude_rate(Λ, q, c.cubic, A0)
     return _Lin(h0=h0, A0=A0, sigma=σ, F_h=2 * c.linear * A0 / h0**3,
                 F_delta=A0 - c.quadratic * A0**2, mu=c.mu, mubar=c.mubar, alpha1=c.alpha1,
                 alpha2=c.alpha2, beta=p.beta)

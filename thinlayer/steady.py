@@ -22,37 +22,22 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 
-from .coefficients import ModelCoefficients, ansatz_integrals
+from common.ansatz import amplitude_rate as _amplitude_rate
+from common.ansatz import (
+    amplitude_roots,  # noqa: F401  (part of this module's interface)
+    ansatz_integrals,
+)
+from common.ansatz import linear_rate as _lambda_lin
+from common.ansatz import quadratic_coefficient as _quad_coeff
+
+from .coefficients import ModelCoefficients
 from .params import ThinLayerParams
-
-
-def _lambda_lin(h, delta):
-    return delta - 1.0 - ansatz_integrals().linear / np.asarray(h, dtype=float) ** 2
-
-
-def _quad_coeff(delta):
-    return ansatz_integrals().quadratic * (2.0 - delta)
-
-
-def amplitude_roots(h: float, delta: float) -> list[float]:
-    """All real roots A ≥ 0 of Λ A + (8(2-δ)/3π) A² - (3/4) A³ = 0, ascending (0 included)."""
-    Λ = float(_lambda_lin(h, delta))
-    q = _quad_coeff(delta)
-    c3 = ansatz_integrals().cubic
-    roots = [0.0]
-    disc = q * q + 4 * c3 * Λ
-    if disc >= 0:
-        sq = math.sqrt(disc)
-        for A in ((q - sq) / (2 * c3), (q + sq) / (2 * c3)):
-            if A > 0 and all(abs(A - r) > 1e-14 for r in roots):
-                roots.append(A)
-    return sorted(roots)
 
 
 def amplitude_rate(h: float, A: float, delta: float) -> float:
     """∂F/∂A of the amplitude equation's local part at (h, A): the relaxation rate σ."""
-    c = ansatz_integrals()
-    return float(_lambda_lin(h, delta) + 2 * _quad_coeff(delta) * A - 3 * c.cubic * A * A)
+    return float(_amplitude_rate(_lambda_lin(h, delta), _quad_coeff(delta),
+                                 ansatz_integrals().cubic, A))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -18,10 +18,10 @@ import time
 import numpy as np
 from mpi4py import MPI
 
+from common.ansatz import TRACTION_FREE_ALPHA1_SHIFT, ansatz_integrals
 from common.logs import get_logger
 from common.serialize import json_dumps
 from thinlayer import stability, steady
-from thinlayer.coefficients import ansatz_integrals
 
 from .. import stability as exact_stability
 from ..params import Physics
@@ -153,7 +153,7 @@ def coefficients(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
     C = cfg.coefficients
     out = measure_all(C.nz, k=C.k, ny=C.ny, levels=C.levels, comm=comm)
     ref = ansatz_integrals()
-    out["alpha1"]["traction_free_derived"] = ref.alpha1 - 0.5
+    out["alpha1"]["traction_free_derived"] = ref.alpha1 + TRACTION_FREE_ALPHA1_SHIFT
     return out
 
 
@@ -178,7 +178,7 @@ def growth(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
     ky_dense = np.linspace(0.0, 1.2 * max(Gr.ky), 61)[1:]
     out = {"h0": col.h, "A0_full": col.A, "A0_reduced_at_h0": A_red, "closures": {}}
     for closure in ("paper", "traction_free"):
-        shift = -0.5 if closure == "traction_free" else 0.0
+        shift = TRACTION_FREE_ALPHA1_SHIFT if closure == "traction_free" else 0.0
         rows = []
         for ky in Gr.ky:
             full = transverse_growth(ky, closure, h0=col.h, delta0=P.delta0,
