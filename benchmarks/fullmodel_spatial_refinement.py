@@ -5,7 +5,7 @@ The report's 3D measurement (k0 = 0.215, Lx = 80, 80 × 8 × 4, walls) gives κ 
 from one exponential and 0.0558 from two, against the exact 0.05826; the exact theory has
 no nearly neutral downstream root (the next ones decay at 0.57 per unit x), so the 3D
 profile's slowly rising local rate is not a mode of the continuous layer.  This script
-runs ``fullmodel.growth.spatial_growth`` at k0 = 0.432 (k0 h0 = 1, κ ≈ 0.097, the other
+runs ``comparison.growth.spatial_growth`` at k0 = 0.432 (k0 h0 = 1, κ ≈ 0.097, the other
 downstream and upstream roots decaying at ≥ 0.72: the window x ∈ [6, 24] of a chute of
 length 30 is clean to e^-4; t = 120 is two transit times) on a coarse mesh refined once in
 each direction, and records κ (one- and two-exponential fits), the local rate
@@ -24,8 +24,8 @@ import numpy as np
 from mpi4py import MPI
 
 from common.serialize import json_dumps
+from comparison.growth import spatial_growth
 from fullmodel import stability as st
-from fullmodel.growth import spatial_growth
 from fullmodel.params import Physics
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

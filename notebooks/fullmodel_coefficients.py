@@ -50,7 +50,7 @@ import numpy as np
 
 import fullmodel
 from common.ansatz import ansatz_integrals, closed_forms
-from fullmodel.validation import alpha_table, column_sweep, mu_convergence
+from comparison.validation import alpha_table, column_sweep, mu_convergence
 
 SHORT = os.environ.get("CHUTEFLOW_SHORT") == "1"
 ref, printed = ansatz_integrals(), closed_forms()

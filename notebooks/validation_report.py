@@ -14,7 +14,7 @@
 # %% [markdown]
 # # The same chute with both models
 #
-# **Shows:** the validation report (`python -m fullmodel.report`, the main job
+# **Shows:** the validation report (`python -m comparison.report`, the main job
 # `bash .ci/main`) interactively: one operating point shared by the layer-resolved model
 # and the thin-layer theory and, section by section, where the theory holds — the ansatz
 # against full columns, the flux coefficients from 3D Stokes flows, the fold of the steady
@@ -29,7 +29,8 @@
 # read another, e.g. `benchmarks/results/report_full`).  **If it is missing, run
 # `bash .ci/main` first** (about 6 minutes on 2 cores); without it this notebook falls back
 # to computing the `tiny` preset, and says so.  To compute at another resolution,
-# `mpirun -n 2 .venv/bin/python -m fullmodel.report run OUT --config coarse|full|FILE.toml`.
+# `mpirun -n 2 .venv/bin/python -m comparison.report run --output OUT --config
+# coarse|full|FILE.toml`.
 #
 # **Run:** open it with `bash .ci/lab`; execute every notebook into `results/notebooks/`
 # with `bash .ci/notebooks` (`--short` for the short mode).  The main job writes its HTML
@@ -45,9 +46,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import fullmodel
-from fullmodel.report.compute import compute_all
-from fullmodel.report.config import load
-from fullmodel.report.render import chute_numbers, load_inputs, paper_discrepancies, render
+from comparison.report.compute import compute_all
+from comparison.report.config import load
+from comparison.report.render import chute_numbers, load_inputs, paper_discrepancies, render
 
 SHORT = os.environ.get("CHUTEFLOW_SHORT") == "1"
 root = pathlib.Path(fullmodel.__file__).resolve().parents[1]  # the repository of this venv

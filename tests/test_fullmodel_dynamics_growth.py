@@ -1,5 +1,5 @@
 """The transverse growth rate λ(ky) of an x-uniform layer, full model against the
-reduced dispersion relation (fullmodel.growth), both closures.
+reduced dispersion relation (comparison.growth), both closures.
 
 State: δ0 = 1.7, h0 = 1.9 (A0 = 0.396 full, 0.395 reduced), αy = 0.5, G = 0.
 Measured (nz = 6, 12 cells per half wavelength; nz 4 → 8 changes λ by < 5 %):
@@ -17,8 +17,8 @@ give 4), as the long-wave theory requires.
 import pytest
 
 from common.ansatz import amplitude_roots
-from fullmodel.growth import reduced_transverse_growth as reduced
-from fullmodel.growth import transverse_growth as measure
+from comparison.growth import reduced_transverse_growth as reduced
+from comparison.growth import transverse_growth as measure
 
 H0, DELTA, ALPHA_Y = 1.9, 1.7, 0.5
 

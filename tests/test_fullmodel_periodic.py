@@ -20,8 +20,8 @@ from petsc4py import PETSc
 
 from common.ansatz import amplitude_roots
 from common.records import ConfigError
+from comparison.growth import reduced_transverse_growth, transverse_growth
 from fullmodel.case import Case
-from fullmodel.growth import reduced_transverse_growth, transverse_growth
 from fullmodel.simulation import Simulation
 from fullmodel.solvers.periodic import PeriodicMap
 from geometry import Tags, build_chute

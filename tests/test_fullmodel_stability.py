@@ -1,7 +1,7 @@
 """The full model's exact linear theory (fullmodel.stability) against independent paths:
 polynomial exactness of the collocation, the FEM column of fullmodel.column, the exact
 kinematic wave speed dJ/dh, the thin-layer theory where its ansatz is exact (A → 0), the
-3D time-dependent code (fullmodel.growth), and its own symmetries and convergence."""
+3D time-dependent code (comparison.growth), and its own symmetries and convergence."""
 
 import json
 import math
@@ -141,12 +141,12 @@ def test_band_and_absolute_growth_at_the_report_point():
 @pytest.mark.serial
 @pytest.mark.parametrize("closure", ["paper", "traction_free"])
 def test_3d_transverse_growth_converges_to_the_exact_rate(closure):
-    """fullmodel.growth's 3D runs (walls, Ly = π/ky) against the exact rate: the difference
+    """comparison.growth's 3D runs (walls, Ly = π/ky) against the exact rate: the difference
     falls under refinement in z and y.  Measured (nz × cells per half wave 3×6, 4×8, 6×12):
     paper 1.10 %, 0.60 %, 0.40 % (first order, the walls' O(Δy)); traction_free 0.37 %,
     0.21 %, 0.095 %.  (An initial amplitude of 1e-5 instead of 1e-3 drowns the mode in the
     3D solution's own small background, a few 1e-3 of λ; 1e-3 stays linear over the run.)"""
-    from fullmodel.growth import transverse_growth
+    from comparison.growth import transverse_growth
 
     h0, delta, ky = 1.9, 1.7, 0.2
     ph = Physics(G=0.0, eta=1.0, alpha_y=0.5, delta0=delta, closure=closure)

@@ -10,9 +10,9 @@ import shutil
 
 import pytest
 
-from fullmodel.report.compute import compute_all
-from fullmodel.report.config import load
-from fullmodel.report.render import ReportInputError, load_inputs, render
+from comparison.report.compute import compute_all
+from comparison.report.config import load
+from comparison.report.render import ReportInputError, load_inputs, render
 
 
 @pytest.fixture(scope="module")
@@ -123,16 +123,21 @@ def test_render_refuses_inconsistent_inputs(report_dir, comm, tmp_path):
 
 
 @pytest.mark.serial
-def test_bad_configuration_is_refused_before_anything_is_written(tmp_path):
+@pytest.mark.parametrize("entry", ["comparison.report", "fullmodel.report"])
+def test_bad_configuration_is_refused_before_anything_is_written(tmp_path, entry):
+    """Also through the old entry point, which says it is deprecated and forwards."""
     import subprocess
     import sys
 
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "bad"\n[point]\ndelta0 = 2.5\nJ00 = 1.0\n[chute]\nnx = 0\n')
     out = tmp_path / "out"
-    res = subprocess.run([sys.executable, "-m", "fullmodel.report", "run", str(out),
-                          "--config", str(bad)], capture_output=True, text=True, timeout=120)
+    # the old entry point with the old spelling of the folder (positional)
+    where = ["--output", str(out)] if entry == "comparison.report" else [str(out)]
+    res = subprocess.run([sys.executable, "-m", entry, "run", *where, "--config", str(bad)],
+                         capture_output=True, text=True, timeout=120)
     assert res.returncode == 2
     for word in ("point.delta0", "J00", "chute.nx"):
         assert word in res.stderr
+    assert ("deprecated" in res.stderr) == (entry == "fullmodel.report")
     assert not out.exists()

@@ -1,8 +1,3 @@
-"""The validation report: the same chute with both models, side by side.
-
-    mpirun -n 2 python -m fullmodel.report run OUT [--config coarse|full|FILE.toml]
-    python -m fullmodel.report render OUT        # figures + report.md from OUT's data
-
-``config`` (what is computed, ``ReportConfig``), ``compute`` (one function per section,
-MPI), ``render`` (checks the results folder, draws, writes ``report.md``/``report.json``).
-"""
+"""Moved: the validation report is ``comparison.report`` (it compares both models, so it
+lives in the package that depends on both).  ``python -m fullmodel.report ...`` still
+works: it prints a deprecation message and forwards to ``python -m comparison.report``."""

@@ -17,15 +17,29 @@ import time
 
 import numpy as np
 from mpi4py import MPI
+from scipy.optimize import brentq
 
 from common.ansatz import TRACTION_FREE_ALPHA1_SHIFT, ansatz_integrals
 from common.logs import get_logger
 from common.serialize import json_dumps
-from thinlayer import stability, steady
+from comparison.growth import (
+    reduced_forced_profile,
+    reduced_transverse_growth,
+    spatial_growth,
+    transverse_growth,
+)
+from comparison.parameters import thin_layer_params
+from comparison.validation import column_sweep
+from fullmodel import stability as exact_stability
+from fullmodel.case import Case
+from fullmodel.coefficients import measure_all
+from fullmodel.column import ColumnError, solve_column
+from fullmodel.inlet import inflow_column
+from fullmodel.params import Physics
+from fullmodel.simulation import run_case
+from thinlayer import phase, runcase, stability, steady
 
-from .. import stability as exact_stability
-from ..params import Physics
-from .config import ReportConfig, thin_layer_params
+from .config import ReportConfig
 
 log = get_logger(__name__)
 
@@ -38,11 +52,6 @@ FORMAT = 2  # of the data files; the renderer refuses others (recompute them)
 def columns(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
     """ρ(z) of full columns against the ansatz, A0(h0) of both models, the full model's
     fold flux J_fold(δ) and the reduced phase diagram (rank-local 1D solves)."""
-    from thinlayer import phase
-
-    from ..column import solve_column
-    from ..validation import column_sweep
-
     P, C = cfg.point, cfg.columns
     sweep = column_sweep(deltas=C.deltas, h_factors=C.h_factors, n=C.cells)
     for row in sweep["rows"]:  # the sweep is at G = η = 1; fluxes scale with G/η
@@ -60,7 +69,7 @@ def columns(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
                          "ansatz_misfit": c.ansatz_misfit})
 
     # The full model's fold: the upper branch followed down in h until it ends.
-    p = thin_layer_params(P)
+    p = thin_layer_params(**P.to_dict())
     mine = []
     for delta in C.fold_deltas[comm.rank::comm.size]:  # 1D solves: the ranks share δ's
         red = steady.fold(delta, p.flux_coeff)
@@ -94,8 +103,6 @@ def _exact_B_line(cfg: ReportConfig, J_range, samples: int = 16) -> list[dict]:
     """Where the full model's exact long-wave coefficient B changes sign on its upper branch
     (paper closure, Gn = 0), for each of the fold δ's: J_B(δ0), the full model's B = 0 line
     of the phase diagram (None where B keeps one sign over the diagram's J0 range)."""
-    from scipy.optimize import brentq
-
     P = cfg.point
     out = []
     for delta in cfg.columns.fold_deltas:
@@ -126,8 +133,6 @@ def _exact_B_line(cfg: ReportConfig, J_range, samples: int = 16) -> list[dict]:
 def _follow_upper_branch(h_start, delta, P, cells, rel_step=0.03, rel_tol=1e-4):
     """The last upper-branch column before the fold, by continuation downward in h with
     step halving; a step that fails or lands on the lower branch is retried shorter."""
-    from ..column import ColumnError, solve_column
-
     last = solve_column(h_start, delta, G=P.G, eta=P.eta, n=cells)
     dh = rel_step * h_start
     while dh > rel_tol * last.h:
@@ -148,8 +153,6 @@ def _follow_upper_branch(h_start, delta, P, cells, rel_step=0.03, rel_tol=1e-4):
 # --- 2: flux coefficients ---------------------------------------------------------------
 
 def coefficients(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
-    from ..coefficients import measure_all
-
     C = cfg.coefficients
     out = measure_all(C.nz, k=C.k, ny=C.ny, levels=C.levels, comm=comm)
     ref = ansatz_integrals()
@@ -160,18 +163,14 @@ def coefficients(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
 # --- 4: growth rates --------------------------------------------------------------------
 
 def _operating_state(cfg):
-    from ..inlet import inflow_column
-
     P = cfg.point
     col = inflow_column(P.J0, P.delta0, G=P.G, eta=P.eta, n=cfg.columns.cells)
-    red = steady.stable_uniform_state(thin_layer_params(P))
+    red = steady.stable_uniform_state(thin_layer_params(**P.to_dict()))
     return col, red
 
 
 def growth(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
     """λ(ky) at the full model's inlet thickness h0, both closures; the reduced curve."""
-    from ..growth import reduced_transverse_growth, transverse_growth
-
     P, Gr = cfg.point, cfg.growth
     col, red = _operating_state(cfg)
     A_red = max(steady.amplitude_roots(col.h, P.delta0))
@@ -223,14 +222,12 @@ def exact_layer(cfg: ReportConfig, closure: str, *, h0=None, N: int = 24):
 
 def spatial(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
     """κ of a forced inlet mode in the full model's chute; the reduced κ(k0) curve."""
-    from ..growth import reduced_forced_profile, spatial_growth
-
     P, S = cfg.point, cfg.spatial
     res = spatial_growth(S.k0, "paper", J0=P.J0, G=P.G, beta=P.beta, delta0=P.delta0,
                          alpha_y=P.alpha_y / P.eta, Lx=S.Lx, nx=S.nx, ny=S.ny, nz=S.nz,
                          eps=S.eps, t_end=S.t_end, fit=tuple(S.fit), solver=cfg.stokes,
                          directory=str(pathlib.Path(out_dir) / "spatial"), comm=comm)
-    p = thin_layer_params(P)
+    p = thin_layer_params(**P.to_dict())
     red = steady.stable_uniform_state(p)
     band = stability.ky_band(p, red)
     top = band if band is not None and np.isfinite(band) else 2 * S.k0
@@ -271,7 +268,7 @@ def full_chute_case(cfg: ReportConfig, directory) -> dict:
                   "correlation_time": 2.0},
         "time": {"t_end": Ch.t_end, "dt_initial": 0.2, "dt_max": 2.0},
         "solver": {"stokes": cfg.stokes},
-        "output": {"directory": str(directory), "xdmf_interval": Ch.t_end,
+        "output": {"dir": str(directory), "xdmf_interval": Ch.t_end,
                    "series_interval": Ch.t_end / 48, "checkpoint_interval": 50,
                    "log_interval": 10},
     }
@@ -280,7 +277,7 @@ def full_chute_case(cfg: ReportConfig, directory) -> dict:
 def thin_chute_case(cfg: ReportConfig, directory, A0: float) -> dict:
     """The reduced model's case (``thinlayer.runcase.Case`` dict) of the same chute."""
     Ch = cfg.chute
-    p = thin_layer_params(cfg.point)
+    p = thin_layer_params(**cfg.point.to_dict())
     nx = max(4, round(Ch.Lx / Ch.thin_dx))
     t_end = Ch.thin_dt * round(Ch.t_end / Ch.thin_dt)
     return {"physics": p.to_dict(),
@@ -294,11 +291,6 @@ def thin_chute_case(cfg: ReportConfig, directory, A0: float) -> dict:
 
 
 def chute(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
-    from thinlayer import runcase
-
-    from ..case import Case
-    from ..simulation import run_case
-
     out_dir = pathlib.Path(out_dir)
     full_case = Case.from_dict(full_chute_case(cfg, out_dir / "fullmodel"))
     code, summary, error = run_case(full_case, overwrite=True, comm=comm)
@@ -307,7 +299,7 @@ def chute(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
     thin, error = None, None
     if comm.rank == 0:  # the thin-layer solver is serial; an error must reach every rank
         try:
-            red = steady.stable_uniform_state(thin_layer_params(cfg.point))
+            red = steady.stable_uniform_state(thin_layer_params(**cfg.point.to_dict()))
             case = runcase.Case.from_dict(thin_chute_case(cfg, out_dir / "thinlayer", red.A0))
             thin = runcase.run(case, out_dir / "thinlayer")
             thin = {k: thin[k] for k in ("uniform_state", "linear_theory", "completed",

@@ -1,7 +1,7 @@
 """What the validation report computes, as a typed record (``ReportConfig``).
 
 The operating point is one set of physical parameters shared by both models; the
-reduced model's parameters follow from it (μ = 2(π²-8)/π³ · G/η, ``thin_layer_params``).
+reduced model's parameters follow from it (``comparison.parameters.thin_layer_params``).
 Every results file of a report carries ``ReportConfig.to_dict()`` and the renderer
 refuses files whose configs differ.  Presets next to this module: ``coarse.toml`` (the main job,
 minutes on 2 cores), ``full.toml`` (research resolution) and ``tiny.toml`` (seconds: the
@@ -141,10 +141,3 @@ def load(path_or_preset) -> ReportConfig:
                           f"{', '.join(PRESETS)})")
     return ReportConfig.from_toml(path)
 
-
-def thin_layer_params(point: Point):
-    """The reduced model's parameters at the operating point."""
-    from ..growth import thin_layer_params as convert
-
-    return convert(delta0=point.delta0, beta=point.beta, G=point.G, eta=point.eta,
-                   alpha_y=point.alpha_y, J0=point.J0)

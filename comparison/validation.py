@@ -20,10 +20,9 @@ import numpy as np
 from mpi4py import MPI
 
 from common.ansatz import TRACTION_FREE_ALPHA1_SHIFT, amplitude_roots, ansatz_integrals
-
-from .coefficients import long_wave_limit, measure_alpha1, measure_alpha2, measure_mu
-from .column import ColumnError, solve_column
-from .params import CLOSURES
+from fullmodel.coefficients import long_wave_limit, measure_alpha1, measure_alpha2, measure_mu
+from fullmodel.column import ColumnError, solve_column
+from fullmodel.params import CLOSURES
 
 
 def observed_rates(sizes, errors) -> list[float]:

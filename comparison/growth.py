@@ -14,7 +14,7 @@ r"""Growth of small perturbations in the full model, against the thin-layer theo
   (``thinlayer.stability.spatial_growth``).
 
 Used by ``benchmarks/fullmodel_growth.py``, the validation report
-(``fullmodel.report``) and the tests.
+(``comparison.report``) and the tests.
 """
 
 from __future__ import annotations
@@ -26,8 +26,17 @@ import types
 
 import numpy as np
 from mpi4py import MPI
+from scipy.optimize import curve_fit
 
-from common.ansatz import MU
+from comparison.parameters import thin_layer_params
+from fullmodel.case import Case
+from fullmodel.column import solve_column
+from fullmodel.simulation import Simulation
+from thinlayer import stability
+from thinlayer.coefficients import ModelCoefficients
+from thinlayer.params import ThinLayerParams
+from thinlayer.solver2d import ChuteSolver, Domain, Inlet
+from thinlayer.steady import stable_uniform_state
 
 
 def mode_amplitude(sim, ky: float) -> float:
@@ -44,9 +53,6 @@ def transverse_growth(ky: float, closure: str, *, h0: float, delta0: float, alph
                       sides: str = "walls", comm=MPI.COMM_WORLD) -> dict:
     """λ of the full model (fitted) and the mode's history; ``ny`` cells per half
     wavelength (twice as many across the periodic chute)."""
-    from .case import Case
-    from .simulation import Simulation
-
     half_waves = 2 if sides == "periodic" else 1
     case = Case.from_dict({
         "mesh": {"Lx": 1.0, "Ly": half_waves * math.pi / ky, "nx": 1, "ny": half_waves * ny,
@@ -86,10 +92,6 @@ def reduced_transverse_growth(ky: float, *, h0: float, A0: float, delta0: float,
                               alpha_y: float, alpha1_shift: float = 0.0) -> float:
     """Largest real part of the kx = 0 thin-layer eigenvalues at (h0, A0); α1 shifted by
     ``alpha1_shift`` αy/η (the traction-free closure: ``TRACTION_FREE_ALPHA1_SHIFT``)."""
-    from thinlayer import stability
-    from thinlayer.coefficients import ModelCoefficients
-    from thinlayer.params import ThinLayerParams
-
     p = ThinLayerParams(delta0=delta0, beta=0.0, flux_coeff=1e-12, alpha_y=alpha_y, eta=1.0)
     coeffs = ModelCoefficients.from_params(p)
     coeffs = dataclasses.replace(coeffs, alpha1=coeffs.alpha1 + alpha1_shift * alpha_y)
@@ -114,8 +116,6 @@ def two_mode_fit(x, mode, window, kappa_guess) -> list[float] | None:
     response carries a second, nearly neutral spatial mode besides the growing one (a
     steady h pattern the inlet's flux modulation leaves), which a one-exponential fit
     mixes in; None if the fit fails."""
-    from scipy.optimize import curve_fit
-
     x, m = np.asarray(x), np.abs(np.asarray(mode))
     sel = (x >= window[0]) & (x <= window[1]) & (m > 0)
 
@@ -130,16 +130,6 @@ def two_mode_fit(x, mode, window, kappa_guess) -> list[float] | None:
         return None
     k = sorted([float(p[1]), float(p[3])], reverse=True)
     return k if np.all(np.isfinite(k)) else None
-
-
-def thin_layer_params(*, delta0: float, beta: float, G: float, eta: float, alpha_y: float,
-                      J0: float):
-    """The reduced model's parameters for a full-model chute: μ = 2(π²-8)/π³ · G/η."""
-    from thinlayer.params import ThinLayerParams
-
-    return ThinLayerParams(delta0=delta0, beta=beta,
-                           flux_coeff=MU * G / eta,
-                           alpha_y=alpha_y, eta=eta, J0=J0)
 
 
 def spatial_growth(k0: float, closure: str, *, delta0: float, alpha_y: float, Lx: float,
@@ -163,13 +153,6 @@ def spatial_growth(k0: float, closure: str, *, delta0: float, alpha_y: float, Lx
     band: inside it, the imprint grows in time everywhere until the inflow sweeps it out
     (at k0 = 0.129, ny = 6, Lx = 100 it reached 0.25 h0 before that).
     """
-    from thinlayer import stability
-    from thinlayer.steady import stable_uniform_state
-
-    from .case import Case
-    from .column import solve_column
-    from .simulation import Simulation
-
     if (J0 is None) == (h0 is None):
         raise ValueError("give exactly one of J0 and h0")
     if J0 is None:
@@ -224,9 +207,6 @@ def reduced_forced_profile(k0: float, p, *, Lx: float, eps: float, t_end: float,
     """The same forced chute in the thin-layer solver (``thinlayer.solver2d``): inlet
     A_in = A0 (1 + ε cos(k0 y)), periodic in y with Ly = 2π/k0 (the walls' mirror image
     of the full model's chute of width π/k0); κ fitted to |ĥ(x)| over x/Lx in ``fit``."""
-    from thinlayer.solver2d import ChuteSolver, Domain, Inlet
-    from thinlayer.steady import stable_uniform_state
-
     state = stable_uniform_state(p)
     domain = Domain(Lx=Lx, Ly=2 * math.pi / k0, nx=max(4, round(Lx / dx)), ny=ny)
     solver = ChuteSolver(p, domain, Inlet(eps=eps * state.A0, forcing_mode=1), dt=dt,

@@ -13,14 +13,17 @@ import json
 import math
 import pathlib
 
+import h5py
 import numpy as np
+from matplotlib.figure import Figure
 
 from common.serialize import json_dumps
+from comparison.parameters import thin_layer_params
 from thinlayer import phase, stability, steady
 from thinlayer.params import ThinLayerParams
 
 from .compute import FORMAT, SECTIONS
-from .config import ReportConfig, thin_layer_params
+from .config import ReportConfig
 
 
 class ReportInputError(ValueError):
@@ -49,13 +52,11 @@ def _close(a, b, rtol=1e-9) -> bool:
 
 def load_inputs(out_dir) -> dict:
     """Everything the report needs, checked; raises ReportInputError."""
-    import h5py
-
     out = pathlib.Path(out_dir)
     problems: list[str] = []
     if not (out / "config.json").exists():
         raise ReportInputError(f"{out}: no config.json — not a report results folder (run "
-                               f"'python -m fullmodel.report compute' first)")
+                               f"'python -m comparison.report compute' first)")
     cfg_dict = json.loads((out / "config.json").read_text())
     cfg = ReportConfig.from_dict(cfg_dict)
     data = {}
@@ -108,7 +109,7 @@ def load_inputs(out_dir) -> dict:
         problems.append(f"missing thin-layer chute run: {thin_dir}/summary.json, fields.h5")
     else:
         s = json.loads((thin_dir / "summary.json").read_text())
-        want = thin_layer_params(P).to_dict()
+        want = thin_layer_params(**P.to_dict()).to_dict()
         diff = _differences(s["case"]["physics"], want)
         if diff:
             problems.append(f"{thin_dir} has other physics than the report's point: "
@@ -206,7 +207,7 @@ def chute_numbers(inp) -> dict:
     modal_thin = modal_rates(thin["times"], np.transpose(thin["h_series"], (0, 2, 1)),
                              thin["x"], thin["y"], window, walls=False,
                              modes=min(8, thin["y"].size // 2 - 1))
-    p = thin_layer_params(cfg.point)
+    p = thin_layer_params(**cfg.point.to_dict())
     red = steady.stable_uniform_state(p)
     ks = np.linspace(0.02, max(modal_full["k"] + modal_thin["k"]), 40)
     theory = {"k": ks.tolist(), "rate": stability.spatial_growth(p, red, ks).tolist()}
@@ -236,7 +237,7 @@ def chute_numbers(inp) -> dict:
 def paper_discrepancies(inp) -> list[dict]:
     """Where the paper's printed formulas or numbers disagree, and by how much."""
     cfg, data = inp["config"], inp["data"]
-    p = thin_layer_params(cfg.point)
+    p = thin_layer_params(**cfg.point.to_dict())
     s = steady.stable_uniform_state(p)
     lw = stability.longwave(p, s.h0, s.A0)
     rows = [
@@ -286,8 +287,6 @@ def _save(fig, path):
 def _subplots(*args, figsize, **kwargs):
     """Like pyplot's subplots, on a Figure made without pyplot: rendering a report neither
     selects a backend nor adds to the caller's figures (a notebook's inline ones)."""
-    from matplotlib.figure import Figure
-
     fig = Figure(figsize=figsize)
     return fig, fig.subplots(*args, **kwargs)
 
@@ -513,7 +512,7 @@ def render(out_dir) -> pathlib.Path:
     _fig_chute(inp, chute, out / figs["maps"], out / figs["profiles"])
 
     P = cfg.point
-    p = thin_layer_params(P)
+    p = thin_layer_params(**P.to_dict())
     co, gr, sp = (data[k]["result"] for k in ("coefficients", "growth", "spatial"))
     col = data["columns"]["result"]
     L = [f"# Full model against thin-layer theory — report '{cfg.name}'", "",
