@@ -17,7 +17,8 @@ import time
 
 from mpi4py import MPI
 
-from fullmodel.validation import alpha_table, column_sweep, mu_convergence
+from common.cli import add_output_option
+from comparison.validation import alpha_table, column_sweep, mu_convergence
 
 
 def markdown(result) -> str:
@@ -58,7 +59,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--short", action="store_true", help="coarse meshes (CI)")
-    parser.add_argument("--out", default="benchmarks/results", help="output directory")
+    add_output_option(parser, "output directory", default="benchmarks/results")
     args = parser.parse_args(argv)
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
@@ -72,7 +73,7 @@ def main(argv=None) -> int:
     result |= {"ranks": comm.size, "mode": "short" if args.short else "full",
                "seconds": time.perf_counter() - t0}
     if comm.rank == 0:
-        out = pathlib.Path(args.out)
+        out = pathlib.Path(args.output)
         out.mkdir(parents=True, exist_ok=True)
         (out / "fullmodel_coefficients.json").write_text(json.dumps(result, indent=1))
         (out / "fullmodel_coefficients.md").write_text(markdown(result))

@@ -19,7 +19,7 @@ full column's A0.  Under ``traction_free`` the full model's α1 is the paper's m
     mpirun -n 2 python benchmarks/fullmodel_growth.py ...
 
 ``--spatial``: the downstream growth of a steady inlet mode cos(k0 y) in a chute
-(``fullmodel.growth.spatial_growth``), against the reduced spatial growth rate -Im kx*
+(``comparison.growth.spatial_growth``), against the reduced spatial growth rate -Im kx*
 and the reduced solver on the same chute.  The point must be longitudinally stable:
 with β = 0 the reduced model has C > 0 (and growth at finite kx) on the whole stable
 branch (at δ0 = 1.7, h0 = 1.9, G = 1 the waves grew to 0.25 h0 … 1.4 h0 by t = 50);
@@ -55,7 +55,8 @@ import sys
 
 from mpi4py import MPI
 
-from fullmodel.growth import reduced_transverse_growth, spatial_growth, transverse_growth
+from common.cli import add_output_option
+from comparison.growth import reduced_transverse_growth, spatial_growth, transverse_growth
 
 
 def run(kys, closures, *, h0, delta0, alpha_y, nz, ny, amplitude, t_end, dt_max,
@@ -114,8 +115,8 @@ def main(argv=None) -> int:
     ap.add_argument("--eps", type=float, default=1e-3)
     ap.add_argument("--G", type=float, default=1.0, help="downhill gravity (--spatial)")
     ap.add_argument("--beta", type=float, default=0.0, help="slope coupling β (--spatial)")
-    ap.add_argument("--outdir", default="growth-spatial",
-                    help="folder of the chute runs' output (--spatial)")
+    add_output_option(ap, "folder of the chute runs' output (--spatial)", old=("--outdir",),
+                      default="growth-spatial")
     ap.add_argument("--fit", type=float, nargs=2, default=(0.4, 0.9),
                     help="x/Lx window of the spatial fit (--spatial)")
     args = ap.parse_args(argv)
@@ -124,7 +125,7 @@ def main(argv=None) -> int:
         rows = [spatial_growth(k, c, h0=args.h0, delta0=args.delta0, alpha_y=args.alpha_y,
                         Lx=args.Lx, nx=args.nx, nz=args.nz, ny=args.ny, eps=args.eps,
                         t_end=args.t_end, fit=tuple(args.fit), G=args.G, beta=args.beta,
-                        directory=args.outdir,
+                        directory=args.output,
                         comm=comm)
                 for c in args.closures for k in args.ky]
         _emit({"spatial": rows}, args.json, comm)

@@ -16,8 +16,9 @@ import dataclasses
 import math
 import tomllib
 import typing
+import warnings
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, ClassVar
 
 
 class ConfigError(ValueError):
@@ -74,12 +75,29 @@ def _check_value(name: str, value, f: dataclasses.Field, hint) -> tuple[Any, lis
 
 
 class Record:
-    """Base of the frozen parameter dataclasses."""
+    """Base of the frozen parameter dataclasses.
+
+    ``renamed`` (a class attribute, old key → new key) keeps a renamed field readable
+    under its old key, with a deprecation warning (``FutureWarning``: shown by default).
+    """
+
+    renamed: ClassVar[dict[str, str]] = {}
 
     @classmethod
     def _collect(cls, data: Mapping, where: str) -> tuple[dict, list[str]]:
         if not isinstance(data, Mapping):
             return {}, [f"{where or 'input'}: expected a table, got {data!r}"]
+        old = [k for k in cls.renamed if k in data]
+        for key in old:
+            new = cls.renamed[key]
+            name = f"{where}." if where else ""
+            if new in data:
+                return {}, [f"{name}{key} and {name}{new} both given ({key} is the old "
+                            f"name of {new})"]
+            warnings.warn(f"{name}{key} is deprecated; write {name}{new}", FutureWarning,
+                          stacklevel=4)
+        if old:
+            data = {cls.renamed.get(k, k): v for k, v in data.items()}
         hints = typing.get_type_hints(cls)
         fields = {f.name: f for f in dataclasses.fields(cls)}
         errors = []

@@ -33,7 +33,7 @@ t_end = 20.0
 dt = 0.5
 output_interval = 5.0
 [output]
-dir = "{out}"
+directory = "{out}"
 """
 
 

@@ -21,6 +21,7 @@ import sys
 
 import numpy as np
 
+from common.cli import add_output_option
 from common.records import ConfigError
 from common.serialize import json_dumps
 
@@ -136,10 +137,12 @@ def _cmd_phase(args) -> dict:
     p = _params(args)
     if args.n_delta < 2 or args.n_J < 2:
         raise UsageError("--n-delta and --n-J must be ≥ 2")
-    out = pathlib.Path(args.out)
+    if args.output is None:
+        raise UsageError("phase needs --output DIR")
+    out = pathlib.Path(args.output)
     if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {args.out}: exists and is not a directory")
-    return phase.write(p, args.out, n_delta=args.n_delta, n_J=args.n_J)
+        raise UsageError(f"--output {args.output}: exists and is not a directory")
+    return phase.write(p, args.output, n_delta=args.n_delta, n_J=args.n_J)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -155,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default: 10 up to the band edge)")
     sp = sub.add_parser("phase", help="phase diagram in the δ-J0 plane (JSON + PNG)")
     _add_params(sp)
-    sp.add_argument("--out", required=True, help="output directory")
+    add_output_option(sp, "output directory (required)")
     sp.add_argument("--n-delta", dest="n_delta", type=int, default=31)
     sp.add_argument("--n-J", dest="n_J", type=int, default=31)
     sub.add_parser("run", help="time-dependent run of a case file (thinlayer.runcase)",

@@ -11,7 +11,7 @@ out-of-range values are rejected with one message before anything is written.
 ``--short`` keeps the grid spacing and the time step but cuts the chute to at most
 200 × 32 cells and the run to at most 100 steps (seconds; used by CI).
 
-Output (in ``--out`` or ``output.dir``):
+Output (in ``--output`` or ``output.directory``):
 
 * ``fields.h5``: ``x``, ``y``, ``t`` and the snapshots ``h``, ``A`` (t, x, y) (float32),
   the final fields in ``final/h``, ``final/A`` (float64), every parameter of the case as
@@ -33,9 +33,11 @@ import pathlib
 import resource
 import sys
 import time
+from typing import ClassVar
 
 import numpy as np
 
+from common.cli import add_output_option
 from common.logs import get_logger
 from common.records import ConfigError, Record, param
 from common.serialize import json_dumps, write_attrs
@@ -48,9 +50,11 @@ log = get_logger(__name__)
 
 @dataclasses.dataclass(frozen=True)
 class Output(Record):
-    """Where and what a run writes."""
+    """Where and what a run writes (``dir``: the old name of ``directory``, accepted)."""
 
-    dir: str = param("runs/thinlayer", "output directory (created; --out overrides)")
+    renamed: ClassVar[dict[str, str]] = {"dir": "directory"}
+
+    directory: str = param("runs/thinlayer", "output directory (created; --output overrides)")
     snapshots: bool = param(True, "store h and A every time.output_interval in fields.h5 "
                             "(false: the final fields only)")
     plots: bool = param(True, "write the PNG figures")
@@ -285,7 +289,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m thinlayer run",
                                      description="time-dependent thin-layer run of a case file")
     parser.add_argument("case", help="case file (TOML), see thinlayer/cases/README.md")
-    parser.add_argument("--out", help="output directory (default: the case's output.dir)")
+    add_output_option(parser, "output directory (default: the case's output.directory)")
     parser.add_argument("--short", action="store_true",
                         help="≤ 200 x 32 cells, ≤ 100 steps (seconds)")
     try:
@@ -299,7 +303,7 @@ def main(argv=None) -> int:
     except (ConfigError, OSError) as exc:
         print(f"error: {args.case}: {exc}", file=sys.stderr)
         return 2
-    out = args.out or case.output.dir
+    out = args.output or case.output.directory
     summary = run(case, out)
     print(json_dumps(summary))
     return 0 if summary["completed"] else 1

@@ -268,7 +268,7 @@ def full_chute_case(cfg: ReportConfig, directory) -> dict:
                   "correlation_time": 2.0},
         "time": {"t_end": Ch.t_end, "dt_initial": 0.2, "dt_max": 2.0},
         "solver": {"stokes": cfg.stokes},
-        "output": {"dir": str(directory), "xdmf_interval": Ch.t_end,
+        "output": {"directory": str(directory), "xdmf_interval": Ch.t_end,
                    "series_interval": Ch.t_end / 48, "checkpoint_interval": 50,
                    "log_interval": 10},
     }
@@ -287,7 +287,7 @@ def thin_chute_case(cfg: ReportConfig, directory, A0: float) -> dict:
             "time": {"t_end": t_end, "dt": Ch.thin_dt,
                      "output_interval": Ch.thin_dt * max(1, round(t_end / 48 / Ch.thin_dt)),
                      "log_interval": 10.0},
-            "output": {"dir": str(directory), "snapshots": True, "plots": True}}
+            "output": {"directory": str(directory), "snapshots": True, "plots": True}}
 
 
 def chute(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
