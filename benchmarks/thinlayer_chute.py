@@ -56,14 +56,13 @@ import time
 
 import numpy as np
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from common.logs import get_logger
+from thinlayer.coefficients import ModelCoefficients
+from thinlayer.runcase import load_case
+from thinlayer.solver2d import ChuteSolver, Domain, Inlet
+from thinlayer.steady import stable_uniform_state
 
-from common.logs import get_logger  # noqa: E402
-from thinlayer.coefficients import ModelCoefficients  # noqa: E402
-from thinlayer.runcase import load_case  # noqa: E402
-from thinlayer.solver2d import ChuteSolver, Domain, Inlet  # noqa: E402
-from thinlayer.steady import stable_uniform_state  # noqa: E402
+ROOT = pathlib.Path(__file__).resolve().parents[1]  # for the default paths of the arguments
 
 log = get_logger("benchmarks.thinlayer_chute")
 
