@@ -40,3 +40,13 @@ def test_toml_files_are_read_and_checked(tmp_path):
     bad.write_text("delta0 = [1\n")
     with pytest.raises(ConfigError, match="not valid TOML"):
         ThinLayerParams.from_toml(bad)
+
+
+def test_a_renamed_key_is_read_with_a_deprecation_warning():
+    from thinlayer.runcase import Output
+
+    with pytest.warns(FutureWarning, match="output.dir is deprecated; write output.directory"):
+        old = Output.from_dict({"dir": "runs/x"}, "output")
+    assert old == Output.from_dict({"directory": "runs/x"}, "output")
+    with pytest.raises(ConfigError, match="both given"):
+        Output.from_dict({"dir": "a", "directory": "b"}, "output")

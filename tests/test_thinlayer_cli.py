@@ -75,7 +75,7 @@ def test_coefficients_and_steady_json():
 
 def test_phase_writes_json_and_png(tmp_path):
     out = tmp_path / "phase"
-    rc, stdout, err = _run("phase", "--out", str(out), "--n-delta", "4", "--n-J", "3")
+    rc, stdout, err = _run("phase", "--output", str(out), "--n-delta", "4", "--n-J", "3")
     assert rc == 0, err
     data = json.loads((out / "phase.json").read_text())
     assert (out / "phase.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -103,15 +103,23 @@ def test_bad_input_is_refused(args):
     assert len(err.strip().splitlines()) == 1 and err.startswith("error:")
 
 
+def test_old_spelling_of_the_output_option_is_accepted_and_deprecated(tmp_path):
+    out = tmp_path / "phase"
+    rc, stdout, err = _run("phase", "--out", str(out), "--n-delta", "2", "--n-J", "2")
+    assert rc == 0, err
+    assert "--out is deprecated; use --output" in err
+    assert json.loads(stdout)["files"]["png"] == str(out / "phase.png")
+
+
 def test_bad_phase_input_writes_nothing(tmp_path):
     out = tmp_path / "never"
-    rc, stdout, err = _run("phase", "--out", str(out), "--delta", "3")
+    rc, stdout, err = _run("phase", "--output", str(out), "--delta", "3")
     assert rc == 2 and stdout == "" and not out.exists()
-    rc, stdout, err = _run("phase", "--out", str(out), "--n-J", "1")
+    rc, stdout, err = _run("phase", "--output", str(out), "--n-J", "1")
     assert rc == 2 and not out.exists()
     afile = tmp_path / "a_file"
     afile.write_text("x")
-    rc, stdout, err = _run("phase", "--out", str(afile), "--n-delta", "2", "--n-J", "2")
+    rc, stdout, err = _run("phase", "--output", str(afile), "--n-delta", "2", "--n-J", "2")
     assert rc == 2 and afile.read_text() == "x" and err.startswith("error:")
 
 

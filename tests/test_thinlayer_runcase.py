@@ -129,7 +129,7 @@ def test_cli_dispatch_short(tmp_path):
     for module in (["-m", "thinlayer", "run"], ["-m", "thinlayer.runcase"]):
         out = tmp_path / module[-1]
         res = subprocess.run([sys.executable, *module, str(CASES / "default.toml"),
-                              "--out", str(out), "--short"], cwd=ROOT, capture_output=True,
+                              "--output", str(out), "--short"], cwd=ROOT, capture_output=True,
                              text=True, timeout=120)
         assert res.returncode == 0, res.stderr
         summary = json.loads(res.stdout)

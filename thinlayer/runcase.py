@@ -50,11 +50,12 @@ log = get_logger(__name__)
 
 @dataclasses.dataclass(frozen=True)
 class Output(Record):
-    """Where and what a run writes (``dir``: the old name of ``directory``, accepted)."""
+    """Where and what a run writes."""
 
     renamed: ClassVar[dict[str, str]] = {"dir": "directory"}
 
-    directory: str = param("runs/thinlayer", "output directory (created; --output overrides)")
+    directory: str = param("runs/thinlayer", "output directory (created; --output "
+                           "overrides; the old key dir is still read)")
     snapshots: bool = param(True, "store h and A every time.output_interval in fields.h5 "
                             "(false: the final fields only)")
     plots: bool = param(True, "write the PNG figures")
