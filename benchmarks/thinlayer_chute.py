@@ -59,7 +59,7 @@ import numpy as np
 from common.logs import get_logger
 from thinlayer.coefficients import ModelCoefficients
 from thinlayer.runcase import load_case
-from thinlayer.solver2d import ChuteSolver, Domain, Inlet
+from thinlayer.solver2d import ChuteSolver, Domain, InletFluctuations
 from thinlayer.steady import stable_uniform_state
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]  # for the default paths of the arguments
@@ -117,7 +117,7 @@ def mine_window(p, dom, dt, T, repeats=1):
     untimed, its factorizations timed); the fields of the last run and every wall time."""
     walls = []
     for _ in range(repeats):
-        s = ChuteSolver(p, dom, Inlet(eps=0.0), dt=dt)
+        s = ChuteSolver(p, dom, InletFluctuations(eps=0.0), dt=dt)
         s.set_fields(*bump(s.grid.x, s.grid.y, dom.Lx, dom.Ly, s.h0, s.A0))
         t0 = time.perf_counter()
         s.advance(T, log_interval=1e9)

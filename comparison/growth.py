@@ -35,7 +35,7 @@ from fullmodel.simulation import Simulation
 from thinlayer import stability
 from thinlayer.coefficients import ModelCoefficients
 from thinlayer.params import ThinLayerParams
-from thinlayer.solver2d import ChuteSolver, Domain, Inlet
+from thinlayer.solver2d import ChuteSolver, Domain, InletFluctuations
 from thinlayer.steady import stable_uniform_state
 
 
@@ -209,7 +209,7 @@ def reduced_forced_profile(k0: float, p, *, Lx: float, eps: float, t_end: float,
     of the full model's chute of width π/k0); κ fitted to |ĥ(x)| over x/Lx in ``fit``."""
     state = stable_uniform_state(p)
     domain = Domain(Lx=Lx, Ly=2 * math.pi / k0, nx=max(4, round(Lx / dx)), ny=ny)
-    solver = ChuteSolver(p, domain, Inlet(eps=eps * state.A0, forcing_mode=1), dt=dt,
+    solver = ChuteSolver(p, domain, InletFluctuations(eps=eps * state.A0, forcing_mode=1), dt=dt,
                          state=state)
     t0 = time.perf_counter()
     solver.advance(dt * round(t_end / dt), log_interval=1e9)

@@ -148,7 +148,7 @@ if SHORT:  # half the chute, 16 modes across, long enough for the noise to cross
     d = case.to_dict()
     d["domain"].update(Lx=150.0, nx=150, Ly=20.0, ny=16)
     d["time"].update(t_end=450.0)
-    case = runcase.Case.from_dict(d)
+    case = runcase.ThinLayerCase.from_dict(d)
 summary = runcase.run(case, OUT / "default")
 far = summary["far_end"]
 print("completed:", summary["completed"], "t =", summary["t_reached"])

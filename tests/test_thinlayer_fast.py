@@ -14,7 +14,7 @@ import pytest
 from thinlayer import equations as eq
 from thinlayer import kernels
 from thinlayer.params import ThinLayerParams
-from thinlayer.solver2d import ChuteSolver, Domain, Inlet
+from thinlayer.solver2d import ChuteSolver, Domain, InletFluctuations
 
 pytestmark = pytest.mark.serial
 
@@ -31,7 +31,7 @@ def _random_fields(s, seed, amp=0.05):
 
 
 def test_fused_explicit_terms_plus_implicit_part_reproduce_tendencies():
-    s = ChuteSolver(BAND, DOMAIN, Inlet(eps=0.05, seed=3), dt=0.5)
+    s = ChuteSolver(BAND, DOMAIN, InletFluctuations(eps=0.05, seed=3), dt=0.5)
     assert s.fast
     g, t = s.grid, 2.7
     A, h = _random_fields(s, 0)
@@ -44,8 +44,8 @@ def test_fused_explicit_terms_plus_implicit_part_reproduce_tendencies():
 
 
 def test_fused_explicit_terms_match_reference_terms():
-    fast = ChuteSolver(BAND, DOMAIN, Inlet(eps=0.05, seed=3), dt=0.5)
-    ref = ChuteSolver(BAND, DOMAIN, Inlet(eps=0.05, seed=3), dt=0.5, fast=False)
+    fast = ChuteSolver(BAND, DOMAIN, InletFluctuations(eps=0.05, seed=3), dt=0.5)
+    ref = ChuteSolver(BAND, DOMAIN, InletFluctuations(eps=0.05, seed=3), dt=0.5, fast=False)
     A, h = _random_fields(fast, 1, amp=0.2)
     for s in (fast, ref):
         s.set_fields(A, h, t=1.3)
@@ -86,7 +86,7 @@ def test_band_solves_solve_the_kronecker_systems(gamma):
 
 
 def test_fast_steps_equal_reference_steps():
-    inlet = Inlet(eps=0.05, seed=11, correlation_time=0.7)
+    inlet = InletFluctuations(eps=0.05, seed=11, correlation_time=0.7)
     fast = ChuteSolver(BAND, DOMAIN, inlet, dt=0.5)
     ref = ChuteSolver(BAND, DOMAIN, inlet, dt=0.5, fast=False)
     A, h = _random_fields(fast, 4)

@@ -16,7 +16,7 @@ import scipy.fft as sfft
 
 from thinlayer import kernels, solver2d
 from thinlayer.params import ThinLayerParams
-from thinlayer.solver2d import ChuteSolver, Domain, Inlet
+from thinlayer.solver2d import ChuteSolver, Domain, InletFluctuations
 
 pytestmark = pytest.mark.serial
 
@@ -75,8 +75,8 @@ def test_packed_complex_transforms_carry_two_real_fields(n):
 
 
 def _solver(nx=40, ny=12, dt=0.5):
-    return ChuteSolver(BAND, Domain(Lx=40, Ly=14, nx=nx, ny=ny), Inlet(eps=0.05, seed=5),
-                       dt=dt)
+    return ChuteSolver(BAND, Domain(Lx=40, Ly=14, nx=nx, ny=ny),
+                       InletFluctuations(eps=0.05, seed=5), dt=dt)
 
 
 def _random_modes(rng, shape):

@@ -23,7 +23,7 @@ from thinlayer.solver2d import (
     Domain,
     FiniteVolumeOperators,
     Grid,
-    Inlet,
+    InletFluctuations,
     SpectralOperators,
     laplacian_x,
     laplacian_x_matrix,
@@ -67,7 +67,7 @@ def test_operator_matrices_match_stencils():
 def test_split_reproduces_tendencies(x_boundary):
     """L u + N(u) = T(u): the solver's split adds up to equations.tendencies."""
     s = ChuteSolver(BAND, Domain(Lx=40, Ly=12, nx=40, ny=10, x_boundary=x_boundary),
-                    Inlet(eps=0.05, seed=3), dt=0.5)
+                    InletFluctuations(eps=0.05, seed=3), dt=0.5)
     rng = np.random.default_rng(0)
     A = s.A0 * (1 + 0.05 * rng.standard_normal(s.A.shape))
     h = s.h0 * (1 + 0.05 * rng.standard_normal(s.h.shape))
@@ -81,14 +81,15 @@ def test_split_reproduces_tendencies(x_boundary):
 
 
 def test_uniform_inflow_stays_uniform():
-    s = ChuteSolver(BAND, Domain(Lx=100, Ly=20, nx=100, ny=16), Inlet(eps=0.0), dt=0.5)
+    s = ChuteSolver(BAND, Domain(Lx=100, Ly=20, nx=100, ny=16), InletFluctuations(eps=0.0), dt=0.5)
     s.advance(100.0)
     assert np.abs(s.h - s.h0).max() < 1e-13
     assert np.abs(s.A - s.A0).max() < 1e-13
 
 
 def test_mass_changes_only_by_boundary_fluxes():
-    s = ChuteSolver(BAND, Domain(Lx=80, Ly=20, nx=80, ny=16), Inlet(eps=0.05, seed=7), dt=0.5)
+    s = ChuteSolver(BAND, Domain(Lx=80, Ly=20, nx=80, ny=16),
+                    InletFluctuations(eps=0.05, seed=7), dt=0.5)
     s.set_fields(*_bump(s, amp=0.1))
     m0 = s.mass()
     s.advance(150.0)
@@ -106,7 +107,7 @@ def test_mass_changes_only_by_boundary_fluxes():
 
 def test_time_convergence_second_order():
     dom = Domain(Lx=60, Ly=15, nx=60, ny=12)
-    inlet = Inlet(eps=0.02, forcing_mode=1)
+    inlet = InletFluctuations(eps=0.02, forcing_mode=1)
     T = 16.0
 
     def run(dt):
@@ -128,7 +129,7 @@ def test_time_convergence_second_order():
 
 def test_space_convergence_second_order():
     Lx, Ly, T, dt = 64.0, 16.0, 8.0, 0.02
-    inlet = Inlet(eps=0.02, forcing_mode=1)
+    inlet = InletFluctuations(eps=0.02, forcing_mode=1)
 
     def run(nx):
         s = ChuteSolver(BAND, Domain(Lx=Lx, Ly=Ly, nx=nx, ny=12), inlet, dt=dt)
@@ -262,7 +263,7 @@ def test_downstream_amplification_matches_spatial_growth_rate():
     expected = float(stability.spatial_growth(BAND, state, k0)[0])
     assert expected > 0.01
     s = ChuteSolver(BAND, Domain(Lx=200, Ly=2 * np.pi / k0, nx=200, ny=8),
-                    Inlet(eps=1e-6, forcing_mode=1), dt=0.5)
+                    InletFluctuations(eps=1e-6, forcing_mode=1), dt=0.5)
     s.advance(1200.0)
     amp = np.abs(s.grid.rfft(s.h)[:, 1])
     x = s.grid.x

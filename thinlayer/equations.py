@@ -38,14 +38,14 @@ class Derivatives(Protocol):
     def div_y(self, Jy: np.ndarray) -> np.ndarray: ...         # ∂y Jy (conservative)
 
 
-def control_parameter(hx, p):
+def control_parameter_of_slope(hx, p):
     """δ = δ0 - β ∂x h (paper eq. 12)."""
     return p.delta0 - p.beta * hx
 
 
 def amplitude_reaction(A, h, hx, p, c):
     """Local part of the amplitude equation: Λ(h, δ) A + c_quad (2 - δ) A² - c3 A³."""
-    δ = control_parameter(hx, p)
+    δ = control_parameter_of_slope(hx, p)
     Λ = δ - 1.0 - c.linear / (h * h)
     return A * (Λ + A * (c.quadratic * (2.0 - δ) - c.cubic * A))
 

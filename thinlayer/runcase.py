@@ -43,7 +43,7 @@ from common.records import ConfigError, Record, param
 from common.serialize import json_dumps, write_attrs
 
 from .params import ThinLayerParams
-from .solver2d import ChuteSolver, Domain, Inlet, TimeStepping
+from .solver2d import ChuteSolver, Domain, InletFluctuations, TimeStepping
 
 log = get_logger(__name__)
 
@@ -62,12 +62,12 @@ class Output(Record):
 
 
 @dataclasses.dataclass(frozen=True)
-class Case(Record):
+class ThinLayerCase(Record):
     """A thin-layer run: physics, chute, inlet noise, time stepping, output."""
 
     physics: ThinLayerParams = param(ThinLayerParams(), "model parameters")
     domain: Domain = param(Domain(), "chute and grid")
-    inlet: Inlet = param(Inlet(), "inlet fluctuations")
+    inlet: InletFluctuations = param(InletFluctuations(), "inlet fluctuations")
     time: TimeStepping = param(TimeStepping(), "time stepping")
     output: Output = param(Output(), "output")
 
@@ -93,25 +93,28 @@ class Case(Record):
         if errors:
             raise ConfigError("invalid parameters:\n  " + "\n  ".join(errors))
 
-    def shortened(self) -> "Case":
+    def shortened(self) -> "ThinLayerCase":
         """The same physics, grid spacing and dt on ≤ 200 × 32 cells and ≤ 100 steps."""
         d, t = self.domain, self.time
         nx, ny = min(d.nx, 200), min(d.ny, 32)
         t_end = min(t.t_end, 100 * t.dt)
         out_every = max(round(t_end / t.dt / 4), 1) * t.dt
-        return Case.from_dict({**self.to_dict(),
+        return ThinLayerCase.from_dict({**self.to_dict(),
                                "domain": {**d.to_dict(), "nx": nx, "ny": ny,
                                           "Lx": d.Lx * nx / d.nx, "Ly": d.Ly * ny / d.ny},
                                "time": {**t.to_dict(), "t_end": t_end,
                                         "output_interval": out_every}})
 
 
+
+Case = ThinLayerCase  # the old name (fullmodel.case.Case is the full model's)
+
 def describe_case() -> str:
     """The Markdown documentation of every case key (written to thinlayer/cases/README.md)."""
     parts = []
     titles = {"physics": "Parameters of the reduced model (``ThinLayerParams``, paper eqs. "
                          "12, 14-16); μ = flux_coeff is the coefficient of h³A in Jx."}
-    for key, rec in (("physics", ThinLayerParams), ("domain", Domain), ("inlet", Inlet),
+    for key, rec in (("physics", ThinLayerParams), ("domain", Domain), ("inlet", InletFluctuations),
                      ("time", TimeStepping), ("output", Output)):
         doc = titles.get(key) or (rec.__doc__ or "").strip().split("\n")[0]
         parts.append(f"### `[{key}]`\n\n{doc}\n\n{rec.describe(prefix=f'{key}.')}\n")
@@ -151,8 +154,8 @@ def write_cases_readme(path=None) -> pathlib.Path:
     return path
 
 
-def load_case(path) -> Case:
-    return Case.from_toml(path)
+def load_case(path) -> ThinLayerCase:
+    return ThinLayerCase.from_toml(path)
 
 
 def _far_end_statistics(solver, snaps) -> dict:
@@ -193,7 +196,7 @@ def _far_end_statistics(solver, snaps) -> dict:
     return stats, rms
 
 
-def run(case: Case, out_dir) -> dict:
+def run(case: ThinLayerCase, out_dir) -> dict:
     """Run a validated case and write its output (see the module docstring)."""
     import h5py
 

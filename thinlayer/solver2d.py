@@ -99,7 +99,7 @@ class Domain(Record):
 
 
 @dataclasses.dataclass(frozen=True)
-class Inlet(Record):
+class InletFluctuations(Record):
     """Fluctuations imposed on A at the inlet x = 0: A_in = A0 + ε ξ(y, t)."""
 
     eps: float = param(1e-3, "amplitude ε of the fluctuations (0: clean uniform inflow)",
@@ -136,7 +136,7 @@ class InletSignal:
     seeded by (seed, j), so ξ at any t is reproducible and independent of dt.
     ``forcing_mode`` m > 0 gives the stationary ξ = cos(2π m y/Ly) instead."""
 
-    def __init__(self, inlet: Inlet, y: np.ndarray, Ly: float):
+    def __init__(self, inlet: InletFluctuations, y: np.ndarray, Ly: float):
         self.inlet, self.y, self.Ly = inlet, y, Ly
         self._cache: dict[int, np.ndarray] = {}
 
@@ -330,7 +330,7 @@ class SpectralOperators:
 
 
 @dataclasses.dataclass
-class StepRecord:
+class RunRecord:
     """Bookkeeping of a run: steps, factorizations, linear-solve residuals, timings."""
 
     steps: int = 0
@@ -344,6 +344,11 @@ class StepRecord:
         return dataclasses.asdict(self)
 
 
+# The old names (the full model has an Inlet and a StepRecord of its own, other things).
+Inlet = InletFluctuations
+StepRecord = RunRecord
+
+
 class ChuteSolver:
     """A(x, y, t), h(x, y, t) of the thin-layer model; fields are arrays (nx, ny), new ones
     every step (after a step of the row pipeline, strided views of one complex array).
@@ -354,8 +359,8 @@ class ChuteSolver:
     ``set_fields`` replaces it.  ``fast``: the compiled kernels of ``thinlayer.kernels``
     (chute only) instead of the numpy/SuperLU reference path; same results to round-off."""
 
-    def __init__(self, params, domain: Domain, inlet: Inlet | None = None, dt: float = 0.25,
-                 state=None, coeffs=None, fast: bool = True):
+    def __init__(self, params, domain: Domain, inlet: InletFluctuations | None = None,
+                 dt: float = 0.25, state=None, coeffs=None, fast: bool = True):
         if coeffs is None:
             from .coefficients import ModelCoefficients
             coeffs = ModelCoefficients.from_params(params)
@@ -365,7 +370,7 @@ class ChuteSolver:
         self.p, self.c, self.state = params, coeffs, state
         self.h0, self.A0 = float(state.h0), float(state.A0)
         self.domain, self.grid = domain, Grid(domain)
-        self.inlet = inlet if inlet is not None else Inlet(eps=0.0)
+        self.inlet = inlet if inlet is not None else InletFluctuations(eps=0.0)
         self.signal = InletSignal(self.inlet, self.grid.y, domain.Ly)
         self.dt = float(dt)
         c, h0, A0 = coeffs, self.h0, self.A0
@@ -375,7 +380,7 @@ class ChuteSolver:
         self.K = eq.downhill_flux_linearized(0.0, 0.0, h0, A0, c)  # Jx_lin at h = A = 0
         self.d1 = c.alpha1 * h0**2 * A0          # lateral diffusion of h
         self.d2 = c.alpha2 * h0**3               # A → h coupling
-        self.record = StepRecord()
+        self.record = RunRecord()
         self._lu: dict[float, tuple] = {}
         g = self.grid
         self.Dxx = laplacian_x_matrix(g.nx, g.dx, g.periodic)

@@ -275,7 +275,7 @@ def full_chute_case(cfg: ReportConfig, directory) -> dict:
 
 
 def thin_chute_case(cfg: ReportConfig, directory, A0: float) -> dict:
-    """The reduced model's case (``thinlayer.runcase.Case`` dict) of the same chute."""
+    """The reduced model's case (``thinlayer.runcase.ThinLayerCase`` dict) of the same chute."""
     Ch = cfg.chute
     p = thin_layer_params(**cfg.point.to_dict())
     nx = max(4, round(Ch.Lx / Ch.thin_dx))
@@ -300,7 +300,8 @@ def chute(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
     if comm.rank == 0:  # the thin-layer solver is serial; an error must reach every rank
         try:
             red = steady.stable_uniform_state(thin_layer_params(**cfg.point.to_dict()))
-            case = runcase.Case.from_dict(thin_chute_case(cfg, out_dir / "thinlayer", red.A0))
+            case = runcase.ThinLayerCase.from_dict(
+                thin_chute_case(cfg, out_dir / "thinlayer", red.A0))
             thin = runcase.run(case, out_dir / "thinlayer")
             thin = {k: thin[k] for k in ("uniform_state", "linear_theory", "completed",
                                          "error", "t_reached", "far_end", "timing")}
