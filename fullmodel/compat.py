@@ -1,9 +1,27 @@
-"""The dolfinx-release-specific pieces, in one place.
+"""The dolfinx release this code targets, checked once at import.
 
-The code targets Debian 12's dolfinx 0.5.2.  Later releases renamed or
-changed what is collected here (``fem.FunctionSpace`` → ``fem.functionspace``,
-``ufl.VectorElement`` → ``basix.ufl.element``, ``BoundingBoxTree`` →
-``bb_tree``, gmshio's signature); port this file, not the physics.
+The code targets Debian 12's dolfinx 0.5.2, and ``check_dolfinx_version`` (called by
+``fullmodel/__init__.py``) refuses any other release with a clear message, before
+anything fails in a less readable way.  This module does *not* hold the
+version-specific calls themselves: they are written where they are used, with the
+0.5.2 API, in
+
+- ``geometry/chute.py`` (``dolfinx.io.gmshio.model_to_mesh``,
+  ``msh.geometry.input_global_indices``, ``V.dofmap.list.array``) and
+  ``geometry/cells.py`` (``msh.geometry.x``, ``msh.geometry.dofmap`` as an
+  ``AdjacencyList``);
+- the function spaces (``fem.FunctionSpace``): most of ``fullmodel`` (``stokes.py``,
+  ``order_parameter.py``, ``column.py``, ``surface.py``, ``flow.py``, ``output.py``,
+  ``simulation.py``, ``solvers/``); the elements (``ufl.FiniteElement``,
+  ``ufl.VectorElement``, ``ufl.MixedElement``): ``fullmodel/stokes.py``;
+- the PETSc assembly (``dolfinx.fem.petsc``): ``fullmodel/solvers/``, ``column.py``,
+  ``surface.py``; the output (``dolfinx.io.XDMFFile``): ``fullmodel/output.py``;
+  ``V.dofmap.list``: also ``fullmodel/surface.py``.
+
+Later releases renamed or changed these (``fem.FunctionSpace`` → ``fem.functionspace``,
+``ufl.VectorElement`` → ``basix.ufl.element``, ``BoundingBoxTree`` → ``bb_tree``,
+gmshio's signature, ``dofmap.list`` an array): porting means those modules, then
+``SUPPORTED_DOLFINX`` here.
 """
 
 from __future__ import annotations
@@ -21,4 +39,5 @@ def check_dolfinx_version() -> None:
     if dolfinx.__version__ not in SUPPORTED_DOLFINX:
         raise UnsupportedDolfinx(
             f"this code targets dolfinx {' or '.join(SUPPORTED_DOLFINX)} (Debian 12); found "
-            f"{dolfinx.__version__}. Port fullmodel/compat.py (and geometry's gmsh import) first.")
+            f"{dolfinx.__version__}. Port the version-specific calls (listed in "
+            f"fullmodel/compat.py) first.")
