@@ -53,6 +53,7 @@ import zlib
 import numpy as np
 
 from common.logs import get_logger
+from common.serialize import write_attrs
 
 from .batch import fault_point, rank0_io
 
@@ -398,8 +399,7 @@ class RunOutput:
         g = sim.grid
         tmp = path.with_name(path.name + ".tmp")
         with h5py.File(tmp, "w", libver="latest") as f:
-            for key, value in sim.case.flat().items():
-                f.attrs[key] = value
+            write_attrs(f, sim.case.flat())
             f.attrs.update({"h0": sim.h0, "column_A": sim.column.A,
                             "column_Jx": sim.column.Jx, "ranks": sim.comm.size})
             fields = f.create_group("fields")
