@@ -4,7 +4,7 @@
     python -m thinlayer steady    [--delta D --flux-coeff M --J0 J ...]   # all branches, fold
     python -m thinlayer stability [--delta D --flux-coeff M --J0 J --alpha-y AY --eta E
                                    --beta B] [--k0 K ...]  # stable state, B, c, λ, spatial growth
-    python -m thinlayer phase --out DIR [--n-delta N --n-J N ...]       # phase.json, phase.png
+    python -m thinlayer phase --output DIR [--n-delta N --n-J N ...]       # phase.json, phase.png
     python -m thinlayer run CASE.toml [...]               # time-dependent run (thinlayer.runcase)
 
 Each prints one JSON object on stdout (logs go to stderr).  Bad input: one error line on

@@ -1,7 +1,7 @@
 """Time-dependent thin-layer runs from a case file.
 
-    python -m thinlayer run CASE.toml [--out DIR] [--short]
-    python -m thinlayer.runcase CASE.toml [--out DIR] [--short]
+    python -m thinlayer run CASE.toml [--output DIR] [--short]
+    python -m thinlayer.runcase CASE.toml [--output DIR] [--short]
 
 A case is a TOML file with the tables ``[physics]`` (``ThinLayerParams``), ``[domain]``,
 ``[inlet]``, ``[time]`` and ``[output]``; every key is documented in
@@ -123,7 +123,7 @@ def describe_case() -> str:
 
 README_HEAD = """# Thin-layer case files
 
-A case is a TOML file read by ``python -m thinlayer run CASE.toml [--out DIR] [--short]``
+A case is a TOML file read by ``python -m thinlayer run CASE.toml [--output DIR] [--short]``
 (or ``python -m thinlayer.runcase CASE.toml ...``).  Every table and key is optional and
 takes the default below; an unknown key, a value of the wrong type or outside its range
 is an error that names every problem, and nothing is written.  Besides the ranges:
