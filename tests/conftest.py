@@ -22,7 +22,17 @@ def _comm():
     return MPI.COMM_WORLD
 
 
+# Slow tests of tests/test_stokes_solver.py, marked here rather than in the file while the
+# Stokes tests are being reworked on another branch (move the marks there afterwards).
+SLOW_ELSEWHERE = {"test_stokes_solver.py::test_manufactured_convergence_rates",
+                  "test_stokes_solver.py::test_iterations_bounded_under_refinement"}
+
+
+@pytest.hookimpl(tryfirst=True)  # the marks are in place before -m selects
 def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.nodeid.split("/")[-1].split("[")[0] in SLOW_ELSEWHERE:
+            item.add_marker(pytest.mark.slow)
     if _comm().size == 1:
         return
     skip = pytest.mark.skip(reason="serial-only test; run without mpirun")

@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow  # runs the benchmarks' short modes
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 

@@ -10,6 +10,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow  # runs the Stokes benchmark's short mode
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 CASE_KEYS = {

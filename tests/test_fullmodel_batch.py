@@ -22,7 +22,7 @@ from mpi4py import MPI
 from fullmodel.batch import EXIT_BAD_INPUT, EXIT_CHECKPOINTED, EXIT_FAILED
 from fullmodel.case import Case
 
-pytestmark = pytest.mark.serial  # they launch their own mpirun
+pytestmark = [pytest.mark.serial, pytest.mark.slow]  # they launch their own mpirun
 
 CASE = """
 [mesh]

@@ -20,6 +20,8 @@ from common.ansatz import amplitude_roots
 from comparison.growth import reduced_transverse_growth as reduced
 from comparison.growth import transverse_growth as measure
 
+pytestmark = pytest.mark.slow  # 3D growth-rate runs
+
 H0, DELTA, ALPHA_Y = 1.9, 1.7, 0.5
 
 

@@ -13,6 +13,8 @@ from fullmodel.case import Case, load_case
 from fullmodel.cli import main
 from fullmodel.simulation import Simulation, SimulationError
 
+pytestmark = pytest.mark.slow  # 3D runs with output, checkpoint and restart
+
 TINY = """
 [mesh]
 Lx = 12.0

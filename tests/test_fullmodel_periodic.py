@@ -159,6 +159,7 @@ def test_periodic_chute_conserves_mass_and_agrees_on_one_and_two_ranks(comm):
     assert np.max(np.abs(fw["A"] - fa["A"])) < 1e-9
 
 
+@pytest.mark.slow
 @pytest.mark.serial
 def test_periodic_transverse_growth_rate_against_the_reduced_dispersion_relation():
     """δ0 = 1.7, h0 = 1.9, αy = 0.5 (the walls test's state): the periodic chute one

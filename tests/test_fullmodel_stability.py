@@ -138,6 +138,7 @@ def test_band_and_absolute_growth_at_the_report_point():
     assert absolute is not None and absolute < 0
 
 
+@pytest.mark.slow
 @pytest.mark.serial
 @pytest.mark.parametrize("closure", ["paper", "traction_free"])
 def test_3d_transverse_growth_converges_to_the_exact_rate(closure):

@@ -18,6 +18,8 @@ import sys
 import nbformat
 import pytest
 
+pytestmark = pytest.mark.slow  # executes every notebook
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("execute_notebooks",
                                                ROOT / ".ci" / "execute_notebooks.py")

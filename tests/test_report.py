@@ -14,6 +14,8 @@ from comparison.report.compute import compute_all
 from comparison.report.config import load
 from comparison.report.render import ReportInputError, load_inputs, render
 
+pytestmark = pytest.mark.slow  # computes the tiny report
+
 
 @pytest.fixture(scope="module")
 def report_dir(tmp_path_factory):

@@ -160,6 +160,7 @@ def test_explicit_rows_equal_explicit_terms():
         assert abs(r_out - r_ref) < 1e-14 * abs(r_ref)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(len(BACKENDS) < 2, reason="libfftw3 is not installed")
 @pytest.mark.parametrize("nx, ny", [(42, 12), (37, 15)])
 def test_solver_runs_agree_across_transforms_and_row_chunks(monkeypatch, nx, ny):

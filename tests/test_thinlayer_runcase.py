@@ -67,6 +67,7 @@ def test_tiny_case_end_to_end(tmp_path, capsys):
         np.testing.assert_allclose(f["h"][-1], f["final/h"][:], rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_run_is_reproducible_from_the_seed(tmp_path, capsys):
     h = []
     for k in range(2):
@@ -104,6 +105,7 @@ def test_bad_cases_are_rejected_with_nothing_written(tmp_path, capsys, edit, wor
         runcase.load_case(case)
 
 
+@pytest.mark.slow
 def test_shipped_cases_are_valid_and_shorten():
     names = sorted(p.name for p in CASES.glob("*.toml"))
     assert {"default.toml", "paper_fig3.toml", "stripes.toml"} <= set(names)
@@ -124,6 +126,7 @@ def test_cases_readme_is_generated_from_the_records():
     assert runcase.describe_case() in readme
 
 
+@pytest.mark.slow
 def test_cli_dispatch_short(tmp_path):
     """``python -m thinlayer run`` and ``python -m thinlayer.runcase`` both run a case."""
     for module in (["-m", "thinlayer", "run"], ["-m", "thinlayer.runcase"]):

@@ -105,6 +105,7 @@ def test_mass_changes_only_by_boundary_fluxes():
     assert abs(b.mass() - m0) < 1e-13 * m0 * b.record.steps
 
 
+@pytest.mark.slow
 def test_time_convergence_second_order():
     dom = Domain(Lx=60, Ly=15, nx=60, ny=12)
     inlet = InletFluctuations(eps=0.02, forcing_mode=1)
@@ -127,6 +128,7 @@ def test_time_convergence_second_order():
     assert 1.8 < order < 2.3, (errs, order)
 
 
+@pytest.mark.slow
 def test_space_convergence_second_order():
     Lx, Ly, T, dt = 64.0, 16.0, 8.0, 0.02
     inlet = InletFluctuations(eps=0.02, forcing_mode=1)
@@ -255,6 +257,7 @@ def test_jacobian_of_the_solver_discretization_converges_to_dispersion_relation(
     assert 1.8 < order < 2.4, (errs, order)
 
 
+@pytest.mark.slow
 def test_downstream_amplification_matches_spatial_growth_rate():
     """A stationary inlet forcing cos(k0 y): far from the ends the response grows like
     exp(-Im kx* x), kx* the downstream root of λ(kx*, k0) = 0."""

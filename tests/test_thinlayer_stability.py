@@ -183,6 +183,7 @@ def test_spatial_growth_longwave_limit():
     assert _slope(k0, abs(ratio - 1)) == pytest.approx(2.0, abs=0.05)
 
 
+@pytest.mark.slow
 def test_spatial_growth_max_against_a_scan():
     s = _state(BAND)
     k_best, g_best = stability.spatial_growth_max(BAND, s)
@@ -246,6 +247,7 @@ def _forced_column(p, s, k0, L=300.0, dx=0.5):
     return x, u[:n], np.linalg.eigvals(Op)
 
 
+@pytest.mark.slow
 def test_forced_response_grows_at_the_spatial_rate_and_is_convective():
     """Independent of the root tracking: the finite chute forced at its inlet settles to a
     response growing downhill at -Im k*, and its global modes all decay although the
