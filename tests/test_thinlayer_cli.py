@@ -20,6 +20,7 @@ def _run(*args):
     return proc.returncode, proc.stdout, proc.stderr
 
 
+@pytest.mark.slow  # the spatial rates: about 17 s of CPU each
 def test_stability_json():
     args = {"--delta": "1.5", "--flux-coeff": "0.025", "--J0": "0.2", "--alpha-y": "0.04",
             "--eta": "1", "--beta": "3.14"}
@@ -48,6 +49,7 @@ def test_stability_json():
     assert g_best == pytest.approx(stability.spatial_growth(p, s, [k_best])[0], rel=1e-12)
 
 
+@pytest.mark.slow  # the spatial rates: about 17 s of CPU each
 def test_stability_outside_band_and_explicit_k0():
     rc, out, err = _run("stability", "--k0", "0.1", "0.5")
     assert rc == 0, err
