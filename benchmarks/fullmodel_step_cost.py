@@ -37,7 +37,7 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
   tolerance would buy, and how far the state moves).
 
 Chutes: ``default`` (``fullmodel/cases/default.toml``) and ``report-full`` (the
-validation report's full chute, ``fullmodel/report/full.toml``: 64 × 20, 150k DOFs).
+validation report's full chute, ``comparison/report/full.toml``: 64 × 20, 150k DOFs).
 
     mpirun -n 2 python benchmarks/fullmodel_step_cost.py \
         --json benchmarks/results/fullmodel_step_cost.json
@@ -60,10 +60,10 @@ import time
 import numpy as np
 from mpi4py import MPI
 
+from comparison.report.compute import full_chute_case
+from comparison.report.config import load as load_report_config
 from fullmodel.case import Case, load_case
 from fullmodel.params import BASELINE_SOLVER
-from fullmodel.report.compute import full_chute_case
-from fullmodel.report.config import load as load_report_config
 from fullmodel.simulation import Simulation
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

@@ -27,9 +27,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from mpi4py import MPI
 
+from comparison.report.compute import full_chute_case
+from comparison.report.config import load as load_report_config
 from fullmodel.case import Case
-from fullmodel.report.compute import full_chute_case
-from fullmodel.report.config import load as load_report_config
 from fullmodel.simulation import Simulation
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

@@ -47,12 +47,10 @@ from dolfinx import mesh as dmesh
 from mpi4py import MPI
 from petsc4py import PETSc
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from common.logs import get_logger
+from fullmodel.solvers import StokesSolver, default_options, stokes_block_forms
 
-from fullmodel.solvers import StokesSolver, default_options, stokes_block_forms  # noqa: E402
-from thinlayer.logs import get_logger  # noqa: E402
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 log = get_logger("benchmarks.stokes_solver")
 

@@ -18,13 +18,13 @@ from dolfinx.fem import petsc as fem_petsc
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from common.ansatz import amplitude_roots
+from common.records import ConfigError
+from comparison.growth import reduced_transverse_growth, transverse_growth
 from fullmodel.case import Case
-from fullmodel.growth import reduced_transverse_growth, transverse_growth
 from fullmodel.simulation import Simulation
 from fullmodel.solvers.periodic import PeriodicMap
 from geometry import Tags, build_chute
-from thinlayer.config import ConfigError
-from thinlayer.steady import amplitude_roots
 
 
 def _poisson_error(n, comm):
@@ -159,6 +159,7 @@ def test_periodic_chute_conserves_mass_and_agrees_on_one_and_two_ranks(comm):
     assert np.max(np.abs(fw["A"] - fa["A"])) < 1e-9
 
 
+@pytest.mark.slow
 @pytest.mark.serial
 def test_periodic_transverse_growth_rate_against_the_reduced_dispersion_relation():
     """δ0 = 1.7, h0 = 1.9, αy = 0.5 (the walls test's state): the periodic chute one

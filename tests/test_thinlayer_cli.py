@@ -7,8 +7,8 @@ import types
 
 import pytest
 
+from common.ansatz import closed_forms
 from thinlayer import cli, stability, steady
-from thinlayer.coefficients import closed_forms
 from thinlayer.params import ThinLayerParams
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
@@ -20,6 +20,7 @@ def _run(*args):
     return proc.returncode, proc.stdout, proc.stderr
 
 
+@pytest.mark.slow  # the spatial rates: about 17 s of CPU each
 def test_stability_json():
     args = {"--delta": "1.5", "--flux-coeff": "0.025", "--J0": "0.2", "--alpha-y": "0.04",
             "--eta": "1", "--beta": "3.14"}
@@ -48,6 +49,7 @@ def test_stability_json():
     assert g_best == pytest.approx(stability.spatial_growth(p, s, [k_best])[0], rel=1e-12)
 
 
+@pytest.mark.slow  # the spatial rates: about 17 s of CPU each
 def test_stability_outside_band_and_explicit_k0():
     rc, out, err = _run("stability", "--k0", "0.1", "0.5")
     assert rc == 0, err
@@ -75,7 +77,7 @@ def test_coefficients_and_steady_json():
 
 def test_phase_writes_json_and_png(tmp_path):
     out = tmp_path / "phase"
-    rc, stdout, err = _run("phase", "--out", str(out), "--n-delta", "4", "--n-J", "3")
+    rc, stdout, err = _run("phase", "--output", str(out), "--n-delta", "4", "--n-J", "3")
     assert rc == 0, err
     data = json.loads((out / "phase.json").read_text())
     assert (out / "phase.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -103,15 +105,23 @@ def test_bad_input_is_refused(args):
     assert len(err.strip().splitlines()) == 1 and err.startswith("error:")
 
 
+def test_old_spelling_of_the_output_option_is_accepted_and_deprecated(tmp_path):
+    out = tmp_path / "phase"
+    rc, stdout, err = _run("phase", "--out", str(out), "--n-delta", "2", "--n-J", "2")
+    assert rc == 0, err
+    assert "--out is deprecated; use --output" in err
+    assert json.loads(stdout)["files"]["png"] == str(out / "phase.png")
+
+
 def test_bad_phase_input_writes_nothing(tmp_path):
     out = tmp_path / "never"
-    rc, stdout, err = _run("phase", "--out", str(out), "--delta", "3")
+    rc, stdout, err = _run("phase", "--output", str(out), "--delta", "3")
     assert rc == 2 and stdout == "" and not out.exists()
-    rc, stdout, err = _run("phase", "--out", str(out), "--n-J", "1")
+    rc, stdout, err = _run("phase", "--output", str(out), "--n-J", "1")
     assert rc == 2 and not out.exists()
     afile = tmp_path / "a_file"
     afile.write_text("x")
-    rc, stdout, err = _run("phase", "--out", str(afile), "--n-delta", "2", "--n-J", "2")
+    rc, stdout, err = _run("phase", "--output", str(afile), "--n-delta", "2", "--n-J", "2")
     assert rc == 2 and afile.read_text() == "x" and err.startswith("error:")
 
 

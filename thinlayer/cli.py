@@ -4,7 +4,7 @@
     python -m thinlayer steady    [--delta D --flux-coeff M --J0 J ...]   # all branches, fold
     python -m thinlayer stability [--delta D --flux-coeff M --J0 J --alpha-y AY --eta E
                                    --beta B] [--k0 K ...]  # stable state, B, c, λ, spatial growth
-    python -m thinlayer phase --out DIR [--n-delta N --n-J N ...]       # phase.json, phase.png
+    python -m thinlayer phase --output DIR [--n-delta N --n-J N ...]       # phase.json, phase.png
     python -m thinlayer run CASE.toml [...]               # time-dependent run (thinlayer.runcase)
 
 Each prints one JSON object on stdout (logs go to stderr).  Bad input: one error line on
@@ -15,14 +15,16 @@ defaults (the paper's Fig. 3 caption, μ = 0.025 read as the flux coefficient).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import pathlib
 import sys
 
 import numpy as np
 
-from .config import ConfigError
+from common.cli import add_output_option
+from common.records import ConfigError
+from common.serialize import json_dumps
+
 from .params import ThinLayerParams
 
 _PARAM_FLAGS = {  # flag -> ThinLayerParams field
@@ -71,22 +73,6 @@ def _params(args) -> ThinLayerParams:
         raise UsageError(" ".join(str(exc).split())) from None
 
 
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (complex, np.complexfloating)):
-        return [float(obj.real), float(obj.imag)]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        return None if not math.isfinite(obj) else float(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
 
 
 def _cmd_coefficients(args) -> dict:
@@ -151,10 +137,12 @@ def _cmd_phase(args) -> dict:
     p = _params(args)
     if args.n_delta < 2 or args.n_J < 2:
         raise UsageError("--n-delta and --n-J must be ≥ 2")
-    out = pathlib.Path(args.out)
+    if args.output is None:
+        raise UsageError("phase needs --output DIR")
+    out = pathlib.Path(args.output)
     if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {args.out}: exists and is not a directory")
-    return phase.write(p, args.out, n_delta=args.n_delta, n_J=args.n_J)
+        raise UsageError(f"--output {args.output}: exists and is not a directory")
+    return phase.write(p, args.output, n_delta=args.n_delta, n_J=args.n_J)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -170,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default: 10 up to the band edge)")
     sp = sub.add_parser("phase", help="phase diagram in the δ-J0 plane (JSON + PNG)")
     _add_params(sp)
-    sp.add_argument("--out", required=True, help="output directory")
+    add_output_option(sp, "output directory (required)")
     sp.add_argument("--n-delta", dest="n_delta", type=int, default=31)
     sp.add_argument("--n-J", dest="n_J", type=int, default=31)
     sub.add_parser("run", help="time-dependent run of a case file (thinlayer.runcase)",
@@ -199,5 +187,5 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps(_jsonable(result), indent=1, allow_nan=False))
+    print(json_dumps(result))
     return 0

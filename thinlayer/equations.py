@@ -24,6 +24,8 @@ from typing import Protocol
 
 import numpy as np
 
+from common.ansatz import amplitude_rate
+
 
 class Derivatives(Protocol):
     """The discrete operators a discretization supplies to ``tendencies``."""
@@ -36,14 +38,14 @@ class Derivatives(Protocol):
     def div_y(self, Jy: np.ndarray) -> np.ndarray: ...         # ∂y Jy (conservative)
 
 
-def control_parameter(hx, p):
+def control_parameter_of_slope(hx, p):
     """δ = δ0 - β ∂x h (paper eq. 12)."""
     return p.delta0 - p.beta * hx
 
 
 def amplitude_reaction(A, h, hx, p, c):
     """Local part of the amplitude equation: Λ(h, δ) A + c_quad (2 - δ) A² - c3 A³."""
-    δ = control_parameter(hx, p)
+    δ = control_parameter_of_slope(hx, p)
     Λ = δ - 1.0 - c.linear / (h * h)
     return A * (Λ + A * (c.quadratic * (2.0 - δ) - c.cubic * A))
 
@@ -78,7 +80,7 @@ def tendencies(A, h, ops: Derivatives, p, c):
 def relaxation_rate(h0, A0, p, c):
     """σ = ∂/∂A of the local amplitude law at (h0, A0), δ = δ0: Λ0 + 2 q0 A0 - 3 c3 A0²."""
     Λ0 = p.delta0 - 1.0 - c.linear / h0**2
-    return Λ0 + 2.0 * c.quadratic * (2.0 - p.delta0) * A0 - 3.0 * c.cubic * A0**2
+    return amplitude_rate(Λ0, c.quadratic * (2.0 - p.delta0), c.cubic, A0)
 
 
 def amplitude_reaction_linearized(A, h0, A0, p, c):

@@ -1,7 +1,7 @@
 """Time-dependent thin-layer runs from a case file.
 
-    python -m thinlayer run CASE.toml [--out DIR] [--short]
-    python -m thinlayer.runcase CASE.toml [--out DIR] [--short]
+    python -m thinlayer run CASE.toml [--output DIR] [--short]
+    python -m thinlayer.runcase CASE.toml [--output DIR] [--short]
 
 A case is a TOML file with the tables ``[physics]`` (``ThinLayerParams``), ``[domain]``,
 ``[inlet]``, ``[time]`` and ``[output]``; every key is documented in
@@ -11,7 +11,7 @@ out-of-range values are rejected with one message before anything is written.
 ``--short`` keeps the grid spacing and the time step but cuts the chute to at most
 200 × 32 cells and the run to at most 100 steps (seconds; used by CI).
 
-Output (in ``--out`` or ``output.dir``):
+Output (in ``--output`` or ``output.directory``):
 
 * ``fields.h5``: ``x``, ``y``, ``t`` and the snapshots ``h``, ``A`` (t, x, y) (float32),
   the final fields in ``final/h``, ``final/A`` (float64), every parameter of the case as
@@ -33,13 +33,17 @@ import pathlib
 import resource
 import sys
 import time
+from typing import ClassVar
 
 import numpy as np
 
-from .config import ConfigError, Record, param
-from .logs import get_logger
+from common.cli import add_output_option
+from common.logs import get_logger
+from common.records import ConfigError, Record, param
+from common.serialize import json_dumps, write_attrs
+
 from .params import ThinLayerParams
-from .solver2d import ChuteSolver, Domain, Inlet, TimeStepping
+from .solver2d import ChuteSolver, Domain, InletFluctuations, TimeStepping
 
 log = get_logger(__name__)
 
@@ -48,19 +52,22 @@ log = get_logger(__name__)
 class Output(Record):
     """Where and what a run writes."""
 
-    dir: str = param("runs/thinlayer", "output directory (created; --out overrides)")
+    renamed: ClassVar[dict[str, str]] = {"dir": "directory"}
+
+    directory: str = param("runs/thinlayer", "output directory (created; --output "
+                           "overrides; the old key dir is still read)")
     snapshots: bool = param(True, "store h and A every time.output_interval in fields.h5 "
                             "(false: the final fields only)")
     plots: bool = param(True, "write the PNG figures")
 
 
 @dataclasses.dataclass(frozen=True)
-class Case(Record):
+class ThinLayerCase(Record):
     """A thin-layer run: physics, chute, inlet noise, time stepping, output."""
 
     physics: ThinLayerParams = param(ThinLayerParams(), "model parameters")
     domain: Domain = param(Domain(), "chute and grid")
-    inlet: Inlet = param(Inlet(), "inlet fluctuations")
+    inlet: InletFluctuations = param(InletFluctuations(), "inlet fluctuations")
     time: TimeStepping = param(TimeStepping(), "time stepping")
     output: Output = param(Output(), "output")
 
@@ -86,25 +93,28 @@ class Case(Record):
         if errors:
             raise ConfigError("invalid parameters:\n  " + "\n  ".join(errors))
 
-    def shortened(self) -> "Case":
+    def shortened(self) -> "ThinLayerCase":
         """The same physics, grid spacing and dt on ≤ 200 × 32 cells and ≤ 100 steps."""
         d, t = self.domain, self.time
         nx, ny = min(d.nx, 200), min(d.ny, 32)
         t_end = min(t.t_end, 100 * t.dt)
         out_every = max(round(t_end / t.dt / 4), 1) * t.dt
-        return Case.from_dict({**self.to_dict(),
+        return ThinLayerCase.from_dict({**self.to_dict(),
                                "domain": {**d.to_dict(), "nx": nx, "ny": ny,
                                           "Lx": d.Lx * nx / d.nx, "Ly": d.Ly * ny / d.ny},
                                "time": {**t.to_dict(), "t_end": t_end,
                                         "output_interval": out_every}})
 
 
+
+Case = ThinLayerCase  # the old name (fullmodel.case.Case is the full model's)
+
 def describe_case() -> str:
     """The Markdown documentation of every case key (written to thinlayer/cases/README.md)."""
     parts = []
     titles = {"physics": "Parameters of the reduced model (``ThinLayerParams``, paper eqs. "
                          "12, 14-16); μ = flux_coeff is the coefficient of h³A in Jx."}
-    for key, rec in (("physics", ThinLayerParams), ("domain", Domain), ("inlet", Inlet),
+    for key, rec in (("physics", ThinLayerParams), ("domain", Domain), ("inlet", InletFluctuations),
                      ("time", TimeStepping), ("output", Output)):
         doc = titles.get(key) or (rec.__doc__ or "").strip().split("\n")[0]
         parts.append(f"### `[{key}]`\n\n{doc}\n\n{rec.describe(prefix=f'{key}.')}\n")
@@ -113,7 +123,7 @@ def describe_case() -> str:
 
 README_HEAD = """# Thin-layer case files
 
-A case is a TOML file read by ``python -m thinlayer run CASE.toml [--out DIR] [--short]``
+A case is a TOML file read by ``python -m thinlayer run CASE.toml [--output DIR] [--short]``
 (or ``python -m thinlayer.runcase CASE.toml ...``).  Every table and key is optional and
 takes the default below; an unknown key, a value of the wrong type or outside its range
 is an error that names every problem, and nothing is written.  Besides the ranges:
@@ -144,8 +154,8 @@ def write_cases_readme(path=None) -> pathlib.Path:
     return path
 
 
-def load_case(path) -> Case:
-    return Case.from_toml(path)
+def load_case(path) -> ThinLayerCase:
+    return ThinLayerCase.from_toml(path)
 
 
 def _far_end_statistics(solver, snaps) -> dict:
@@ -186,7 +196,7 @@ def _far_end_statistics(solver, snaps) -> dict:
     return stats, rms
 
 
-def run(case: Case, out_dir) -> dict:
+def run(case: ThinLayerCase, out_dir) -> dict:
     """Run a validated case and write its output (see the module docstring)."""
     import h5py
 
@@ -239,8 +249,7 @@ def run(case: Case, out_dir) -> dict:
     attrs.update({"state.h0": state.h0, "state.A0": state.A0})
     attrs.update({f"coefficients.{k}": v for k, v in solver.c.to_dict().items()})
     with h5py.File(out / "fields.h5", "w") as f:
-        for k, v in attrs.items():
-            f.attrs[k] = v
+        write_attrs(f, attrs)
         f.attrs["model"] = "thin-layer (paper eqs. 12, 14-16), thinlayer.solver2d SBDF2"
         f.attrs["sides"] = "periodic in y"
         f["x"], f["y"] = g.x, g.y
@@ -275,27 +284,16 @@ def run(case: Case, out_dir) -> dict:
         plots.amplitude(g.x, rms, out / "amplitude_x.png", lin.get("spatial_growth_max"),
                         x_ref=0.25 * g.domain.Lx)
         summary["files"] += ["snapshot_h.png", "profiles_far_end.png", "amplitude_x.png"]
-    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
+    (out / "summary.json").write_text(json_dumps(summary))
     return summary
 
-
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, (np.floating, float)):
-        return None if not math.isfinite(float(o)) else float(o)
-    if isinstance(o, np.integer):
-        return int(o)
-    return o
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m thinlayer run",
                                      description="time-dependent thin-layer run of a case file")
     parser.add_argument("case", help="case file (TOML), see thinlayer/cases/README.md")
-    parser.add_argument("--out", help="output directory (default: the case's output.dir)")
+    add_output_option(parser, "output directory (default: the case's output.directory)")
     parser.add_argument("--short", action="store_true",
                         help="≤ 200 x 32 cells, ≤ 100 steps (seconds)")
     try:
@@ -309,9 +307,9 @@ def main(argv=None) -> int:
     except (ConfigError, OSError) as exc:
         print(f"error: {args.case}: {exc}", file=sys.stderr)
         return 2
-    out = args.out or case.output.dir
+    out = args.output or case.output.directory
     summary = run(case, out)
-    print(json.dumps(_jsonable(summary), indent=1))
+    print(json_dumps(summary))
     return 0 if summary["completed"] else 1
 
 
