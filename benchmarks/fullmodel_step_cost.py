@@ -40,8 +40,8 @@ Chutes: ``default`` (``fullmodel/cases/default.toml``) and ``report-full`` (the
 validation report's full chute, ``comparison/report/full.toml``: 64 × 20, 150k DOFs).
 
     mpirun -n 2 python benchmarks/fullmodel_step_cost.py \
-        --json benchmarks/results/fullmodel_step_cost.json
-    python benchmarks/fullmodel_step_cost.py --short --json /tmp/s.json     # CI: seconds
+        --out benchmarks/results/fullmodel_step_cost.json
+    python benchmarks/fullmodel_step_cost.py --short --out /tmp/s.json     # CI: seconds
 """
 
 from __future__ import annotations
@@ -195,7 +195,8 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--short", action="store_true", help="CI: the default chute, 4 + 2 steps")
     ap.add_argument("--note", default="", help="what else ran on the machine (recorded)")
-    ap.add_argument("--json", help="write the JSON here (default: stdout only)")
+    ap.add_argument("--out", "--json", dest="json",
+                    help="write the JSON here (default: stdout only)")
     args = ap.parse_args(argv)
     if args.short:
         args.chutes, args.steps, args.warmup = "default", 4, 2

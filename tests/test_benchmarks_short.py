@@ -13,14 +13,18 @@ pytestmark = pytest.mark.slow  # runs the benchmarks' short modes
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
+def run_short(script: str, out, *args, timeout=600) -> dict:
+    """``benchmarks/SCRIPT --short --out OUT [args]``; its JSON."""
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), "--short",
+                          "--out", str(out), *args], cwd=ROOT, capture_output=True,
+                         text=True, timeout=timeout)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return json.loads(out.read_text())
+
+
 @pytest.mark.serial
 def test_thinlayer_benchmark_short(tmp_path):
-    out = tmp_path / "thinlayer_chute.json"
-    res = subprocess.run([sys.executable, str(ROOT / "benchmarks/thinlayer_chute.py"),
-                          "--short", "--out", str(out)], cwd=ROOT, capture_output=True,
-                         text=True, timeout=300)
-    assert res.returncode == 0, res.stderr[-3000:]
-    data = json.loads(out.read_text())
+    data = run_short("thinlayer_chute.py", tmp_path / "thinlayer_chute.json", timeout=300)
     for key in ("benchmark", "case", "uniform_state", "full_run", "accuracy", "peak_rss_MB"):
         assert key in data
     fr = data["full_run"]
@@ -36,12 +40,7 @@ def test_thinlayer_benchmark_short(tmp_path):
 
 @pytest.mark.serial
 def test_fullmodel_stability_benchmark_short(tmp_path):
-    out = tmp_path / "fullmodel_stability.json"
-    res = subprocess.run([sys.executable, str(ROOT / "benchmarks/fullmodel_stability.py"),
-                          "--short", "--out", str(out)], cwd=ROOT, capture_output=True,
-                         text=True, timeout=600)
-    assert res.returncode == 0, res.stderr[-3000:]
-    data = json.loads(out.read_text())  # valid JSON: no NaN
+    data = run_short("fullmodel_stability.py", tmp_path / "fullmodel_stability.json")  # no NaN
     for key in ("timing", "points", "against_3d", "normal_gravity", "band_map", "wall_s"):
         assert key in data
     assert data["timing"]["lambda_ms"] > 0
@@ -51,12 +50,8 @@ def test_fullmodel_stability_benchmark_short(tmp_path):
 
 @pytest.mark.serial
 def test_fullmodel_step_cost_benchmark_short(tmp_path):
-    out = tmp_path / "step_cost.json"
-    res = subprocess.run([sys.executable, str(ROOT / "benchmarks/fullmodel_step_cost.py"),
-                          "--short", "--configs", "baseline,new", "--json", str(out)],
-                         cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, res.stderr[-3000:]
-    chute = json.loads(out.read_text())["chutes"]["default"]
+    chute = run_short("fullmodel_step_cost.py", tmp_path / "step_cost.json",
+                      "--configs", "baseline,new")["chutes"]["default"]
     assert set(chute["simulated_time_speedup"]) == {"baseline", "new"}
     for name, cfg in chute["configs"].items():
         for key in ("seconds_per_step", "seconds_per_simulated_time", "timers_per_step",

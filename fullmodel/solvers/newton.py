@@ -143,10 +143,6 @@ class NewtonSolver:
         return dataclasses.replace(record, info=dict(record.info)
                                    | {"jacobians": self.jacobians - jacobians})
 
-    def mark_jacobian_stale(self) -> None:
-        """'reuse': assemble and factorize the Jacobian at the next iteration."""
-        self._jacobian_stale = True
-
     def _solve_once(self, t0) -> SolveRecord:
         self.u.vector.copy(self._x)
         # Dirichlet values in the initial guess, so every update keeps them.
