@@ -56,19 +56,34 @@ class Solver(Record):
                         "factorization every step)", choices=("factored", "iterative", "direct"))
     rtol: float = param(1e-10, "relative tolerance of the Stokes Krylov solve (true residual "
                         "against the right-hand side)", range=(1e-16, 1e-2))
+    blr_tolerance: float = param(0.0, "'factored': MUMPS block low-rank compression of the "
+                                 "factors with this dropping tolerance (ICNTL(35), "
+                                 "CNTL(7)); the factors are only GMRES's preconditioner, "
+                                 "so the tolerance of the solve is unchanged; 0 = exact "
+                                 "factors", range=(0.0, 0.1))
     warm_start: bool = param(True, "start the Stokes Krylov solve from the previous step's "
                              "(v, p) (same tolerance, fewer iterations)")
     reuse_preconditioner: bool = param(True, "'iterative': keep the AMG set-up of an "
                                        "earlier mesh across steps, rebuilt by the rules "
                                        "below ('factored' always keeps its factorization)")
-    rebuild_iterations: int = param(5, "'factored': refactorize after a solve that needed "
-                                    "more Krylov iterations than this ('iterative' with "
+    rebuild_rule: str = param("amortized", "'factored': when to refactorize: 'amortized' "
+                              "(once a step's Stokes cost reaches the mean per step since "
+                              "the factorization, which minimizes that mean) or "
+                              "'iterations' (after a solve that needed more than "
+                              "rebuild_iterations; the rule until 2026-12-16)",
+                              choices=("amortized", "iterations"))
+    rebuild_iterations: int = param(5, "'factored' with rebuild_rule 'iterations': "
+                                    "refactorize after a solve that needed more Krylov "
+                                    "iterations than this ('iterative' with "
                                     "reuse_preconditioner: than this or 20 % more than the "
                                     "first solve after the set-up)", range=(1, 1000))
-    rebuild_surface_change: float = param(0.05, "'factored': refactorize once the surface "
+    rebuild_surface_change: float = param(1.0, "'factored': refactorize once the surface "
                                           "has moved by more than this fraction of h0 "
-                                          "since the factorization", range=(0.0, None),
-                                          open_low=True)
+                                          "since the factorization (a safety net: the "
+                                          "rebuild rule watches the solves themselves; 0.05 "
+                                          "until 2026-12-16, which the fronts of grown "
+                                          "stripes reach every 2-3 steps)",
+                                          range=(0.0, None), open_low=True)
     newton_rtol: float = param(1e-10, "relative residual tolerance of Newton solves",
                                range=(1e-16, 1e-2))
     newton_max_it: int = param(50, "maximum Newton iterations", range=(1, 1000))
@@ -86,3 +101,7 @@ class Solver(Record):
 # baseline), selectable in a case file with these four keys.
 BASELINE_SOLVER = {"stokes": "iterative", "warm_start": False, "reuse_preconditioner": False,
                    "newton_jacobian": "every"}
+# The reused factorization's rules before 2026-12-16 (refactorized every 2-3 steps once
+# the stripes had grown; benchmarks/results/saturation/report_point_dx1.5/README.md).
+FACTORED_BEFORE_AMORTIZED = {"stokes": "factored", "rebuild_rule": "iterations",
+                             "rebuild_iterations": 5, "rebuild_surface_change": 0.05}

@@ -41,8 +41,9 @@ through its right-hand side, so from step to step the Stokes operator changes on
 the mesh motion, and the ρ Jacobian only a little.  By default (``stokes = "factored"``,
 ``newton_jacobian = "reuse"``) both factorizations are kept across steps: the Stokes
 matrix is reassembled in place and solved by GMRES preconditioned with the MUMPS factors
-of an earlier mesh (refactorized after a solve that needed more than
-``rebuild_iterations`` or once the surface has moved by ``rebuild_surface_change``·h0),
+of an earlier mesh (refactorized by ``rebuild_rule``: by default once a step's Stokes
+cost reaches the mean per step since the factorization, or once the surface has moved by
+``rebuild_surface_change``·h0),
 from the previous step's (v, p); Newton becomes a chord iteration.  The tolerances are
 unchanged, so the results agree with fresh factorizations to solver tolerance
 (``tests/test_fullmodel_step_solvers.py``); the baseline configuration is
@@ -255,12 +256,15 @@ class Simulation:
         sp = case.solver
         method = STOKES_SOLVERS[sp.stokes]
         opts = {} if method == "mumps" else {"ksp_rtol": sp.rtol}
+        if method == "factored" and sp.blr_tolerance > 0:
+            opts |= {"mat_mumps_icntl_35": 1, "mat_mumps_cntl_7": sp.blr_tolerance}
         self.stokes = StokesSolver(self.V, self.Q, a, L, v_bcs, self.constants.eta,
                                    method=method, options=opts, prefix="sim_stokes_",
                                    periodic=None if self.periodic is None else self.periodic[:2],
                                    warm_start=sp.warm_start,
                                    reuse_preconditioner=sp.reuse_preconditioner,
-                                   rebuild_iterations=sp.rebuild_iterations)
+                                   rebuild_iterations=sp.rebuild_iterations,
+                                   rebuild_rule=sp.rebuild_rule)
         self._h_factorized = None  # the surface of the factorization in use ('factored')
 
         # Order parameter (ALE θ-step).
@@ -372,7 +376,7 @@ class Simulation:
             h - self._h_factorized), initial=0.0)) > self.case.solver.rebuild_surface_change
             * self.h0)
         factorizations = self.stokes.factorizations
-        self.stokes.update_operator(rebuild=moved)
+        self.stokes.update_operator(rebuild="surface" if moved else False)
         if self.stokes.factorizations > factorizations:
             self._h_factorized = h.copy()
         self.stokes_record = self.stokes.solve(self.u, self.p)
@@ -608,6 +612,8 @@ class Simulation:
             if recs else 0.0,
             "rejected_attempts": int(sum(r.attempts - 1 for r in recs)),
             "stokes_dofs": self.stokes.dofs, "ranks": self.comm.size,
+            "stokes_factorizations": self.stokes.factorizations,
+            "stokes_rebuilds": dict(self.stokes.rebuild_reasons),
             "setup_time": self.setup_time, "wall": wall,
         }
 

@@ -14,9 +14,13 @@ from dolfinx import fem
 from mpi4py import MPI
 
 from fullmodel.case import Case
-from fullmodel.params import BASELINE_SOLVER
+from fullmodel.params import BASELINE_SOLVER, FACTORED_BEFORE_AMORTIZED
 from fullmodel.simulation import Simulation
-from fullmodel.solvers.stokes_solver import StokesSolver
+from fullmodel.solvers.stokes_solver import (
+    AMORTIZED_MAX_ITERATIONS,
+    StokesSolver,
+    amortized_rebuild_due,
+)
 
 FRESH = BASELINE_SOLVER | {"stokes": "direct"}  # a fresh factorization everywhere
 
@@ -46,19 +50,28 @@ def test_reused_factorizations_reproduce_fresh_ones(sides):
     new.run()
     _agree(new, fresh)
     steps = new.step_count
-    # One factorization (the surface moved less than 5 % of h0), every solve converged in
-    # a few iterations, and far fewer Jacobians than Newton iterations.
-    assert new.stokes.factorizations < steps / 2
-    assert max(r.stokes_iterations for r in new.records) <= 6
+    # Far fewer Jacobians than Newton iterations; refactorized only when a step cost the
+    # mean or the surface had moved, and before the iterations reached the cap.
+    assert max(r.stokes_iterations for r in new.records) <= AMORTIZED_MAX_ITERATIONS
     assert new.newton.jacobians < sum(r.newton_iterations for r in new.records) / 2
     assert fresh.stokes.factorizations == steps
+    reasons = new.stokes.rebuild_reasons
+    assert set(reasons) <= {"amortized", "surface"}
+    assert new.stokes.factorizations == 1 + sum(reasons.values()) < steps
+    # The rules before: one factorization, the surface moved less than 5 % of h0.
+    counted = Simulation(_case(FACTORED_BEFORE_AMORTIZED, sides), comm=MPI.COMM_SELF)
+    counted.run()
+    _agree(counted, fresh)
+    assert counted.stokes.factorizations < steps / 2
+    assert max(r.stokes_iterations for r in counted.records) <= 6
 
 
 def test_the_factorization_is_rebuilt_by_its_rules():
     moved = Simulation(_case({"rebuild_surface_change": 1e-9}), comm=MPI.COMM_SELF)
     moved.run(1.0)
     assert moved.stokes.factorizations == moved.step_count  # every step: the surface moved
-    slow = Simulation(_case({"rebuild_iterations": 1}), comm=MPI.COMM_SELF)
+    slow = Simulation(_case({"rebuild_rule": "iterations", "rebuild_iterations": 1}),
+                      comm=MPI.COMM_SELF)
     slow.run(1.0)
     # A solve with the kept factorization needs 2+ iterations: the next one refactorizes.
     assert slow.stokes.factorizations >= 2
@@ -69,6 +82,33 @@ def test_the_factorization_is_rebuilt_by_its_rules():
     fresh.run(1.0)
     _agree(moved, fresh)
     _agree(slow, fresh)
+
+
+def _cycle_means(first: float, step: float, growth: float, n: int) -> np.ndarray:
+    """Mean cost per solve of cycles of 1..n solves: the factorization plus a solve, then
+    solves that cost ``growth`` more per solve of the factors' age."""
+    costs = np.array([first] + [step + growth * k for k in range(1, n)])
+    return np.cumsum(costs) / np.arange(1, n + 1), costs
+
+
+@pytest.mark.parametrize("first, step, growth", [(30.0, 6.0, 0.5), (30.0, 6.0, 3.0),
+                                                 (10.0, 1.0, 0.01), (2.0, 1.0, 0.2)])
+def test_amortized_rule_stops_one_solve_past_the_least_mean_cost(first, step, growth):
+    means, costs = _cycle_means(first, step, growth, 400)
+    best = int(np.argmin(means))  # cycle of best + 1 solves, found by enumeration
+    chosen = next(n for n in range(1, 401) if amortized_rebuild_due(costs[:n]))
+    assert chosen == best + 2
+    # Constant costs after the first: each further solve lowers the mean, never due.
+    assert not any(amortized_rebuild_due([first] + [step] * k) for k in range(1, 50)
+                   if step < first)
+
+
+def test_amortized_rule_is_chosen_by_name_and_unknown_rules_are_refused():
+    sim = Simulation(_case({"rebuild_rule": "amortized"}), comm=MPI.COMM_SELF)
+    assert sim.stokes.rebuild_rule == "amortized"
+    with pytest.raises(ValueError, match="rebuild rule"):
+        StokesSolver(sim.V, sim.Q, sim.stokes.a, sim.stokes.L, sim.stokes.bcs,
+                     sim.constants.eta, method="factored", rebuild_rule="sometimes")
 
 
 def test_factored_solve_on_a_moved_mesh_meets_its_tolerance():
@@ -165,3 +205,17 @@ def test_three_and_four_ranks_give_the_one_rank_results(tmp_path, solver):
         assert np.array_equal(r["keys"], one["keys"])
         assert np.max(np.abs(r["h"] - one["h"])) < 1e-9 * np.max(one["h"])
         assert np.max(np.abs(r["rho"] - one["rho"])) < 1e-8
+
+
+def test_block_low_rank_factors_precondition_to_the_same_answer():
+    """Compressed (BLR) MUMPS factors are an inexact preconditioner: GMRES needs more
+    iterations, and the answer is the exact factors' to the solver's tolerance."""
+    mesh = {"nx": 16, "ny": 8, "nz": 4}  # fronts large enough for MUMPS to compress
+    exact = Simulation(_case({}, mesh=mesh), comm=MPI.COMM_SELF)
+    blr = Simulation(_case({"blr_tolerance": 1e-3}, mesh=mesh), comm=MPI.COMM_SELF)
+    records = [sim.solve_flow() for sim in (exact, blr)]
+    assert blr.stokes.options["mat_mumps_icntl_35"] == 1
+    assert records[1].iterations > records[0].iterations
+    assert records[1].info["true_relative_residual"] < 1e-9
+    scale = np.max(np.abs(exact.u.x.array))
+    assert np.max(np.abs(blr.u.x.array - exact.u.x.array)) < 1e-8 * scale

@@ -64,6 +64,7 @@ prefix; the velocity and pressure splits are ``fieldsplit_u_`` and
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import time
 from collections.abc import Mapping, Sequence
@@ -73,18 +74,41 @@ import numpy as np
 import ufl
 from dolfinx import fem
 from dolfinx.fem import petsc as fem_petsc
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from fullmodel.solvers.records import SolveRecord, check, record_from_ksp
 
 __all__ = [
     "METHODS",
+    "REBUILD_RULES",
     "StokesSolver",
+    "amortized_rebuild_due",
     "default_options",
     "rigid_body_modes",
 ]
 
 METHODS = ("gmres", "minres", "mumps", "factored")
+REBUILD_RULES = ("amortized", "iterations")
+# "amortized": the kept factorization is rebuilt anyway after a solve that needed more
+# Krylov iterations than this — well inside one GMRES restart (30), where the cost of
+# an iteration stays what it was when the rule measured it.
+AMORTIZED_MAX_ITERATIONS = 20
+
+
+def amortized_rebuild_due(costs: Sequence[float]) -> bool:
+    """Whether to rebuild a preconditioner before the next solve, given the cost of each
+    solve since it was built (``costs[0]`` includes building it).
+
+    The mean cost per solve of a cycle of n solves, (c₁ + … + cₙ)/n, falls while the
+    next solve costs less than the mean and rises after.  The rule rebuilds once the
+    last solve has cost at least the mean: with costs that do not fall with the
+    factors' age, keeping them can only raise the mean.  Knowing only costs already
+    paid, it stops one solve past the least mean, which it exceeds by (cₙ − m)/n, m the
+    mean before the last solve.
+    """
+    n = len(costs)
+    return n >= 2 and costs[-1] >= sum(costs) / n
 
 # Reason code of a direct solve whose true residual exceeds ``direct_residual_tol``
 # (outside PETSc's range of KSP reasons).
@@ -271,11 +295,23 @@ class StokesSolver:
         Start every Krylov solve from the current values of ``u`` and ``p``
         (the previous solution in a time loop); the tolerance stays relative to
         the right-hand side.
+    rebuild_rule:
+        ``"factored"``: when :meth:`update_operator` rebuilds the factorization.
+        ``"amortized"``: once the last solve (with the refill of the operator) cost at
+        least the mean cost per solve since the factorization, that factorization
+        included: when the cost grows with the factorization's age, one solve past the
+        rebuild point that minimizes the mean cost per step (:func:`amortized_rebuild_due`); the
+        seconds are the slowest rank's, so every rank decides alike.  Also after a solve
+        that needed more than ``AMORTIZED_MAX_ITERATIONS`` or did not converge.
+        ``"iterations"``: after a solve that needed more than ``rebuild_iterations``
+        (the rule until 2026-12-16; deterministic, but it refactorized every third
+        step of the nonlinear stage).
     rebuild_iterations:
-        ``"factored"``: :meth:`update_operator` rebuilds the factorization after a
-        solve that needed more iterations than this.  With ``reuse_preconditioner``
-        (``"gmres"``, ``"minres"``): after a solve that needed more than this or 20 %
-        more than the first solve after the set-up, whichever is larger.
+        ``"factored"`` with ``rebuild_rule = "iterations"``: :meth:`update_operator`
+        rebuilds the factorization after a solve that needed more iterations than this.
+        With ``reuse_preconditioner`` (``"gmres"``, ``"minres"``): after a solve that
+        needed more than this or 20 % more than the first solve after the set-up,
+        whichever is larger.
     reuse_preconditioner:
         ``"gmres"``, ``"minres"``: :meth:`update_operator` reassembles the operator in
         place and keeps the AMG hierarchy and the pressure mass matrix of an earlier
@@ -305,6 +341,7 @@ class StokesSolver:
         warm_start: bool = False,
         rebuild_iterations: int = 5,
         reuse_preconditioner: bool = False,
+        rebuild_rule: str = "amortized",
     ):
         if method not in METHODS:
             raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
@@ -312,6 +349,9 @@ class StokesSolver:
             raise ValueError(
                 f"velocity_pc must be 'operator' or 'vector_laplacian', got {velocity_pc!r}"
             )
+        if rebuild_rule not in REBUILD_RULES:
+            raise ValueError(f"unknown rebuild rule {rebuild_rule!r}; expected one of "
+                             f"{REBUILD_RULES}")
         self.V, self.Q = V, Q
         self.comm = V.mesh.comm
         self.method = method
@@ -324,6 +364,9 @@ class StokesSolver:
         self.periodic = periodic
         self.warm_start = bool(warm_start)
         self.rebuild_iterations = int(rebuild_iterations)
+        self.rebuild_rule = rebuild_rule
+        self.rebuild_reasons: collections.Counter = collections.Counter()
+        self._cycle_costs: list[float] = []  # seconds per solve since the factorization
         self.monolithic = method in ("mumps", "factored")
         self.reuse = method == "factored" or (bool(reuse_preconditioner)
                                               and method in ("gmres", "minres"))
@@ -519,17 +562,23 @@ class StokesSolver:
         self.solves_since_setup = 0
         self._rebuild_next = False
         self._first_iterations = None
+        self._cycle_costs = []
 
-    def update_operator(self, rebuild: bool = False) -> float:
+    def update_operator(self, rebuild: bool | str = False) -> float:
         """The operator for the current mesh and coefficients; returns the seconds taken.
 
         ``"factored"`` (and the Krylov methods with ``reuse_preconditioner``): the matrix
         is reassembled in place and the preconditioner of an earlier operator kept,
         unless ``rebuild`` is set, none exists yet, or the last solve needed more than
         the rebuild rule allows (see ``rebuild_iterations``); then it is rebuilt.  The
-        other methods rebuild everything (:meth:`assemble_operator`).
+        other methods rebuild everything (:meth:`assemble_operator`).  A string
+        ``rebuild`` is the caller's reason, counted in ``rebuild_reasons``.
         """
         if not self.reuse or self.ksp is None or rebuild or self._rebuild_next:
+            if self.reuse and self.ksp is not None:
+                reason = rebuild if isinstance(rebuild, str) else (
+                    "requested" if rebuild else self._rebuild_next)
+                self.rebuild_reasons[reason] += 1
             return self.assemble_operator()
         t0 = time.perf_counter()
         PETSc.garbage_cleanup(self.comm)  # what Python dropped since the last step
@@ -616,11 +665,22 @@ class StokesSolver:
         self.solves_since_setup += 1
         if self._first_iterations is None:
             self._first_iterations = record.iterations
-        limit = self.rebuild_iterations
-        if not self.monolithic:
-            limit = max(limit, int(1.2 * self._first_iterations))
-        if record.iterations > limit or not record.converged:
-            self._rebuild_next = True
+        if not record.converged:
+            self._rebuild_next = "diverged"
+        elif self.monolithic and self.rebuild_rule == "amortized":
+            # The slowest rank's seconds, so that every rank takes the same decision.
+            cost = self.comm.allreduce(record.setup_time + record.solve_time, op=MPI.MAX)
+            self._cycle_costs.append(cost)
+            if record.iterations > AMORTIZED_MAX_ITERATIONS:
+                self._rebuild_next = "iterations"
+            elif amortized_rebuild_due(self._cycle_costs):
+                self._rebuild_next = "amortized"
+        else:
+            limit = self.rebuild_iterations
+            if not self.monolithic:
+                limit = max(limit, int(1.2 * self._first_iterations))
+            if record.iterations > limit:
+                self._rebuild_next = "iterations"
         return check(self.ksp, record)
 
     def _solve_reduced(self, b: PETSc.Vec, u: fem.Function, p: fem.Function) -> SolveRecord:
