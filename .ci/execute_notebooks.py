@@ -1,9 +1,11 @@
 """Execute the notebooks (every ``notebooks/*.py``, jupytext percent format) as notebooks
 through the project's Jupyter kernel, check them, and export them.
 
-    python .ci/execute_notebooks.py [OUTDIR] [--short] [--only NAME ...]   (bash .ci/notebooks)
+    python .ci/execute_notebooks.py [--output OUTDIR] [--short] [--only NAME ...]
+                                                            (bash .ci/notebooks)
 
-For each notebook, OUTDIR (default ``results/notebooks``) gets ``NAME.ipynb`` (executed, with
+For each notebook, OUTDIR (default ``results/notebooks``; a positional OUTDIR, the old
+spelling, still works with a deprecation message) gets ``NAME.ipynb`` (executed, with
 its outputs and figures) and ``NAME.html`` (the same, figures inline: readable without
 Jupyter); ``summary.json`` lists each notebook's mode, wall time and problems.  The exit code
 is 1 when any notebook has a problem (all are run and exported anyway):
@@ -32,6 +34,8 @@ import pathlib
 import re
 import sys
 import time
+
+from common.cli import add_output_option, deprecated
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 KERNEL = "chuteflow"  # registered by .ci/install inside .venv
@@ -129,19 +133,25 @@ def export(nb, outdir, name: str) -> tuple[pathlib.Path, pathlib.Path]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("outdir", nargs="?", default=str(ROOT / "results" / "notebooks"))
+    add_output_option(ap, "folder of the exports (default results/notebooks)", old=())
+    ap.add_argument("outdir", nargs="?", help=argparse.SUPPRESS)  # the old spelling
     ap.add_argument("--short", action="store_true",
                     help="short mode (CHUTEFLOW_SHORT=1): coarse, seconds to minutes")
     ap.add_argument("--only", nargs="+", default=None, metavar="NAME",
                     help="only these notebooks (file stems, e.g. thinlayer_model)")
     args = ap.parse_args(argv)
+    if args.outdir is not None:
+        if args.output is not None:
+            ap.error("give the folder once, as --output OUTDIR")
+        deprecated(ap.prog, "the folder as a positional argument", "--output OUTDIR")
+        args.output = args.outdir
     paths = sources()
     if args.only:
         unknown = set(args.only) - {p.stem for p in paths}
         if unknown:
             ap.error(f"no such notebook(s) in notebooks/: {sorted(unknown)}")
         paths = [p for p in paths if p.stem in args.only]
-    outdir = pathlib.Path(args.outdir)
+    outdir = pathlib.Path(args.output or ROOT / "results" / "notebooks")
     summary, failed = [], 0
     for path in paths:
         mode = "short" if args.short else "full"

@@ -1,10 +1,10 @@
 """The validation tables of the full model against the thin-layer theory.
 
-    python benchmarks/fullmodel_coefficients.py [--short] [--out DIR]
+    python benchmarks/fullmodel_coefficients.py [--short] [--output DIR]
     mpirun -n 2 .venv/bin/python benchmarks/fullmodel_coefficients.py   # same numbers
 
 Writes ``fullmodel_coefficients.json`` (every number, with the ranks and mesh
-sizes that made it) and ``fullmodel_coefficients.md`` (the tables) to ``--out``
+sizes that made it) and ``fullmodel_coefficients.md`` (the tables) to ``--output``
 (default ``benchmarks/results``).  ``--short`` uses coarse meshes (seconds).
 Full mode takes about a minute on 2 cores.
 """

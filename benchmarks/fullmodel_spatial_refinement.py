@@ -11,7 +11,7 @@ length 30 is clean to e^-4; t = 120 is two transit times) on a coarse mesh refin
 each direction, and records κ (one- and two-exponential fits), the local rate
 d ln|ĥ|/dx and the exact κ.
 
-    mpirun -n 2 python benchmarks/fullmodel_spatial_refinement.py [--short] [--out FILE]
+    mpirun -n 2 python benchmarks/fullmodel_spatial_refinement.py [--short] [--output FILE]
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import time
 import numpy as np
 from mpi4py import MPI
 
+from common.cli import add_output_option
 from common.serialize import json_dumps
 from comparison.growth import spatial_growth
 from fullmodel import stability as st
@@ -40,8 +41,8 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, default=120.0)
     ap.add_argument("--meshes", default="30x4x2,30x4x4",
                     help="comma-separated nx x ny x nz")
-    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/"
-                                          "fullmodel_spatial_refinement.json"))
+    add_output_option(ap, "JSON file of the results", default=str(
+        ROOT / "benchmarks/results/fullmodel_spatial_refinement.json"))
     ap.add_argument("--directory", default="runs/spatial-refinement")
     ap.add_argument("--eps", type=float, default=2e-3, help="inlet forcing amplitude")
     ap.add_argument("--no-background", action="store_true",
@@ -65,7 +66,7 @@ def main(argv=None) -> int:
                "sides": "walls (Ly = π/k0)", "ranks": comm.size, "note": args.note,
                "kappa_exact": kappa_exact, "exact_roots_within_3_over_h0": roots,
                "meshes_requested": meshes, "runs": runs}
-        pathlib.Path(args.out).write_text(json_dumps(out) + "\n")
+        pathlib.Path(args.output).write_text(json_dumps(out) + "\n")
 
     def run(spec, eps):
         nx, ny, nz = (int(v) for v in spec.split("x"))

@@ -17,7 +17,7 @@ Sections of the JSON (``benchmarks/results/fullmodel_stability.json``):
 - ``normal_gravity``: Gn/αy at which the band closes (B = 0) at both points, and the band
   at Gn = G cot φ for φ = 25 … 40°.
 
-    python benchmarks/fullmodel_stability.py [--short] [--out FILE] [--map-points 40]
+    python benchmarks/fullmodel_stability.py [--short] [--output FILE] [--map-points 40]
 
 ``--short`` (CI): the report point under the paper closure only, 2 spatial k0, no
 inclination sweep, a 3 × 3 map; records, asserts nothing.  The
@@ -37,6 +37,7 @@ import time
 import numpy as np
 
 from common.ansatz import ansatz_integrals
+from common.cli import add_output_option
 from common.serialize import json_dumps
 from fullmodel import stability as st
 from fullmodel.params import Physics
@@ -325,7 +326,8 @@ def normal_gravity(inclinations: bool = True):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--short", action="store_true", help="CI mode (seconds)")
-    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/fullmodel_stability.json"))
+    add_output_option(ap, "JSON file of the results (the figure goes next to it)",
+                      default=str(ROOT / "benchmarks/results/fullmodel_stability.json"))
     ap.add_argument("--map-points", type=int, default=40)
     ap.add_argument("--note", default="", help="what else ran on the machine")
     args = ap.parse_args(argv)
@@ -345,10 +347,10 @@ def main(argv=None) -> int:
     result["normal_gravity"] = normal_gravity(inclinations=not args.short)
     result["band_map"] = band_map(n_map)
     result["wall_s"] = time.perf_counter() - t0
-    pathlib.Path(args.out).write_text(json_dumps(result) + "\n")
-    png = pathlib.Path(args.out).with_suffix(".png")
+    pathlib.Path(args.output).write_text(json_dumps(result) + "\n")
+    png = pathlib.Path(args.output).with_suffix(".png")
     plot_band_map(result["band_map"], png)
-    print(f"wrote {args.out} and {png} in {result['wall_s']:.1f} s; λ in "
+    print(f"wrote {args.output} and {png} in {result['wall_s']:.1f} s; λ in "
           f"{result['timing']['lambda_ms']:.2f} ms; map {n_map}² in "
           f"{result['band_map']['wall_s']:.1f} s (full model "
           f"{result['band_map']['full_model_s']:.1f} s)")

@@ -36,12 +36,19 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
 - ``new-rtol1e-8``: ``new`` with both tolerances 1e-8 instead of 1e-10 (what a looser
   tolerance would buy, and how far the state moves).
 
-Chutes: ``default`` (``fullmodel/cases/default.toml``) and ``report-full`` (the
-validation report's full chute, ``comparison/report/full.toml``: 64 × 20, 150k DOFs).
+- ``factored-before-amortized``: ``new`` with the kept factorization's rebuild rules of
+  before 2026-12-16, :data:`fullmodel.params.FACTORED_BEFORE_AMORTIZED` (after a solve
+  of more than 5 iterations, or once the surface has moved by 5 % of h0);
+- ``new-blr1e-4``: ``new`` with MUMPS block low-rank factors (``blr_tolerance`` 1e-4).
+
+Chutes: ``default`` (``fullmodel/cases/default.toml``), ``report-full`` (the
+validation report's full chute, ``comparison/report/full.toml``: 64 × 20, 150k DOFs),
+and ``run:DIR``: a run folder's case started from its checkpoint, i.e. the nonlinear
+stage, where the rebuild rules differ (the first steps of a fresh chute hardly move it).
 
     mpirun -n 2 python benchmarks/fullmodel_step_cost.py \
-        --out benchmarks/results/fullmodel_step_cost.json
-    python benchmarks/fullmodel_step_cost.py --short --out /tmp/s.json     # CI: seconds
+        --output benchmarks/results/fullmodel_step_cost.json
+    python benchmarks/fullmodel_step_cost.py --short --output /tmp/s.json     # CI: seconds
 """
 
 from __future__ import annotations
@@ -60,10 +67,11 @@ import time
 import numpy as np
 from mpi4py import MPI
 
+from common.cli import add_output_option
 from comparison.report.compute import full_chute_case
 from comparison.report.config import load as load_report_config
 from fullmodel.case import Case, load_case
-from fullmodel.params import BASELINE_SOLVER
+from fullmodel.params import BASELINE_SOLVER, FACTORED_BEFORE_AMORTIZED
 from fullmodel.simulation import Simulation
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -82,16 +90,30 @@ CONFIGS = {
     # The tolerance lever alone: 'new' with Stokes and Newton tolerances 1e-8, not 1e-10.
     "new-rtol1e-8": lambda chute: {"stokes": "factored", "warm_start": True,
                                   "newton_jacobian": "reuse", "rtol": 1e-8, "newton_rtol": 1e-8},
+    # The kept factorization's rules before 2026-12-16 (iterations > 5, surface 5 % of h0).
+    "factored-before-amortized": lambda chute: FACTORED_BEFORE_AMORTIZED | {
+        "warm_start": True, "newton_jacobian": "reuse"},
+    # 'new' with block low-rank factors (a cheaper, inexact preconditioner).
+    "new-blr1e-4": lambda chute: {"stokes": "factored", "warm_start": True,
+                                 "newton_jacobian": "reuse", "blr_tolerance": 1e-4},
 }
 
 
 def chute_case(name: str) -> Case:
+    """The case of a chute name; ``run:DIR`` is a run folder's own case (its checkpoint is
+    the initial state: :func:`checkpoint_of`)."""
+    if name.startswith("run:"):
+        return load_case(pathlib.Path(name[4:]) / "case.toml")
     if name == "default":
         return load_case(ROOT / "fullmodel/cases/default.toml")
     if name.startswith("report-"):
         d = full_chute_case(load_report_config(name.split("-", 1)[1]), "/tmp/step-cost")
         return Case.from_dict(d)
     return load_case(name)
+
+
+def checkpoint_of(name: str) -> pathlib.Path | None:
+    return pathlib.Path(name[4:]) / "checkpoint.h5" if name.startswith("run:") else None
 
 
 def _peak_rss_mb() -> float:
@@ -119,12 +141,15 @@ def _reset_peak_rss() -> None:
         pass
 
 
-def run_config(case: Case, solver: dict, steps: int, warmup: int, comm) -> tuple[dict, dict]:
+def run_config(case: Case, solver: dict, steps: int, warmup: int, comm,
+               checkpoint: pathlib.Path | None = None) -> tuple[dict, dict]:
     case = Case.from_dict(case.to_dict() | {"solver": case.solver.to_dict() | solver})
     _reset_peak_rss()
     rss_before = comm.allreduce(_peak_rss_mb(), op=MPI.MAX)
     t0 = time.perf_counter()
     sim = Simulation(case, comm=comm)
+    if checkpoint is not None:
+        sim.read_checkpoint(checkpoint)
     setup = time.perf_counter() - t0
     first_setup = 0.0
     for _ in range(warmup):
@@ -166,6 +191,7 @@ def run_config(case: Case, solver: dict, steps: int, warmup: int, comm) -> tuple
         "spmv_equivalents_per_solve": float(so.mean() / spmv),
         "spmv_equivalents_per_step": float(wall.mean() / spmv),
         "factorizations_in_window": sim.stokes.factorizations - fact0,
+        "rebuild_reasons": dict(sim.stokes.rebuild_reasons),
         "newton_iterations_mean": float(np.mean([r.newton_iterations for r in rec])),
         "jacobians_per_step": (sim.newton.jacobians - jac0) / steps,
         "peak_rss_MB_per_rank": peak,
@@ -188,15 +214,16 @@ def run_config(case: Case, solver: dict, steps: int, warmup: int, comm) -> tuple
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--chutes", default="default,report-full",
-                    help="comma-separated: default, report-full, report-coarse or a case file")
+                    help="comma-separated: default, report-full, report-coarse, a case file, "
+                         "or run:DIR (a run folder: its case, from its checkpoint)")
     ap.add_argument("--configs", default="baseline,iterative-warm,new",
                     help=f"comma-separated, the first is the reference: {', '.join(CONFIGS)}")
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--short", action="store_true", help="CI: the default chute, 4 + 2 steps")
     ap.add_argument("--note", default="", help="what else ran on the machine (recorded)")
-    ap.add_argument("--out", "--json", dest="json",
-                    help="write the JSON here (default: stdout only)")
+    add_output_option(ap, "write the JSON here (default: stdout only)",
+                      old=("--out", "--json"))
     args = ap.parse_args(argv)
     if args.short:
         args.chutes, args.steps, args.warmup = "default", 4, 2
@@ -222,7 +249,7 @@ def main(argv=None) -> int:
             if comm.rank == 0:
                 print(f"[step-cost] {chute}: {name} ...", file=sys.stderr, flush=True)
             out, states[name] = run_config(case, CONFIGS[name](chute), args.steps,
-                                           args.warmup, comm)
+                                           args.warmup, comm, checkpoint_of(chute))
             entry |= out.pop("_info")
             entry["configs"][name] = out
         ref = configs[0]
@@ -240,8 +267,8 @@ def main(argv=None) -> int:
     result["wall_s"] = time.perf_counter() - wall0
     if comm.rank == 0:
         text = json.dumps(result, indent=1)
-        if args.json:
-            pathlib.Path(args.json).write_text(text + "\n")
+        if args.output:
+            pathlib.Path(args.output).write_text(text + "\n")
         print(text)
     return 0
 

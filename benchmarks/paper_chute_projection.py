@@ -33,6 +33,8 @@ import sys
 
 import numpy as np
 
+from common.cli import add_output_option
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
@@ -77,7 +79,8 @@ def main(argv=None) -> int:
                     help="kinematic wave speed (default: from the measured CFL limit)")
     ap.add_argument("--steps-per-factorization", type=float, default=50.0)
     ap.add_argument("--efficiency", type=float, default=0.8)
-    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/paper_chute_projection"))
+    add_output_option(ap, "path prefix of the .json and .md written",
+                      default=str(ROOT / "benchmarks/results/paper_chute_projection"))
     args = ap.parse_args(argv)
 
     measured = json.loads(pathlib.Path(args.step_cost).read_text())
@@ -116,7 +119,7 @@ def main(argv=None) -> int:
                                         "measured_date": measured.get("date")},
            "projection": rows,
            "factored_pays_up_to_dofs": crossover}
-    pathlib.Path(args.out + ".json").write_text(json.dumps(doc, indent=1) + "\n")
+    pathlib.Path(args.output + ".json").write_text(json.dumps(doc, indent=1) + "\n")
     lines = [f"# The paper's chute ({args.Lx:g} × {args.Ly:g}) in the full model",
              "",
              f"Projected from `{pathlib.Path(args.step_cost).name}` (report-full chute, "
@@ -135,7 +138,7 @@ def main(argv=None) -> int:
         lines += ["", f"The kept factorization ('new') costs less per step than the block-AMG "
                   f"solver ('iterative-warm') up to about {crossover:.2g} Stokes DOFs "
                   f"(with these scalings)."]
-    pathlib.Path(args.out + ".md").write_text("\n".join(lines) + "\n")
+    pathlib.Path(args.output + ".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
 

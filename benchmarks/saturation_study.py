@@ -1,7 +1,7 @@
 """Do the stripes saturate? (#12)  One pattern chute in both models, and its statistics.
 
     mpirun -n 2 python benchmarks/saturation_study.py CASE.toml [--full-run DIR] \
-        [--out OUT] [--t-from T] [--short]
+        [--output OUT] [--t-from T] [--short]
 
 * The full model runs the case (``fullmodel.case``; ``--full-run DIR`` analyses a run made
   before, e.g. with ``python -m fullmodel run CASE --wall-time ...`` and ``--restart``).
@@ -11,7 +11,9 @@
 * The thin-layer model on the same chute (periodic sides, same ε relative to A0, same t_end
   or until it fails), on rank 0.
 * ``comparison.saturation`` on both: OUT/saturation.json (with the case, the linear theory,
-  the machine's load) and the figures.
+  the machine's load) and the figures; ``comparison.amplitude_a_priori`` on the full
+  model's states (eq. 14 against the measured ∂t A, A against its local equilibria; the
+  exact columns' table takes about 2 minutes).
 
 ``--short`` shrinks the chute (24 × 8, coarse) and the run (t = 12): seconds, for CI; it
 checks the pipeline, not the physics.
@@ -28,8 +30,10 @@ import time
 import numpy as np
 from mpi4py import MPI
 
+from common.cli import add_output_option
 from common.serialize import json_dumps
 from comparison import saturation
+from comparison.amplitude_a_priori import amplitude_a_priori
 from comparison.parameters import thin_layer_params
 from fullmodel import stability
 from fullmodel.case import Case, load_case
@@ -87,13 +91,14 @@ def main(argv=None) -> int:
     ap.add_argument("case", nargs="?", default=str(pathlib.Path(__file__).parent
                                                     / "saturation" / "report_point_dx1.5.toml"))
     ap.add_argument("--full-run", help="analyse this full-model run instead of running the case")
-    ap.add_argument("--out", default="benchmarks/results/saturation")
+    add_output_option(ap, "folder of the study (default benchmarks/results/saturation)",
+                      default="benchmarks/results/saturation")
     ap.add_argument("--t-from", type=float, help="start of the analysis window "
                     "(default: one transit time Lx/c, or the last half of a shorter run)")
     ap.add_argument("--short", action="store_true")
     args = ap.parse_args(argv)
     comm = MPI.COMM_WORLD
-    out = pathlib.Path(args.out)
+    out = pathlib.Path(args.output)
     case = load_case(args.case)
     if args.short:
         d = case.to_dict()
@@ -150,6 +155,9 @@ def main(argv=None) -> int:
                for k in keys if any(s[k] is not None for s in late)}}
     else:
         results["full"]["secondary_flow"] = {"error": f"{full_dir}: no XDMF snapshot"}
+    results["full"]["a_priori_amplitude"] = amplitude_a_priori(
+        full, t_from, table_points=(6, 2) if args.short else (24, 5),
+        column_cells=24 if args.short else 48)
     out.mkdir(parents=True, exist_ok=True)
     saturation.write_pattern_data(full, out / "pattern_full.h5", sections=sections)
     try:

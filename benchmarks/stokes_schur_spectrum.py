@@ -9,7 +9,8 @@ inlet): their range, how it changes with the mesh, and where the extreme modes l
 Also the two alternatives a reader would try first: least-squares commutator (LSC,
 with diag(A) as the velocity scaling) and ``selfp`` (B diag(A)⁻¹ Bᵀ).
 
-    python benchmarks/stokes_schur_spectrum.py [--out benchmarks/results/stokes_schur_spectrum.json]
+    python benchmarks/stokes_schur_spectrum.py \
+        [--output benchmarks/results/stokes_schur_spectrum.json]
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from mpi4py import MPI
 
+from common.cli import add_output_option
 from comparison.report.compute import full_chute_case
 from comparison.report.config import load as load_report_config
 from fullmodel.case import Case
@@ -83,7 +85,8 @@ def spectrum(Lx, nx, Ly, ny, nz) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/stokes_schur_spectrum.json"))
+    add_output_option(ap, "JSON file of the results",
+                      default=str(ROOT / "benchmarks/results/stokes_schur_spectrum.json"))
     ap.add_argument("--short", action="store_true", help="the smallest mesh only (CI)")
     args = ap.parse_args(argv)
     logging.getLogger("fullmodel").setLevel(logging.WARNING)
@@ -92,7 +95,7 @@ def main(argv=None) -> int:
     rows = [spectrum(*m) for m in (MESHES[:1] if args.short else MESHES)]
     doc = {"benchmark": "stokes_schur_spectrum", "point": "report (delta0 1.5, G 0.2, J0 0.2)",
            "meshes": rows, "wall_s": time.perf_counter() - t0}
-    pathlib.Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
+    pathlib.Path(args.output).write_text(json.dumps(doc, indent=1) + "\n")
     for r in rows:
         m = r["mesh"]
         print(f"{m['nx']}x{m['ny']}x{m['nz']}: eig(S, M/eta) in [{r['mass']['min']:.3f}, "

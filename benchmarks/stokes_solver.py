@@ -25,7 +25,7 @@ Run (rank 0 writes the JSON; takes minutes at the default sizes)::
 
     flock /tmp/heavy.lock python benchmarks/stokes_solver.py
     flock /tmp/heavy.lock mpirun -n 2 python benchmarks/stokes_solver.py
-    python benchmarks/stokes_solver.py --short --out /tmp/s.json   # CI: seconds
+    python benchmarks/stokes_solver.py --short --output /tmp/s.json   # CI: seconds
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ from dolfinx import mesh as dmesh
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from common.cli import add_output_option
 from common.logs import get_logger
 from fullmodel.solvers import StokesSolver, default_options
 from fullmodel.stokes import stokes_block_forms
@@ -250,8 +251,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[6, 10, 14],
                     help="numbers of layers nz (about 200 nz^3 DOFs with the defaults)")
     ap.add_argument("--methods", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    ap.add_argument("--out", type=pathlib.Path, default=None,
-                    help="JSON output (default benchmarks/results/stokes_solver_np{ranks}.json)")
+    add_output_option(ap, "JSON output (default benchmarks/results/stokes_solver_np{ranks}"
+                      ".json)", type=pathlib.Path, default=None)
     ap.add_argument("--short", action="store_true", help="tiny sizes, one repeat (CI)")
     ap.add_argument("--repeats", type=int, default=2, help="timed solves per case (best kept)")
     ap.add_argument("--mumps-max-dofs", type=float, default=2.5e5)
@@ -264,7 +265,7 @@ def main(argv=None) -> int:
     comm = MPI.COMM_WORLD
     if args.short:
         args.sizes, args.repeats = [2, 3], 1
-    out = args.out or ROOT / "benchmarks" / "results" / f"stokes_solver_np{comm.size}.json"
+    out = args.output or ROOT / "benchmarks" / "results" / f"stokes_solver_np{comm.size}.json"
 
     # Warm-up (JIT, libraries, first touch): every method on a tiny mesh, not recorded.
     warm = chute_problem(comm, 2, args.Lx, args.Ly, args.h, args.aspect, args.mesh)

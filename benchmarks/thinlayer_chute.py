@@ -1,6 +1,6 @@
 """Benchmark: the paper-size thin-layer chute (2000 x 200), thinlayer.solver2d vs py-pde.
 
-    flock /tmp/heavy.lock python benchmarks/thinlayer_chute.py [--out FILE]
+    flock /tmp/heavy.lock python benchmarks/thinlayer_chute.py [--output FILE]
     python benchmarks/thinlayer_chute.py --short          # seconds, for CI (no py-pde)
 
 What it measures (results as JSON, default benchmarks/results/thinlayer_chute.json):
@@ -56,6 +56,7 @@ import time
 
 import numpy as np
 
+from common.cli import add_output_option
 from common.logs import get_logger
 from thinlayer.coefficients import ModelCoefficients
 from thinlayer.runcase import load_case
@@ -246,7 +247,8 @@ def pypde_rough_run(eq, fields, T, tol, seed=1):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--short", action="store_true", help="small grid, seconds, no py-pde")
-    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/thinlayer_chute.json"))
+    add_output_option(ap, "JSON file of the results",
+                      default=str(ROOT / "benchmarks/results/thinlayer_chute.json"))
     ap.add_argument("--case", default=str(ROOT / "thinlayer/cases/paper_fig3.toml"))
     ap.add_argument("--window", type=float, default=8.0,
                     help="accuracy window T_w (a multiple of every dt)")
@@ -365,7 +367,7 @@ def main(argv=None) -> int:
                                         "compilation alone takes about a minute per tolerance"}
     result["accuracy"] = acc
     result["peak_rss_MB"] = peak_rss_mb()
-    out = pathlib.Path(args.out)
+    out = pathlib.Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
     print(json.dumps({k: result[k] for k in ("full_run", "accuracy") if k in result},

@@ -333,6 +333,24 @@ def crest_statistics(rec: PatternRecord, t_from=None, station=None) -> dict:
     return out
 
 
+def thin_layer_of(rec: PatternRecord):
+    """(thin-layer parameters, their ``ModelCoefficients``) at a run's operating point."""
+    p = rec.params
+    thin = thin_layer_params(delta0=p["physics.delta0"], beta=p["physics.beta"],
+                             G=p["physics.G"], eta=p["physics.eta"],
+                             alpha_y=p["physics.alpha_y"], J0=p["inlet.J0"])
+    return thin, ModelCoefficients.from_params(thin)
+
+
+def transverse_derivative(rec: PatternRecord, f: np.ndarray) -> np.ndarray:
+    """∂y f of fields shaped (t, y, x): centred differences, periodic or one-sided at
+    walls."""
+    dy = float(rec.y[1] - rec.y[0])
+    if rec.periodic:
+        return (np.roll(f, -1, axis=1) - np.roll(f, 1, axis=1)) / (2 * dy)
+    return np.gradient(f, dy, axis=1, edge_order=2)
+
+
 def a_priori_fluxes(rec: PatternRecord, t_from=None, bins: int = 6) -> dict:
     """The thin-layer fluxes on the full model's h, A against its measured Jx, Jy.
 
@@ -342,18 +360,12 @@ def a_priori_fluxes(rec: PatternRecord, t_from=None, bins: int = 6) -> dict:
     if rec.Jx is None:
         raise ValueError("the a priori test needs the full model's measured fluxes")
     p = rec.params
-    thin = thin_layer_params(delta0=p["physics.delta0"], beta=p["physics.beta"],
-                             G=p["physics.G"], eta=p["physics.eta"],
-                             alpha_y=p["physics.alpha_y"], J0=p["inlet.J0"])
-    c = ModelCoefficients.from_params(thin)
+    _, c = thin_layer_of(rec)
     idx = window(rec, t_from)
     h, A = rec.h[idx], rec.A[idx]
-    dy = float(rec.y[1] - rec.y[0])
 
     def ddy(f):
-        if rec.periodic:
-            return (np.roll(f, -1, axis=1) - np.roll(f, 1, axis=1)) / (2 * dy)
-        return np.gradient(f, dy, axis=1)
+        return transverse_derivative(rec, f)
 
     Jx_thin = downhill_flux(h, A, c)
     Jy_thin = transverse_flux(h, A, ddy(h), ddy(A), c)

@@ -116,6 +116,32 @@ def fluxes(apriori: dict, out: pathlib.Path) -> pathlib.Path:
     return _save(fig, out, "a_priori_fluxes.png")
 
 
+def amplitude_equation(apriori: dict, out: pathlib.Path) -> pathlib.Path:
+    rows = apriori["by_amplitude"]
+    mid = [0.5 * sum(r["dh_over_h0"]) for r in rows]
+    fig = Figure(figsize=(9, 3.2))
+    left, right = fig.subplots(1, 2)
+    left.plot(mid, [r["A_minus_thin_equilibrium_rms_over_A0"] for r in rows], "rs-",
+              label="eq. 14's local root")
+    left.plot(mid, [r["A_minus_column_equilibrium_rms_over_A0"] for r in rows], "ko-",
+              label="exact flat column")
+    left.set_ylabel("rms(A − A_eq(h, δ)) / A0")
+    left.set_title("is A the local equilibrium?", fontsize=8)
+    for key, style, label in (("measured_dA_dt_rms", "ko-", "measured ∂t A"),
+                              ("eq14_tendency_rms", "rs-", "eq. 14: R + D + S"),
+                              ("reaction_rms", "b^--", "R (reaction)"),
+                              ("diffusion_rms", "gv--", "D (∇²A)")):
+        right.plot(mid, [r[key] for r in rows], style, label=label, ms=4)
+    right.set_yscale("log")
+    right.set_ylabel("rms")
+    right.set_title("eq. 14's tendency on the full model's states", fontsize=8)
+    for ax in (left, right):
+        ax.set_xscale("log")
+        ax.set_xlabel("local |δh|/h0")
+        ax.legend(fontsize=7)
+    return _save(fig, out, "a_priori_amplitude.png")
+
+
 def plot_all(records: dict, results: dict, out) -> list[pathlib.Path]:
     out = pathlib.Path(out)
     paths = []
@@ -128,4 +154,6 @@ def plot_all(records: dict, results: dict, out) -> list[pathlib.Path]:
         paths.append(section(flow, out))
     if "a_priori_fluxes" in results["full"]:
         paths.append(fluxes(results["full"]["a_priori_fluxes"], out))
+    if "a_priori_amplitude" in results["full"]:
+        paths.append(amplitude_equation(results["full"]["a_priori_amplitude"], out))
     return paths

@@ -32,7 +32,7 @@
 #
 # **Reads:** `benchmarks/results/saturation/report_point_dx1.5/` (`saturation.json`,
 # `pattern_full.h5`, `pattern_thin.h5`), written by
-# `python benchmarks/saturation_study.py CASE --full-run RUN --out DIR` after the full
+# `python benchmarks/saturation_study.py CASE --full-run RUN --output DIR` after the full
 # model's run `mpirun -n 2 python -m fullmodel run
 # benchmarks/saturation/report_point_dx1.5.toml --output RUN` (about 80 minutes on 2
 # cores).  `SATURATION_DIR=DIR` reads another study.
@@ -58,7 +58,7 @@ SHORT = os.environ.get("CHUTEFLOW_SHORT") == "1"
 if SHORT:
     study = pathlib.Path(tempfile.mkdtemp(prefix="saturation-short-"))
     subprocess.run([sys.executable, str(ROOT / "benchmarks" / "saturation_study.py"),
-                    "--short", "--out", str(study)], check=True, cwd=ROOT,
+                    "--short", "--output", str(study)], check=True, cwd=ROOT,
                    capture_output=True)
 else:
     study = pathlib.Path(os.environ.get(
@@ -189,3 +189,38 @@ ax.set_xlabel("local |δh|/h0")
 ax.legend(fontsize=7)
 plt.show()
 print("best-fit factors of Jy's two thin-layer terms:", ap["Jy_best_fit_factors"])
+
+# %% [markdown]
+# ## 6. The amplitude equation (eq. 14) on the full model's states (a priori)
+#
+# Left: is the full model's A (the projection of 1 − ρ on sin(πz/2h)) the local
+# equilibrium of its own h and δ = δ0 − β∂x h — eq. 14's root, or that of an exact flat
+# column of the 3D equations? Right: the measured ∂t A against eq. 14's tendency
+# R + D + S and its two big terms. (Runs analysed before this section existed have no
+# such record; rerun the study with `--full-run`.)
+
+# %%
+am = data["results"]["full"].get("a_priori_amplitude")
+if am is None:
+    print("this study has no a_priori_amplitude record")
+else:
+    rows = am["by_amplitude"]
+    mid = [0.5 * sum(r["dh_over_h0"]) for r in rows]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.4))
+    left.semilogx(mid, [r["A_minus_thin_equilibrium_rms_over_A0"] for r in rows], "rs-",
+                  label="eq. 14's local root")
+    left.semilogx(mid, [r["A_minus_column_equilibrium_rms_over_A0"] for r in rows], "ko-",
+                  label="exact flat column")
+    left.set_ylabel("rms(A − A_eq) / A0")
+    for key, style, label in (("measured_dA_dt_rms", "ko-", "measured ∂t A"),
+                              ("eq14_tendency_rms", "rs-", "eq. 14: R + D + S"),
+                              ("reaction_rms", "b^--", "R"), ("diffusion_rms", "gv--", "D")):
+        right.loglog(mid, [r[key] for r in rows], style, label=label, ms=4)
+    for ax in (left, right):
+        ax.set_xlabel("local |δh|/h0")
+        ax.legend(fontsize=7)
+    plt.show()
+    print(json.dumps({k: am[k] for k in ("A_minus_thin_equilibrium_rms_over_A0",
+                                         "A_minus_column_equilibrium_rms_over_A0",
+                                         "tendency_error_rms_over_rms_tendency",
+                                         "term_rms", "solid_fraction")}, indent=1))

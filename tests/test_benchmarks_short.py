@@ -6,7 +6,10 @@ import pathlib
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+
+from fullmodel.output import read_series
 
 pytestmark = pytest.mark.slow  # runs the benchmarks' short modes
 
@@ -14,9 +17,9 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def run_short(script: str, out, *args, timeout=600) -> dict:
-    """``benchmarks/SCRIPT --short --out OUT [args]``; its JSON."""
+    """``benchmarks/SCRIPT --short --output OUT [args]``; its JSON."""
     res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), "--short",
-                          "--out", str(out), *args], cwd=ROOT, capture_output=True,
+                          "--output", str(out), *args], cwd=ROOT, capture_output=True,
                          text=True, timeout=timeout)
     assert res.returncode == 0, res.stderr[-3000:]
     return json.loads(out.read_text())
@@ -70,7 +73,7 @@ def test_saturation_study_short(tmp_path):
     and figure is written; then the analysis CLI on the same run, and its bad input."""
     out = tmp_path / "study"
     res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "saturation_study.py"),
-                          "--short", "--out", str(out)], cwd=ROOT, capture_output=True,
+                          "--short", "--output", str(out)], cwd=ROOT, capture_output=True,
                          text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     data = json.loads((out / "saturation.json").read_text())  # valid JSON: no NaN
@@ -85,8 +88,10 @@ def test_saturation_study_short(tmp_path):
     full = data["results"]["full"]
     assert full["mass_and_mesh"]["max_mass_error"] < 1e-9
     assert full["secondary_flow"]["vy"] and "a_priori_fluxes" in full
+    amplitude = full["a_priori_amplitude"]
+    assert amplitude["snapshots"] >= 3 and amplitude["by_amplitude"]
     for name in ("full_h_maps.png", "thin_space_time.png", "amplitude_x.png",
-                 "secondary_flow.png", "a_priori_fluxes.png"):
+                 "secondary_flow.png", "a_priori_fluxes.png", "a_priori_amplitude.png"):
         assert (out / name).stat().st_size > 0
     cli = [sys.executable, "-m", "comparison.saturation"]
     res = subprocess.run(cli + [str(out / "fullmodel"), "--output", str(tmp_path / "cli")],
@@ -97,3 +102,22 @@ def test_saturation_study_short(tmp_path):
                          cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert not (tmp_path / "bad").exists()
+    # The cost of the run's steps by window, from its own records (run_step_cost).
+    costs = tmp_path / "costs.json"
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "run_step_cost.py"),
+                          str(out / "fullmodel"), "--windows", "1:3,4:6", "--output",
+                          str(costs)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    windows = json.loads(costs.read_text())["windows"]
+    series = read_series(out / "fullmodel")
+    columns, steps = list(series["columns"]), series["steps"]
+    first = steps[np.isin(steps[:, columns.index("step")], [1, 2, 3])]
+    assert windows["1:3"]["count"] == 3
+    assert windows["1:3"]["simulated_time"] == pytest.approx(
+        first[:, columns.index("dt")].sum(), rel=1e-12)
+    assert windows["1:3"]["seconds_per_step"] == pytest.approx(
+        first[:, columns.index("wall")].mean(), rel=1e-12)
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "run_step_cost.py"),
+                          str(out / "fullmodel"), "--windows", "9:2"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "Traceback" not in res.stderr

@@ -29,7 +29,7 @@ def test_stokes_benchmark_short(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_COMM_WORLD", "PMIX"))}
     subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "stokes_solver.py"), "--short",
-         "--out", str(out)],
+         "--output", str(out)],
         check=True, cwd=ROOT, env=env, timeout=300, capture_output=True,
     )
     doc = json.loads(out.read_text())

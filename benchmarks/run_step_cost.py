@@ -1,0 +1,104 @@
+"""The cost of a full-model run's steps, window by window, from its own step records.
+
+    python benchmarks/run_step_cost.py RUN_DIR --windows 441:503,504:700 \
+        [--labels before,after] [--output FILE.json]
+
+A run's ``series.h5`` (``fullmodel.output``) keeps every accepted step's timers.  For
+each window of step numbers (inclusive) this records the steps, the simulated time, the
+wall time per step and per simulated time unit, the timer regions per step (Stokes
+set-up, i.e. assembly and, when due, the factorization; Stokes solve; Newton; the rest),
+the factorizations (steps whose Stokes set-up exceeded 3× the window's median: a
+refactorization, not the in-place refill), the mean cycle length between them, and the
+Stokes and Newton iterations.  Use it to compare the parts of one run made with
+different solver settings (a ``--restart`` with a changed case), on the same chute and
+the same state.  The series says nothing of what else ran on the machine: say it with
+``--note``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+import numpy as np
+
+from common.cli import add_output_option
+from common.serialize import json_dumps
+from fullmodel.output import read_series
+
+
+def window_costs(steps: np.ndarray, columns: list[str], first: int, last: int) -> dict:
+    """Cost statistics of the steps numbered first..last (inclusive)."""
+    col = {name: steps[:, i] for i, name in enumerate(columns)}
+    sel = (col["step"] >= first) & (col["step"] <= last)
+    if not sel.any():
+        raise ValueError(f"no steps numbered {first}..{last} in this run")
+    wall, dt = col["wall"][sel], col["dt"][sel]
+    setup, solve = col["stokes_setup_time"][sel], col["stokes_time"][sel]
+    newton = col["newton_time"][sel]
+    refactorized = setup > 3 * np.median(setup)
+    n = int(sel.sum())
+    return {
+        "steps": [int(col["step"][sel][0]), int(col["step"][sel][-1])], "count": n,
+        "t": [float(col["t"][sel][0] - dt[0]), float(col["t"][sel][-1])],
+        "simulated_time": float(dt.sum()), "mean_dt": float(dt.mean()),
+        "seconds_per_step": float(wall.mean()),
+        "seconds_per_simulated_time": float(wall.sum() / dt.sum()),
+        "simulated_time_per_wall_second": float(dt.sum() / wall.sum()),
+        "timers_per_step": {"stokes_setup": float(setup.mean()),
+                            "stokes_solve": float(solve.mean()),
+                            "newton": float(newton.mean()),
+                            "other": float((wall - setup - solve - newton).mean())},
+        "factorizations": int(refactorized.sum()),
+        "steps_per_factorization": float(n / max(refactorized.sum(), 1)),
+        "factorization_step_setup_mean": float(setup[refactorized].mean())
+        if refactorized.any() else None,
+        "refill_step_setup_mean": float(setup[~refactorized].mean())
+        if (~refactorized).any() else None,
+        "stokes_iterations_mean": float(col["stokes_iterations"][sel].mean()),
+        "stokes_iterations_max": int(col["stokes_iterations"][sel].max()),
+        "newton_iterations_mean": float(col["newton_iterations"][sel].mean()),
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", help="a full-model run folder (series.h5)")
+    ap.add_argument("--windows", required=True,
+                    help="comma-separated FIRST:LAST step numbers (inclusive)")
+    ap.add_argument("--labels", help="comma-separated names of the windows")
+    ap.add_argument("--note", default="", help="what else ran on the machine (recorded)")
+    add_output_option(ap, "write the JSON here (default: stdout only)")
+    args = ap.parse_args(argv)
+    try:
+        windows = [tuple(int(v) for v in w.split(":")) for w in args.windows.split(",")]
+        if any(len(w) != 2 or w[0] > w[1] for w in windows):
+            raise ValueError
+    except ValueError:
+        ap.error(f"--windows must be FIRST:LAST[,FIRST:LAST...], got {args.windows!r}")
+    labels = args.labels.split(",") if args.labels else [f"{a}:{b}" for a, b in windows]
+    if len(labels) != len(windows):
+        ap.error("give one label per window")
+    try:
+        series = read_series(args.run)
+        result = {"run": str(pathlib.Path(args.run).resolve()), "note": args.note,
+                  "windows": {label: window_costs(series["steps"], list(series["columns"]),
+                                                  *w) for label, w in zip(labels, windows,
+                                                                          strict=True)}}
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    first = result["windows"][labels[0]]["simulated_time_per_wall_second"]
+    result["simulated_time_speedup"] = {
+        label: w["simulated_time_per_wall_second"] / first
+        for label, w in result["windows"].items()}
+    text = json_dumps(result, indent=1)
+    if args.output:
+        pathlib.Path(args.output).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
