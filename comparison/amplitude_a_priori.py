@@ -134,7 +134,7 @@ def amplitude_a_priori(rec: PatternRecord, t_from=None, bins: int = 6,
         "measured_dA_dt_rms": rms(measured),
         "eq14_tendency_rms": rms(tendency),
         "tendency_error_rms_over_rms_tendency": lambda sel: np.sqrt(
-            ((measured - tendency)[sel] ** 2).mean()) / tend_scale,
+            ((measured - tendency)[sel] ** 2).mean() / (tendency[sel] ** 2).mean()),
         **{f"{k}_rms": rms(v) for k, v in terms.items()},
     }, bins)
     return {
@@ -147,6 +147,9 @@ def amplitude_a_priori(rec: PatternRecord, t_from=None, bins: int = 6,
         "tendency_error_rms_over_rms_tendency": float(
             np.sqrt(((measured - tendency) ** 2).mean()) / tend_scale),
         "term_rms": {k: float(np.sqrt((v**2).mean())) for k, v in terms.items()},
+        # The uniform states differ: eq. 14's root at (h0, δ0) against the full column's A0.
+        "uniform_state": {"A0_full": A0, "A0_eq14": float(thin_local_amplitude(
+            np.array(rec.h0), np.array(float(p["physics.delta0"])), c))},
         "solid_fraction": {"full_A_below_1pc_A0": float((A < 0.01 * A0).mean()),
                            "thin_equilibrium_zero": float((A_thin == 0).mean()),
                            "column_equilibrium_zero": float((A_col == 0).mean())},

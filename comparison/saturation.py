@@ -461,9 +461,17 @@ def secondary_flow_series(run_dir, x_station: float, t_from: float = 0.0,
 
 
 def mass_and_mesh(rec: PatternRecord) -> dict:
-    """Mass balance of the steps and the height range (the layered mesh's quality)."""
+    """Mass balance of the steps and the height range (the layered mesh's quality): over
+    the whole record, against t, and the rate at which the thinnest point thins over the
+    record's last quarter (d(h_min/h0)/dt, a least-squares slope; < 0: troughs draining)."""
+    h_min_t = rec.h.min(axis=(1, 2)) / rec.h0
+    last = rec.t >= rec.t[0] + 0.75 * (rec.t[-1] - rec.t[0])
     out = {"h_min_over_h0": float(rec.h.min() / rec.h0),
-           "h_max_over_h0": float(rec.h.max() / rec.h0)}
+           "h_max_over_h0": float(rec.h.max() / rec.h0),
+           "h_min_over_h0_against_t": h_min_t,
+           "h_max_over_h0_against_t": rec.h.max(axis=(1, 2)) / rec.h0,
+           "h_min_rate_last_quarter": float(np.polyfit(rec.t[last], h_min_t[last], 1)[0])
+           if last.sum() >= 2 else None}
     if rec.steps is not None and rec.step_columns:
         col = {name: k for k, name in enumerate(rec.step_columns)}
         err = np.abs(rec.steps[:, col["mass_error"]])

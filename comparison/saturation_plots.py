@@ -72,6 +72,30 @@ def downstream(results: dict, out: pathlib.Path) -> pathlib.Path:
     return _save(fig, out, "amplitude_x.png")
 
 
+def far_station_in_time(records: dict, results: dict, out: pathlib.Path) -> pathlib.Path:
+    """The far station's modulation and the chute's thinnest and thickest h against t."""
+    fig = Figure(figsize=(9, 3.2))
+    left, right = fig.subplots(1, 2)
+    styles = {"full": "k", "thin": "r"}
+    for model, rec in records.items():
+        res = results.get(model, {})
+        style = styles.get(model, "b")
+        d = res.get("downstream", {})
+        if "far_rms_h_over_h0_against_t" in d:
+            tt = rec.t[-len(d["far_rms_h_over_h0_against_t"]):]
+            left.plot(tt, d["far_rms_h_over_h0_against_t"], style + "-", label=model)
+        mm = res.get("mass_and_mesh", {})
+        if "h_min_over_h0_against_t" in mm:
+            right.plot(rec.t, mm["h_min_over_h0_against_t"], style + "-", label=f"{model}: min h")
+            right.plot(rec.t, mm["h_max_over_h0_against_t"], style + "--", label=f"{model}: max h")
+    left.set_ylabel("far station: rms δh/h0")
+    right.set_ylabel("h/h0")
+    for ax in (left, right):
+        ax.set_xlabel("t")
+        ax.legend(fontsize=7)
+    return _save(fig, out, "far_station_in_time.png")
+
+
 def spectra(results: dict, out: pathlib.Path, h0: float) -> pathlib.Path:
     fig = Figure(figsize=(5.5, 3.2))
     ax = fig.subplots()
@@ -148,6 +172,7 @@ def plot_all(records: dict, results: dict, out) -> list[pathlib.Path]:
     for rec in records.values():
         paths += [surface_maps(rec, out), space_time(rec, out)]
     paths.append(downstream(results, out))
+    paths.append(far_station_in_time(records, results, out))
     paths.append(spectra(results, out, records["full"].h0))
     flow = results["full"].get("secondary_flow", {})
     if "vy" in flow:

@@ -1,5 +1,7 @@
 """Parameter records: unknown keys and inadmissible values are refused, all at once."""
 
+import pathlib
+
 import pytest
 
 from common.records import ConfigError
@@ -50,3 +52,9 @@ def test_a_renamed_key_is_read_with_a_deprecation_warning():
     assert old == Output.from_dict({"directory": "runs/x"}, "output")
     with pytest.raises(ConfigError, match="both given"):
         Output.from_dict({"dir": "a", "directory": "b"}, "output")
+
+
+def test_fullmodel_cases_readme_holds_the_generated_table():
+    """fullmodel/cases/README.md reproduces Case.describe(): a new or changed key shows."""
+    readme = pathlib.Path(__file__).resolve().parents[1] / "fullmodel" / "cases" / "README.md"
+    assert Case.describe().rstrip("\n") in readme.read_text()

@@ -57,6 +57,13 @@ def test_modulation_and_downstream_profile_of_a_saturating_envelope():
     assert prof["steady_in_time"] and prof["far_rms_change_over_window"] < 1e-12
     with pytest.raises(ValueError, match="fewer than two records"):
         saturation.window(rec, 500.0)
+    # A trough deepening linearly in time: the thinnest point's rate, exactly.
+    drain = 1e-3
+    rec4 = _record(h - drain * H0 * t[:, None, None], A, t, x, y)
+    mm = saturation.mass_and_mesh(rec4)
+    assert mm["h_min_rate_last_quarter"] == pytest.approx(-drain, rel=1e-9)
+    assert mm["h_min_over_h0_against_t"][0] == pytest.approx(h.min() / H0)
+    assert saturation.mass_and_mesh(rec)["h_min_rate_last_quarter"] == pytest.approx(0, abs=1e-12)
 
 
 def test_spectrum_stripes_and_autocorrelation_of_a_travelling_pattern():
