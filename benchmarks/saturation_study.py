@@ -156,7 +156,7 @@ def main(argv=None) -> int:
     else:
         results["full"]["secondary_flow"] = {"error": f"{full_dir}: no XDMF snapshot"}
     results["full"]["a_priori_amplitude"] = amplitude_a_priori(
-        full, t_from, table_points=(6, 2) if args.short else (24, 5),
+        full, t_from, table_points=(3, 2) if args.short else (24, 5),
         column_cells=24 if args.short else 48)
     out.mkdir(parents=True, exist_ok=True)
     saturation.write_pattern_data(full, out / "pattern_full.h5", sections=sections)

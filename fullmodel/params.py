@@ -68,7 +68,7 @@ class Solver(Record):
                                        "below ('factored' always keeps its factorization)")
     rebuild_rule: str = param("amortized", "'factored': when to refactorize: 'amortized' "
                               "(once a step's Stokes cost reaches the mean per step since "
-                              "the factorization, which minimizes that mean) or "
+                              "the factorization, which keeps that mean near its least) or "
                               "'iterations' (after a solve that needed more than "
                               "rebuild_iterations; the rule until 2026-12-16)",
                               choices=("amortized", "iterations"))

@@ -304,8 +304,8 @@ class StokesSolver:
         seconds are the slowest rank's, so every rank decides alike.  Also after a solve
         that needed more than ``AMORTIZED_MAX_ITERATIONS`` or did not converge.
         ``"iterations"``: after a solve that needed more than ``rebuild_iterations``
-        (the rule until 2026-12-16; deterministic, but it refactorized every third
-        step of the nonlinear stage).
+        (the rule until 2026-12-16; deterministic, but in the nonlinear stage it
+        refactorized every 2-3 steps).
     rebuild_iterations:
         ``"factored"`` with ``rebuild_rule = "iterations"``: :meth:`update_operator`
         rebuilds the factorization after a solve that needed more iterations than this.
@@ -569,8 +569,8 @@ class StokesSolver:
 
         ``"factored"`` (and the Krylov methods with ``reuse_preconditioner``): the matrix
         is reassembled in place and the preconditioner of an earlier operator kept,
-        unless ``rebuild`` is set, none exists yet, or the last solve needed more than
-        the rebuild rule allows (see ``rebuild_iterations``); then it is rebuilt.  The
+        unless ``rebuild`` is set, none exists yet, or the rebuild rule asks for it after
+        the last solve (see ``rebuild_rule``); then it is rebuilt.  The
         other methods rebuild everything (:meth:`assemble_operator`).  A string
         ``rebuild`` is the caller's reason, counted in ``rebuild_reasons``.
         """
@@ -667,7 +667,7 @@ class StokesSolver:
             self._first_iterations = record.iterations
         if not record.converged:
             self._rebuild_next = "diverged"
-        elif self.monolithic and self.rebuild_rule == "amortized":
+        elif self.reuse and self.monolithic and self.rebuild_rule == "amortized":
             # The slowest rank's seconds, so that every rank takes the same decision.
             cost = self.comm.allreduce(record.setup_time + record.solve_time, op=MPI.MAX)
             self._cycle_costs.append(cost)
