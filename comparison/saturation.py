@@ -363,12 +363,9 @@ def a_priori_fluxes(rec: PatternRecord, t_from=None, bins: int = 6) -> dict:
     _, c = thin_layer_of(rec)
     idx = window(rec, t_from)
     h, A = rec.h[idx], rec.A[idx]
-
-    def ddy(f):
-        return transverse_derivative(rec, f)
-
+    h_y, A_y = transverse_derivative(rec, h), transverse_derivative(rec, A)
     Jx_thin = downhill_flux(h, A, c)
-    Jy_thin = transverse_flux(h, A, ddy(h), ddy(A), c)
+    Jy_thin = transverse_flux(h, A, h_y, A_y, c)
     Jx, Jy = rec.Jx[idx], rec.Jy[idx]
     J0 = float(p["inlet.J0"])
     dh = np.abs(h - h.mean(axis=1, keepdims=True)) / rec.h0
@@ -383,8 +380,8 @@ def a_priori_fluxes(rec: PatternRecord, t_from=None, bins: int = 6) -> dict:
                      "Jy_rms_error_over_rms_Jy": float(
                          np.sqrt(((Jy_thin - Jy)[sel]**2).mean()) / Jy_scale)})
     # Jy's two terms apart: which one carries the measured flux?
-    grad_h = -c.alpha1 * h * h * A * ddy(h)
-    grad_A = c.alpha2 * h**3 * ddy(A)
+    grad_h = -c.alpha1 * h * h * A * h_y
+    grad_A = c.alpha2 * h**3 * A_y
     basis = np.stack([grad_h.ravel(), grad_A.ravel()], axis=1)
     weights, *_ = np.linalg.lstsq(basis, Jy.ravel(), rcond=None)
     return {"coefficients": {"mu": c.mu, "alpha1": c.alpha1, "alpha2": c.alpha2},

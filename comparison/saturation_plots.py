@@ -81,9 +81,8 @@ def far_station_in_time(records: dict, results: dict, out: pathlib.Path) -> path
         res = results.get(model, {})
         style = styles.get(model, "b")
         d = res.get("downstream", {})
-        if "far_rms_h_over_h0_against_t" in d:
-            tt = rec.t[-len(d["far_rms_h_over_h0_against_t"]):]
-            left.plot(tt, d["far_rms_h_over_h0_against_t"], style + "-", label=model)
+        if "far_rms_h_over_h0_against_t" in d:  # one value per record
+            left.plot(rec.t, d["far_rms_h_over_h0_against_t"], style + "-", label=model)
         mm = res.get("mass_and_mesh", {})
         if "h_min_over_h0_against_t" in mm:
             right.plot(rec.t, mm["h_min_over_h0_against_t"], style + "-", label=f"{model}: min h")
@@ -125,25 +124,32 @@ def section(flow: dict, out: pathlib.Path) -> pathlib.Path:
     return _save(fig, out, "secondary_flow.png")
 
 
-def fluxes(apriori: dict, out: pathlib.Path) -> pathlib.Path:
+def draw_fluxes(fig, apriori: dict) -> None:
+    """The a priori flux errors by local amplitude, into ``fig`` (also the notebook's)."""
     rows = apriori["by_amplitude"]
     mid = [0.5 * sum(r["dh_over_h0"]) for r in rows]
-    fig = Figure(figsize=(5.5, 3.2))
     ax = fig.subplots()
-    ax.plot(mid, [r["Jx_rms_error_over_J0"] for r in rows], "ko-", label="Jx: rms error / J0")
-    ax.plot(mid, [r["Jy_rms_error_over_rms_Jy"] for r in rows], "rs-",
-            label="Jy: rms error / rms Jy")
+    ax.semilogx(mid, [r["Jx_rms_error_over_J0"] for r in rows], "ko-",
+                label="Jx: rms error / J0")
+    ax.semilogx(mid, [r["Jy_rms_error_over_rms_Jy"] for r in rows], "rs-",
+                label="Jy: rms error / rms Jy")
     ax.set_xlabel("local |δh|/h0")
     ax.set_ylabel("thin-layer flux error")
     ax.legend(fontsize=7)
     ax.set_title("a priori test on the full model's states", fontsize=8)
+
+
+def fluxes(apriori: dict, out: pathlib.Path) -> pathlib.Path:
+    fig = Figure(figsize=(5.5, 3.2))
+    draw_fluxes(fig, apriori)
     return _save(fig, out, "a_priori_fluxes.png")
 
 
-def amplitude_equation(apriori: dict, out: pathlib.Path) -> pathlib.Path:
+def draw_amplitude_equation(fig, apriori: dict) -> None:
+    """Eq. 14 on the full model's states, into ``fig`` (also the notebook's): A against
+    its local equilibria, and the measured ∂t A against eq. 14's tendency."""
     rows = apriori["by_amplitude"]
     mid = [0.5 * sum(r["dh_over_h0"]) for r in rows]
-    fig = Figure(figsize=(9, 3.2))
     left, right = fig.subplots(1, 2)
     left.plot(mid, [r["A_minus_thin_equilibrium_rms_over_A0"] for r in rows], "rs-",
               label="eq. 14's local root")
@@ -163,6 +169,11 @@ def amplitude_equation(apriori: dict, out: pathlib.Path) -> pathlib.Path:
         ax.set_xscale("log")
         ax.set_xlabel("local |δh|/h0")
         ax.legend(fontsize=7)
+
+
+def amplitude_equation(apriori: dict, out: pathlib.Path) -> pathlib.Path:
+    fig = Figure(figsize=(9, 3.2))
+    draw_amplitude_equation(fig, apriori)
     return _save(fig, out, "a_priori_amplitude.png")
 
 

@@ -34,8 +34,9 @@
 # `pattern_full.h5`, `pattern_thin.h5`), written by
 # `python benchmarks/saturation_study.py CASE --full-run RUN --output DIR` after the full
 # model's run `mpirun -n 2 python -m fullmodel run
-# benchmarks/saturation/report_point_dx1.5.toml --output RUN` (about 80 minutes on 2
-# cores).  `SATURATION_DIR=DIR` reads another study.
+# benchmarks/saturation/report_point_dx1.5.toml --output RUN` (hours on 2 cores: it
+# slows as the stripes grow; see the results folder's README).  `SATURATION_DIR=DIR`
+# reads another study.
 #
 # **Run:** open it with `bash .ci/lab`; execute every notebook into `results/notebooks/`
 # with `bash .ci/notebooks` (`--short` for the short mode).
@@ -51,7 +52,7 @@ import tempfile
 import matplotlib.pyplot as plt
 import numpy as np
 
-from comparison import saturation
+from comparison import saturation, saturation_plots
 
 ROOT = pathlib.Path(saturation.__file__).resolve().parents[1]  # the repository of this venv
 SHORT = os.environ.get("CHUTEFLOW_SHORT") == "1"
@@ -179,14 +180,7 @@ print(json.dumps({k: v for k, v in data["results"]["full"].get(
 
 # %%
 ap = data["results"]["full"]["a_priori_fluxes"]
-rows = ap["by_amplitude"]
-mid = [0.5 * sum(r["dh_over_h0"]) for r in rows]
-fig, ax = plt.subplots(figsize=(6, 3.2))
-ax.semilogx(mid, [r["Jx_rms_error_over_J0"] for r in rows], "ko-", label="Jx: rms error / J0")
-ax.semilogx(mid, [r["Jy_rms_error_over_rms_Jy"] for r in rows], "rs-",
-            label="Jy: rms error / rms Jy")
-ax.set_xlabel("local |δh|/h0")
-ax.legend(fontsize=7)
+saturation_plots.draw_fluxes(plt.figure(figsize=(6, 3.2)), ap)
 plt.show()
 print("best-fit factors of Jy's two thin-layer terms:", ap["Jy_best_fit_factors"])
 
@@ -204,21 +198,7 @@ am = data["results"]["full"].get("a_priori_amplitude")
 if am is None:
     print("this study has no a_priori_amplitude record")
 else:
-    rows = am["by_amplitude"]
-    mid = [0.5 * sum(r["dh_over_h0"]) for r in rows]
-    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.4))
-    left.semilogx(mid, [r["A_minus_thin_equilibrium_rms_over_A0"] for r in rows], "rs-",
-                  label="eq. 14's local root")
-    left.semilogx(mid, [r["A_minus_column_equilibrium_rms_over_A0"] for r in rows], "ko-",
-                  label="exact flat column")
-    left.set_ylabel("rms(A − A_eq) / A0")
-    for key, style, label in (("measured_dA_dt_rms", "ko-", "measured ∂t A"),
-                              ("eq14_tendency_rms", "rs-", "eq. 14: R + D + S"),
-                              ("reaction_rms", "b^--", "R"), ("diffusion_rms", "gv--", "D")):
-        right.loglog(mid, [r[key] for r in rows], style, label=label, ms=4)
-    for ax in (left, right):
-        ax.set_xlabel("local |δh|/h0")
-        ax.legend(fontsize=7)
+    saturation_plots.draw_amplitude_equation(plt.figure(figsize=(10, 3.4)), am)
     plt.show()
     print(json.dumps({k: am[k] for k in ("A_minus_thin_equilibrium_rms_over_A0",
                                          "A_minus_column_equilibrium_rms_over_A0",
