@@ -4,6 +4,7 @@
     python -m fullmodel column --h 4.1 --delta 1.2 --json [--n 64] [--branch upper]
     mpirun -n N python -m fullmodel run case.toml [--output DIR] [--restart] [--overwrite]
                                                   [--wall-time HH:MM:SS]
+                                                  [--start-from OTHER_RUN/checkpoint.h5]
     python -m fullmodel stability --delta0 1.5 --G 0.2 --alpha-y 0.5 --beta 3.14 --J0 0.2
         [--eta 1] [--Gn 0] [--closure paper|traction_free] [--ky K …] [--kx K] [--n N] --json
 
@@ -117,6 +118,10 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--output", help="output folder (overrides output.directory)")
     run.add_argument("--restart", action="store_true",
                      help="continue from the output folder's checkpoint.h5")
+    run.add_argument("--start-from", metavar="CHECKPOINT",
+                     help="start a new run from another run's checkpoint (other physics, "
+                     "or another mesh of the same chute: interpolated, "
+                     "fullmodel/remesh.py) instead of the case's initial state")
     run.add_argument("--overwrite", action="store_true",
                      help="replace a previous run's files in the output folder")
     run.add_argument("--t-end", type=_positive(float), help="end time (overrides time.t_end)")
@@ -225,7 +230,8 @@ def _command(args, comm) -> int:
 
         return run_case_file(args.case, output=args.output, restart=args.restart,
                              overwrite=args.overwrite, t_end=args.t_end, index=args.index,
-                             wall_time=args.wall_time, comm=comm)
+                             wall_time=args.wall_time, start_from=args.start_from,
+                             comm=comm)
     if args.command == "stability":
         return _stability(args, comm)
     if args.command == "coefficients":

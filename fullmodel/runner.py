@@ -28,14 +28,18 @@ from .batch import (
 )
 from .case import Case, load_sweep
 from .output import RunOutput, write_atomic
+from .remesh import start_from_checkpoint
 from .simulation import Simulation
 from .time_step import SimulationError
 
 
 def run_case(case, *, restart=False, overwrite=False, comm=MPI.COMM_WORLD,
-             stop: StopControl | None = None) -> tuple[int, dict | None, str | None]:
+             stop: StopControl | None = None, start_from=None
+             ) -> tuple[int, dict | None, str | None]:
     """Run a validated case into ``case.output.directory`` (``fullmodel.output``):
     (exit code, the summary, the error message or None), the same on every rank.
+    ``start_from``: another run's checkpoint to start from, on this case's mesh or on
+    another mesh of the same chute (:func:`fullmodel.remesh.start_from_checkpoint`).
 
     Exit codes (``fullmodel.batch``): 0 done, 1 failed (SimulationError, or an output
     file that could not be written), 2 a physically impossible case or a checkpoint that
@@ -50,6 +54,11 @@ def run_case(case, *, restart=False, overwrite=False, comm=MPI.COMM_WORLD,
                 sim.read_checkpoint(path)
             except (ValueError, KeyError, OSError) as exc:
                 raise ConfigError(f"--restart: {path}: {exc}") from None
+        elif start_from is not None:
+            try:
+                start_from_checkpoint(sim, start_from)
+            except (ValueError, KeyError, OSError) as exc:
+                raise ConfigError(f"--start-from: {start_from}: {exc}") from None
     except ConfigError as exc:
         return EXIT_BAD_INPUT, None, str(exc)
     try:
@@ -111,7 +120,7 @@ def _finished(directory) -> bool:
 
 
 def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=None,
-                  index=None, wall_time: float | None = None,
+                  index=None, wall_time: float | None = None, start_from=None,
                   comm: MPI.Comm = MPI.COMM_WORLD) -> int:
     """``python -m fullmodel run``: validate the case (nothing written on error), run it,
     print a JSON summary on rank 0.  Exit codes (``fullmodel.batch``, the same on every
@@ -126,12 +135,21 @@ def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=No
     sweep after the current case's checkpoint (status ``checkpointed``); ``restart``
     then continues the sweep: finished cases are skipped, the stopped one continues
     from its checkpoint, the cases not started yet start.
+
+    ``start_from``: a checkpoint of another run (another mesh of the same chute, other
+    physics) that every case starts from instead of its initial state (not with
+    ``restart``: a restart continues the folder's own checkpoint).
     """
 
     def change(case, table, **values):
         return Case.from_dict(case.to_dict() | {table: getattr(case, table).to_dict() | values})
 
     try:
+        if start_from is not None and restart:
+            raise ConfigError("--start-from starts a new run; --restart continues one: "
+                              "give one of them")
+        if start_from is not None and not pathlib.Path(start_from).is_file():
+            raise ConfigError(f"--start-from: no checkpoint at {start_from}")
         runs = load_sweep(path)
         sweep = len(runs) > 1 or bool(runs[0][0])
         base = runs[0][1].output.directory.rsplit("/run_", 1)[0] if sweep else None
@@ -175,7 +193,8 @@ def run_case_file(path, *, output=None, restart=False, overwrite=False, t_end=No
             if restart and sweep and _finished(d):
                 continue  # a case finished by an earlier job of this sweep
             code, summary, error = run_case(case, restart=restart and k not in fresh,
-                                            overwrite=overwrite, comm=comm, stop=stop)
+                                            overwrite=overwrite, comm=comm, stop=stop,
+                                            start_from=start_from)
             if error and comm.rank == 0:
                 where = f"{path}: " if code == EXIT_BAD_INPUT else ""
                 print(f"python -m fullmodel run: {where}{error}", file=sys.stderr)

@@ -205,6 +205,7 @@ class Simulation:
         self.last_checkpoint = None
         self.last_checkpoint_step = None
         self.restart_attrs: dict = {}
+        self.started_from: dict | None = None  # fullmodel.remesh.start_from_checkpoint
         self.records: list[StepRecord] = []
         self.mass_error_max = 0.0
         self.setup_time = time.perf_counter() - t0
@@ -351,7 +352,7 @@ class Simulation:
             "stokes_rebuilds": dict(self.stokes.rebuild_reasons),
             "cell_peclet": cell_peclet(self.u),  # > 1: switch on solver.supg
             "setup_time": self.setup_time, "wall": wall,
-        }
+        } | ({"started_from": self.started_from} if self.started_from else {})
 
     # -- checkpoint and restart (fullmodel.checkpoint) ---------------------------------------
     def write_checkpoint(self, path, extra: dict | None = None) -> None:
