@@ -31,7 +31,14 @@ conformingly but cuts the faces on ``y = 0`` and ``y = Ly`` along different diag
 conditions on P2 need.  Here the split follows the column numbering (see
 :func:`_structured_slab`) and opposite sides are translates of each other.
 
-The mesh is built on rank 0 of ``comm`` and distributed by dolfinx.  The dolfinx
+The mesh is built on rank 0 of ``comm`` and distributed by dolfinx, which partitions it
+with PT-Scotch.  Debian 12's PT-Scotch 7 partitions with several threads and then
+differently on every call (on 2 ranks: 23394/22956 cells, then 22956/23736, then
+23736/22898 for one chute in one process), and with the partition the dof numbering,
+the order of every parallel sum and MUMPS's ordering change: two runs of one case on
+2 ranks agreed only to round-off, and MUMPS's flop count for one matrix varied by 10 %.
+Importing this module sets ``SCOTCH_PTHREAD_NUMBER = 1`` (unless the environment
+already sets it): one thread, the same partition on every call and every run.  The dolfinx
 0.5.2–specific calls of the package are ``dolfinx.io.gmshio.model_to_mesh(model, comm,
 rank, gdim)``, ``msh.geometry.input_global_indices`` and ``V.dofmap.list.array``
 (here), and the geometry accessors ``_coordinates`` and ``_cell_nodes`` in
@@ -58,6 +65,10 @@ from geometry.cells import _cell_nodes, _coordinates, corner_jacobians, signed_v
 from geometry.motion import Surface, move_to_surface
 
 log = get_logger(__name__)
+
+# One PT-Scotch thread: a repeatable mesh partition (see the module docstring).  Read by
+# libscotch when it partitions, so setting it here, before any mesh exists, suffices.
+os.environ.setdefault("SCOTCH_PTHREAD_NUMBER", "1")
 
 _DIAGONALS = ("alternating", "alternating-left", "left", "right")
 

@@ -367,3 +367,20 @@ def test_rejects_bad_arguments(comm):
         build_chute(LX, LY, 1.0, 2, 2, 0, comm=comm)
     with pytest.raises(MeshMotionError):
         build_chute(LX, LY, -1.0, 2, 2, 2, comm=comm)
+
+
+@pytest.mark.parallel
+def test_the_partition_is_the_same_on_every_build(comm):
+    """PT-Scotch with several threads partitioned one chute differently on every call
+    (2026-12-16: 23394/22956, 22956/23736, 23736/22898 cells on 2 ranks); with one thread
+    (``geometry.chute`` sets SCOTCH_PTHREAD_NUMBER) every build owns the same cells."""
+    import os
+
+    assert os.environ.get("SCOTCH_PTHREAD_NUMBER") == "1"
+    owned = []
+    for _ in range(3):
+        chute = build_chute(60.0, 20.0, 2.0, 30, 12, 3, comm=comm)
+        n = chute.msh.topology.index_map(3).size_local
+        x = chute.msh.geometry.x[: chute.msh.geometry.index_map().size_local]
+        owned.append((n, np.round(x, 10).tobytes()))
+    assert owned[1] == owned[0] and owned[2] == owned[0]
