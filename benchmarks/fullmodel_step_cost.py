@@ -39,7 +39,17 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
 - ``factored-before-amortized``: ``new`` with the kept factorization's rebuild rules of
   before 2026-12-16, :data:`fullmodel.params.FACTORED_BEFORE_AMORTIZED` (after a solve
   of more than 5 iterations, or once the surface has moved by 5 % of h0);
-- ``new-blr1e-4``: ``new`` with MUMPS block low-rank factors (``blr_tolerance`` 1e-4).
+- ``new-blr1e-4``: ``new`` with MUMPS block low-rank factors (``blr_tolerance`` 1e-4);
+- ``new-amortized-seconds``: ``new`` with the amortized rule on measured seconds
+  (``rebuild_rule = "amortized_seconds"``, the default of 2026-12-16) instead of counted
+  costs.
+
+With a kept MUMPS factorization, ``factor_cost_model`` records what prices it for the
+``"amortized"`` rule: MUMPS's estimated (and effective) flops and factor entries of the
+last factorization, its measured set-up seconds, the measured seconds per Krylov
+iteration on kept factors, and the flop-rate ratio they imply
+(``solve_to_factor_flop_rate``, the rule's constant
+:data:`fullmodel.params.SOLVE_TO_FACTOR_FLOP_RATE`).
 
 Chutes: ``default`` (``fullmodel/cases/default.toml``), ``report-full`` (the
 validation report's full chute, ``comparison/report/full.toml``: 64 × 20, 150k DOFs),
@@ -93,6 +103,10 @@ CONFIGS = {
     # The kept factorization's rules before 2026-12-16 (iterations > 5, surface 5 % of h0).
     "factored-before-amortized": lambda chute: FACTORED_BEFORE_AMORTIZED | {
         "warm_start": True, "newton_jacobian": "reuse"},
+    # 'new' with the amortized rule on measured seconds (the default of 2026-12-16).
+    "new-amortized-seconds": lambda chute: {"stokes": "factored", "warm_start": True,
+                                           "newton_jacobian": "reuse",
+                                           "rebuild_rule": "amortized_seconds"},
     # 'new' with block low-rank factors (a cheaper, inexact preconditioner).
     "new-blr1e-4": lambda chute: {"stokes": "factored", "warm_start": True,
                                  "newton_jacobian": "reuse", "blr_tolerance": 1e-4},
@@ -201,6 +215,21 @@ def run_config(case: Case, solver: dict, steps: int, warmup: int, comm,
         "mass_error_max": sim.mass_error_max,
         "t_end": sim.t,
     }
+    cost = sim.stokes.factor_cost
+    its = sum(r.stokes_iterations for r in rec)
+    if cost is not None and its > 0:
+        factor_s = comm.allreduce(sim.stokes.pc_setup_seconds, op=MPI.MAX)
+        per_iteration = float(so.sum() / its)
+        out["factor_cost_model"] = {
+            "flops": cost.flops, "entries": cost.entries, "nnz": cost.nnz,
+            "effective_flops": cost.effective_flops,
+            "effective_entries": cost.effective_entries,
+            "factorization_seconds": factor_s, "seconds_per_iteration": per_iteration,
+            "factorization_in_iterations_measured": factor_s / per_iteration,
+            "factorization_in_iterations_model": cost.in_iterations,
+            "solve_to_factor_flop_rate": (cost.iteration_flops / per_iteration)
+            / (cost.flops / factor_s),
+            "solve_to_factor_flop_rate_used": cost.solve_to_factor_flop_rate}
     keys, rho = sim.rho_by_key()
     state = {"h": sim.surface.h.copy(), "rho": rho, "h0": sim.h0, "t": sim.t}
     info = {"stokes_dofs": sim.stokes.dofs, "rho_dofs": sim.Vrho.dofmap.index_map.size_global,

@@ -48,7 +48,8 @@ def solver_settings(solver: Solver) -> dict:
             "warm_start": solver.warm_start,
             "reuse_preconditioner": solver.reuse_preconditioner,
             "rebuild_iterations": solver.rebuild_iterations,
-            "rebuild_rule": solver.rebuild_rule}
+            "rebuild_rule": solver.rebuild_rule,
+            "solve_to_factor_flop_rate": solver.solve_to_factor_flop_rate}
 
 
 def wall_bcs(V, chute: Chute, walls=("sides",)):

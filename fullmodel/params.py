@@ -15,6 +15,16 @@ from common.records import ConfigError, Record, param
 CLOSURES = ("paper", "traction_free")
 
 
+# "amortized": the flop rate of one application of the factors (forward and backward
+# substitution, memory-bound) relative to that of the factorization (dense BLAS-3
+# fronts).  Measured 0.054 and 0.057 on 2 ranks of this project's machines, 2.25e5 DOFs,
+# the nonlinear stage: a factorization of 5.3e11-5.6e11 flops in 22 s, an iteration on
+# its 3.4e8 factor entries in 0.52-0.54 s, so a factorization costs about 42 iterations
+# (benchmarks/results/fullmodel_step_cost_nonlinear_counted.json, "factor_cost_model").
+# The rule's optimum is flat: a factor of 2 off moves the rebuild period by sqrt(2) and
+# the mean cost by a few per cent.
+SOLVE_TO_FACTOR_FLOP_RATE = 0.055
+
 @dataclasses.dataclass(frozen=True)
 class Physics(Record):
     G: float = param(1.0, "downhill gravity g sin φ", units="length/time²", range=(0.0, None))
@@ -68,10 +78,18 @@ class Solver(Record):
                                        "below ('factored' always keeps its factorization)")
     rebuild_rule: str = param("amortized", "'factored': when to refactorize: 'amortized' "
                               "(once a step's Stokes cost reaches the mean per step since "
-                              "the factorization, which keeps that mean near its least) or "
+                              "the factorization, which keeps that mean near its least; "
+                              "costs counted from Krylov iterations and MUMPS's flops, the "
+                              "same decisions on every run), 'amortized_seconds' (the same "
+                              "on measured seconds: decisions change from run to run) or "
                               "'iterations' (after a solve that needed more than "
                               "rebuild_iterations; the rule until 2026-12-16)",
-                              choices=("amortized", "iterations"))
+                              choices=("amortized", "amortized_seconds", "iterations"))
+    solve_to_factor_flop_rate: float = param(
+        SOLVE_TO_FACTOR_FLOP_RATE, "rebuild_rule 'amortized': a substitution's flop rate "
+        "relative to the factorization's, which prices a factorization in Krylov "
+        "iterations (measured on 2 cores: benchmarks/fullmodel_step_cost.py)",
+        range=(1e-4, 1.0))
     rebuild_iterations: int = param(5, "'factored' with rebuild_rule 'iterations': "
                                     "refactorize after a solve that needed more Krylov "
                                     "iterations than this ('iterative' with "

@@ -26,7 +26,9 @@ the mesh motion, and the ρ Jacobian only a little.  By default (``stokes = "fac
 ``newton_jacobian = "reuse"``) both factorizations are kept across steps: the Stokes
 matrix is reassembled in place and solved by GMRES preconditioned with the MUMPS factors
 of an earlier mesh (refactorized by ``rebuild_rule``: by default once a step's Stokes
-cost reaches the mean per step since the factorization, or once the surface has moved by
+cost reaches the mean per step since the factorization — costs counted in Krylov
+iterations, the factorization priced from MUMPS's flop count, so every run of a case
+refactorizes at the same steps — or once the surface has moved by
 ``rebuild_surface_change``·h0),
 from the previous step's (v, p); Newton becomes a chord iteration.  The tolerances are
 unchanged, so the results agree with fresh factorizations to solver tolerance

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from dolfinx import fem
 from mpi4py import MPI
+from petsc4py import PETSc
 
 from fullmodel.case import Case
 from fullmodel.params import BASELINE_SOLVER, FACTORED_BEFORE_AMORTIZED
@@ -20,6 +21,7 @@ from fullmodel.solvers.stokes_solver import (
     AMORTIZED_MAX_ITERATIONS,
     StokesSolver,
     amortized_rebuild_due,
+    mumps_factor_cost,
 )
 
 FRESH = BASELINE_SOLVER | {"stokes": "direct"}  # a fresh factorization everywhere
@@ -113,6 +115,55 @@ def test_amortized_rule_is_chosen_by_name_and_unknown_rules_are_refused():
                      sim.constants.eta, method="factored", rebuild_rule="sometimes")
 
 
+def test_the_counted_rule_takes_the_same_decisions_on_every_run():
+    """The default rule prices a solve by its iterations and the factorization by MUMPS's
+    flops: two runs of one case refactorize at the same steps and, on one rank, give
+    bit-identical states."""
+    runs = []
+    for _ in range(2):
+        sim = Simulation(_case({"rebuild_surface_change": 1.0}, time={"t_end": 2.0}),
+                         comm=MPI.COMM_SELF)
+        sim.run()
+        runs.append(sim)
+    a, b = runs
+    assert a.stokes.rebuild_rule == "amortized" and a.stokes.factor_cost is not None
+    assert [r.stokes_iterations for r in a.records] == [r.stokes_iterations
+                                                        for r in b.records]
+    assert a.stokes.factorizations == b.stokes.factorizations
+    assert np.array_equal(a.surface.h, b.surface.h)
+    assert np.array_equal(a.rho.x.array, b.rho.x.array)
+    cost = a.stokes.factor_cost
+    # the cycle's first cost: the factorization priced in iterations, plus its solve
+    assert a.stokes._cycle_costs[0] >= cost.in_iterations
+    assert cost.in_iterations == pytest.approx(
+        cost.solve_to_factor_flop_rate * cost.flops / (2 * cost.entries + 2 * cost.nnz))
+
+
+def test_factor_cost_counts_a_dense_factorization_exactly():
+    """A dense n × n matrix has n² entries in its LU factors, whatever the ordering, and
+    its elimination costs 2n³/3 flops to leading order: MUMPS's counts, as read (the
+    analysis estimates the space of the factors, at least their entries)."""
+    n = 60
+    rng = np.random.default_rng(1)
+    A = PETSc.Mat().createAIJ((n, n), nnz=n, comm=MPI.COMM_SELF)
+    A.setValues(range(n), range(n), (rng.random((n, n)) + n * np.eye(n)).ravel())
+    A.assemble()
+    ksp = PETSc.KSP().create(MPI.COMM_SELF)
+    ksp.setOperators(A)
+    ksp.setType("preonly")
+    pc = ksp.getPC()
+    pc.setType("lu")
+    pc.setFactorSolverType("mumps")
+    pc.setUp()
+    cost = mumps_factor_cost(pc.getFactorMatrix(), A)
+    assert cost.nnz == n * n
+    assert cost.effective_entries == n * n and cost.entries >= n * n  # the estimate: space
+    for flops in (cost.flops, cost.effective_flops):  # estimated, effective
+        assert flops == pytest.approx(2 * n ** 3 / 3, rel=0.05)
+    ksp.destroy()
+    A.destroy()
+
+
 def test_factored_solve_on_a_moved_mesh_meets_its_tolerance():
     sim = Simulation(_case({}), comm=MPI.COMM_SELF)
     sim.advance()
@@ -145,6 +196,33 @@ def test_reused_factorizations_agree_on_one_and_two_ranks(comm, sides):
     _agree(world, alone, tol=1e-9)
 
 
+@pytest.mark.parallel
+@pytest.mark.parametrize("sides", ["walls", "periodic"])
+def test_two_runs_of_one_case_decide_alike_and_agree_to_round_off(comm, sides):
+    """The same mesh partition on every build (``geometry.chute``) and a rebuild rule that
+    counts instead of timing: two runs of one case take the same iterations, refactorize
+    at the same steps with the same MUMPS flop count, and agree bit for bit on one rank;
+    on several, to round-off (measured 1e-15: MUMPS's parallel factorization is not
+    bitwise repeatable; before the partition was fixed the two runs of a case could be
+    partitioned differently, and MUMPS's flop count for one matrix varied by 10 %)."""
+    runs = []
+    for _ in range(2):
+        sim = Simulation(_case({}, sides, time={"t_end": 2.0}), comm=comm)
+        sim.run()
+        runs.append(sim)
+    a, b = runs
+    assert [r.stokes_iterations for r in a.records] == [r.stokes_iterations
+                                                        for r in b.records]
+    assert a.stokes.factorizations == b.stokes.factorizations
+    assert a.stokes.factor_cost.flops == b.stokes.factor_cost.flops
+    dh = comm.allreduce(float(np.max(np.abs(a.surface.h - b.surface.h))), op=MPI.MAX)
+    drho = comm.allreduce(float(np.max(np.abs(a.rho.x.array - b.rho.x.array))), op=MPI.MAX)
+    if comm.size == 1:
+        assert dh == 0.0 and drho == 0.0
+    else:
+        assert dh < 1e-12 * a.h0 and drho < 1e-12
+
+
 def _resident_mb() -> float:
     with open("/proc/self/statm") as fh:
         return int(fh.read().split()[1]) * 4096 / 2**20
@@ -155,11 +233,10 @@ def _resident_mb() -> float:
 def test_steps_on_a_kept_factorization_do_not_grow_memory(comm, sides):
     """petsc4py 3.18 defers freeing what Python drops on a parallel communicator: until
     2026-12-16 every periodic step left its reduced blocks behind (2 ranks, 2.3e5 DOFs:
-    about 0.5 GB per step, until the OOM killer ended the run).  The rebuild rule is the
-    iteration count's: the amortized rule decides from measured seconds, and timing noise
-    on these identical solves made it refactorize once in a CI run."""
-    sim = Simulation(_case({"rebuild_rule": "iterations"}, sides, mesh={"nx": 16, "ny": 6}),
-                     comm=comm)
+    about 0.5 GB per step, until the OOM killer ended the run).  The default rule counts
+    its costs: the rule on measured seconds refactorized once on timing noise in these
+    identical solves in a CI run (2026-12-16), the counted one cannot."""
+    sim = Simulation(_case({}, sides, mesh={"nx": 16, "ny": 6}), comm=comm)
     for _ in range(3):  # warm-up: the factorization, allocator pools
         sim.solve_flow()
     before = _resident_mb()

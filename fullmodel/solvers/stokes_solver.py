@@ -77,22 +77,26 @@ from dolfinx.fem import petsc as fem_petsc
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from fullmodel.params import SOLVE_TO_FACTOR_FLOP_RATE
 from fullmodel.solvers.records import SolveRecord, check, record_from_ksp
 
 __all__ = [
     "METHODS",
     "REBUILD_RULES",
     "StokesSolver",
+    "FactorCost",
+    "SOLVE_TO_FACTOR_FLOP_RATE",
     "amortized_rebuild_due",
+    "mumps_factor_cost",
     "default_options",
     "rigid_body_modes",
 ]
 
 METHODS = ("gmres", "minres", "mumps", "factored")
-REBUILD_RULES = ("amortized", "iterations")
-# "amortized": the kept factorization is rebuilt anyway after a solve that needed more
-# Krylov iterations than this — well inside one GMRES restart (30), where the cost of
-# an iteration stays what it was when the rule measured it.
+REBUILD_RULES = ("amortized", "amortized_seconds", "iterations")
+# "amortized", "amortized_seconds": the kept factorization is rebuilt anyway after a solve
+# that needed more Krylov iterations than this — well inside one GMRES restart (30), where
+# the cost of an iteration stays what it was when the rule priced it.
 AMORTIZED_MAX_ITERATIONS = 20
 
 
@@ -105,10 +109,59 @@ def amortized_rebuild_due(costs: Sequence[float]) -> bool:
     last solve has cost at least the mean: with costs that do not fall with the
     factors' age, keeping them can only raise the mean.  Knowing only costs already
     paid, it stops one solve past the least mean, which it exceeds by (cₙ − m)/n, m the
-    mean before the last solve.
+    mean before the last solve.  A cost paid at every solve whatever the decision (the
+    refill of the operator, the rest of the time step) shifts every cₙ and the mean alike
+    and does not change the decision.
     """
     n = len(costs)
     return n >= 2 and costs[-1] >= sum(costs) / n
+
+
+@dataclasses.dataclass(frozen=True)
+class FactorCost:
+    """MUMPS's own count of a factorization's work, in units of one Krylov iteration on
+    the kept factors: what the ``"amortized"`` rule charges.
+
+    The rule uses the analysis phase's estimates, which depend on the matrix's structure
+    and ordering only: ``flops`` (RINFOG(1)) and ``entries`` (INFOG(3), the estimated
+    space of the factors, all ranks).  The factorization's effective counts
+    (RINFOG(3), INFOG(29)) also depend on the numerical pivoting — two runs whose states
+    differed by 1e-15 had effective flops 6 % apart on 2 ranks — and are kept for the
+    record.  An application of the factors uses each entry once (2 flops), an iteration
+    adds one product with the operator (``nnz``)."""
+
+    flops: float
+    entries: float
+    nnz: float
+    effective_flops: float
+    effective_entries: float
+    solve_to_factor_flop_rate: float = SOLVE_TO_FACTOR_FLOP_RATE
+
+    @property
+    def iteration_flops(self) -> float:
+        return 2.0 * self.entries + 2.0 * self.nnz
+
+    @property
+    def in_iterations(self) -> float:
+        """The factorization's cost in Krylov iterations on its factors."""
+        return self.solve_to_factor_flop_rate * self.flops / self.iteration_flops
+
+
+def _mumps_count(value: float) -> float:
+    """MUMPS reports integer counts above 2^31 in millions, negated."""
+    return -value * 1e6 if value < 0 else float(value)
+
+
+def mumps_factor_cost(factor: PETSc.Mat, operator: PETSc.Mat,
+                      solve_to_factor_flop_rate: float = SOLVE_TO_FACTOR_FLOP_RATE
+                      ) -> FactorCost:
+    """The :class:`FactorCost` of a MUMPS factorization of ``operator`` (collective)."""
+    nnz = float(operator.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"])
+    return FactorCost(flops=float(factor.getMumpsRinfog(1)),
+                      entries=_mumps_count(factor.getMumpsInfog(3)), nnz=nnz,
+                      effective_flops=float(factor.getMumpsRinfog(3)),
+                      effective_entries=_mumps_count(factor.getMumpsInfog(29)),
+                      solve_to_factor_flop_rate=solve_to_factor_flop_rate)
 
 # Reason code of a direct solve whose true residual exceeds ``direct_residual_tol``
 # (outside PETSc's range of KSP reasons).
@@ -297,12 +350,19 @@ class StokesSolver:
         the right-hand side.
     rebuild_rule:
         ``"factored"``: when :meth:`update_operator` rebuilds the factorization.
-        ``"amortized"``: once the last solve (with the refill of the operator) cost at
-        least the mean cost per solve since the factorization, that factorization
-        included: when the cost grows with the factorization's age, one solve past the
-        rebuild point that minimizes the mean cost per step (:func:`amortized_rebuild_due`); the
-        seconds are the slowest rank's, so every rank decides alike.  Also after a solve
-        that needed more than ``AMORTIZED_MAX_ITERATIONS`` or did not converge.
+        ``"amortized"``: once the last solve cost at least the mean cost per solve since
+        the factorization, that factorization included: when the cost grows with the
+        factorization's age, one solve past the rebuild point that minimizes the mean
+        cost per step (:func:`amortized_rebuild_due`).  The costs are counted, not
+        timed: a solve costs its Krylov iterations, the factorization
+        :attr:`FactorCost.in_iterations` from MUMPS's estimate of its flops, so the
+        decisions are the same on every run of the same case (the mesh partition is
+        repeatable, ``geometry.chute``).  ``"amortized_seconds"``: the same rule on
+        measured seconds (the slowest rank's, with the refill of the operator; the
+        default for a day, 2026-12-16: timing noise made its decisions change from run
+        to run, and refactorize where costs were flat).  Both also rebuild
+        after a solve that needed more than ``AMORTIZED_MAX_ITERATIONS`` or did not
+        converge.
         ``"iterations"``: after a solve that needed more than ``rebuild_iterations``
         (the rule until 2026-12-16; deterministic, but in the nonlinear stage it
         refactorized every 2-3 steps).
@@ -342,6 +402,7 @@ class StokesSolver:
         rebuild_iterations: int = 5,
         reuse_preconditioner: bool = False,
         rebuild_rule: str = "amortized",
+        solve_to_factor_flop_rate: float = SOLVE_TO_FACTOR_FLOP_RATE,
     ):
         if method not in METHODS:
             raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
@@ -366,7 +427,10 @@ class StokesSolver:
         self.rebuild_iterations = int(rebuild_iterations)
         self.rebuild_rule = rebuild_rule
         self.rebuild_reasons: collections.Counter = collections.Counter()
-        self._cycle_costs: list[float] = []  # seconds per solve since the factorization
+        self._cycle_costs: list[float] = []  # cost of each solve since the factorization
+        self.solve_to_factor_flop_rate = float(solve_to_factor_flop_rate)
+        self.factor_cost: FactorCost | None = None  # of the factorization in use
+        self.pc_setup_seconds = 0.0  # of the last preconditioner set-up (this rank)
         self.monolithic = method in ("mumps", "factored")
         self.reuse = method == "factored" or (bool(reuse_preconditioner)
                                               and method in ("gmres", "minres"))
@@ -540,7 +604,9 @@ class StokesSolver:
                     pc.setFieldSplitSchurPreType(PETSc.PC.SchurPreType.USER, self._pc_blocks[1])
                 ksp.setFromOptions()
             # Set the preconditioner up now (sub-solvers read their options here).
+            t_setup = time.perf_counter()
             pc.setUp()
+            self.pc_setup_seconds = time.perf_counter() - t_setup
             if not self.monolithic:
                 for sub in pc.getFieldSplitSubKSP():
                     sub.setFromOptions()
@@ -548,6 +614,10 @@ class StokesSolver:
         finally:
             for k in keys:
                 opts.delValue(k)
+        self.factor_cost = None
+        if self.monolithic and pc.getType() == "lu":
+            self.factor_cost = mumps_factor_cost(pc.getFactorMatrix(), self.A,
+                                                 self.solve_to_factor_flop_rate)
         if self.reuse:
             # The factorization (AMG hierarchy) stays while update_operator() changes the
             # operator; the splits' own PCs would otherwise rebuild on the changed blocks.
@@ -667,9 +737,16 @@ class StokesSolver:
             self._first_iterations = record.iterations
         if not record.converged:
             self._rebuild_next = "diverged"
-        elif self.reuse and self.monolithic and self.rebuild_rule == "amortized":
-            # The slowest rank's seconds, so that every rank takes the same decision.
-            cost = self.comm.allreduce(record.setup_time + record.solve_time, op=MPI.MAX)
+        elif self.reuse and self.monolithic and self.rebuild_rule != "iterations":
+            if self.rebuild_rule == "amortized":
+                # Counted: the iterations, and the factorization's priced flops once.
+                cost = float(record.iterations)
+                if not self._cycle_costs and self.factor_cost is not None:
+                    cost += self.factor_cost.in_iterations
+            else:
+                # The slowest rank's seconds, so that every rank takes the same decision.
+                cost = self.comm.allreduce(record.setup_time + record.solve_time,
+                                           op=MPI.MAX)
             self._cycle_costs.append(cost)
             if record.iterations > AMORTIZED_MAX_ITERATIONS:
                 self._rebuild_next = "iterations"
