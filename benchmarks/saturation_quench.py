@@ -63,7 +63,7 @@ def draw(result: dict, path) -> None:
     fig = Figure(figsize=(14, 4))
     axes = fig.subplots(1, 3)
     for label, r in runs:
-        name = f"{label}: Gn = {r['Gn']:g}"
+        name = f"{label}: Gn = {r['Gn']:g}, ny = {r['case'].get('mesh.ny')}"
         line, = axes[0].plot(r["t"], r["h_min_over_h0"], label=f"{name}, h_min")
         axes[0].plot(r["t"], r["far_trough_over_h0"], ":", color=line.get_color())
         axes[0].plot(r["t"], r["h_max_over_h0"], "--", color=line.get_color())

@@ -481,13 +481,37 @@ def mass_and_mesh(rec: PatternRecord) -> dict:
     return out
 
 
+def grid_scale(rec: PatternRecord, shortest_resolved: float = 3.0) -> dict:
+    """How much of h lives at the grid's own scale, against t: the largest amplitude,
+    over the stations x, of the transverse modes shorter than ``shortest_resolved`` grid
+    spacings (relative to h0; with periodic sides, a cosine of amplitude a at such a ky
+    counts a), and the largest second differences |δ²h|/h0 across y and along x.  A
+    resolved state keeps these small against its modulation; a pit or a front one or two
+    columns wide does not, and then the mesh, not the model, shapes the troughs."""
+    out = {"t": rec.t,
+           "max_second_difference_y": np.abs(np.diff(rec.h, 2, axis=1)).max(axis=(1, 2))
+           / rec.h0,
+           "max_second_difference_x": np.abs(np.diff(rec.h, 2, axis=2)).max(axis=(1, 2))
+           / rec.h0,
+           "shortest_resolved_spacings": shortest_resolved}
+    if rec.periodic:
+        ny = rec.h.shape[1]
+        coeff = np.fft.rfft(rec.h, axis=1) / ny
+        m = np.arange(coeff.shape[1])
+        amplitude = np.where((m == 0) | (2 * m == ny), 1.0, 2.0)[None, :, None] * np.abs(coeff)
+        short = m > ny / shortest_resolved  # wavelength Ly/m below shortest_resolved dy
+        out["max_short_mode_amplitude"] = amplitude[:, short, :].max(axis=(1, 2)) / rec.h0
+    return out
+
+
 def summarize(rec: PatternRecord, t_from=None, kappa_linear=None) -> dict:
     """Every statistic of one run (arrays included; ``json_dumps`` writes them)."""
     out = {"model": rec.model, "directory": str(rec.directory), "h0": rec.h0, "A0": rec.A0,
            "Lx": rec.Lx, "Ly": rec.Ly, "t_end": float(rec.t[-1]),
            "downstream": downstream_profile(rec, t_from, kappa_linear),
            "stripes": stripe_events(rec, t_from), "crests": crest_statistics(rec, t_from),
-           "autocorrelation": autocorrelation(rec, t_from), "mass_and_mesh": mass_and_mesh(rec)}
+           "autocorrelation": autocorrelation(rec, t_from), "mass_and_mesh": mass_and_mesh(rec),
+           "grid_scale": grid_scale(rec)}
     if rec.periodic:
         out["spectrum"] = far_end_spectrum(rec, t_from)
     if rec.Jx is not None:

@@ -168,3 +168,25 @@ def test_secondary_flow_of_a_prescribed_roll(tmp_path, sense):
     # the surface flow leaves the crests where fluid rises under them
     assert np.sign(flow["corr_surface_divergence_h"]) == np.sign(sense)
     assert flow["corr_vy_low_top"] == pytest.approx(-1.0, abs=1e-9)  # a roll overturns
+
+
+def test_grid_scale_content_of_a_smooth_pattern_and_of_a_planted_odd_even_mode():
+    """A smooth m = 3 modulation has no modes shorter than 3 dy and second differences
+    of (2π m/ny)² a; adding b (−1)^j across y puts exactly b/h0 at the Nyquist mode and
+    4b/h0 into the second differences across y, none along x."""
+    t, x, y = _grid(nt=3)
+    m, a, b = 3, 0.2, 0.05
+    ny = y.size
+    smooth = H0 * (1 + a * np.cos(2 * np.pi * m * y / LY))[None, :, None] * np.ones(
+        (t.size, 1, x.size))
+    rec = _record(smooth, np.ones_like(smooth) * A0, t, x, y)
+    g = saturation.grid_scale(rec)
+    assert np.max(g["max_short_mode_amplitude"]) < 1e-14
+    assert g["max_second_difference_y"][0] == pytest.approx(
+        a * 4 * np.sin(np.pi * m / ny) ** 2, rel=0.02)
+    assert np.max(g["max_second_difference_x"]) < 1e-14
+    odd_even = smooth + b * (-1.0) ** np.arange(ny)[None, :, None]
+    g2 = saturation.grid_scale(_record(odd_even, np.ones_like(smooth) * A0, t, x, y))
+    assert g2["max_short_mode_amplitude"] == pytest.approx(b / H0, rel=1e-12)
+    assert g2["max_second_difference_y"][0] == pytest.approx(
+        4 * b / H0 + a * 4 * np.sin(np.pi * m / ny) ** 2, rel=0.02)
