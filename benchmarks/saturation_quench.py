@@ -7,9 +7,11 @@
 Each run folder is a full-model run (``series.h5``); the reference is the run the
 quenches restarted from.  For every record at t >= T: the thinnest and thickest points
 of the chute (h_min/h0 and where it is, h_max/h0), and at the far station (x = 0.9 Lx)
-the rms and mean of h/h0 and the deepest trough.  The troughs' rate d(h_min/h0)/dt is
-fitted over each run's last half.  Writes ``quench.json`` (every array, each run's Gn and
-case) and ``quench.png``; there is no ``--short``: it only reads runs.
+the rms and mean of h/h0 and the deepest trough, and the largest amplitude of the
+transverse modes shorter than 3 dy (how much of h the mesh shapes).  The troughs' rate
+d(h_min/h0)/dt is fitted over each run's last half.  Writes ``quench.json`` (every
+array, each run's Gn and case) and ``quench.png``; there is no ``--short``: it only
+reads runs.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import numpy as np
 
 from common.cli import add_output_option
 from common.serialize import json_dumps
-from comparison.saturation import FAR_STATION, load_fullmodel
+from comparison.saturation import FAR_STATION, grid_scale, load_fullmodel
 
 
 def far_profile(rec, k: int) -> dict:
@@ -49,6 +51,9 @@ def history(rec, t_from: float) -> dict:
             "h_max_over_h0": h.max(axis=(1, 2)),
             "far_rms_over_h0": far.std(axis=1), "far_mean_over_h0": far.mean(axis=1),
             "far_trough_over_h0": far.min(axis=1),
+            # modes shorter than 3 dy (comparison.saturation.grid_scale): the mesh's share
+            "short_mode_amplitude_over_h0": grid_scale(rec)["max_short_mode_amplitude"][keep]
+            if rec.periodic else None,
             "h_min_rate_last_half": slope,
             "far_profile_last": far_profile(rec, len(rec.t) - 1),
             "case": {k: v for k, v in rec.params.items() if k.split(".")[0] in
@@ -69,6 +74,9 @@ def draw(result: dict, path) -> None:
         axes[0].plot(r["t"], r["h_max_over_h0"], "--", color=line.get_color())
         axes[1].plot(r["t"], r["far_rms_over_h0"], color=line.get_color(), label=name)
         axes[1].plot(r["t"], r["far_mean_over_h0"] - 1, "--", color=line.get_color())
+        if r.get("short_mode_amplitude_over_h0") is not None:
+            axes[1].plot(r["t"], r["short_mode_amplitude_over_h0"], ":",
+                         color=line.get_color())
         p = r["far_profile_last"]
         axes[2].plot(p["y"], p["h_over_h0"], color=line.get_color(),
                      label=f"{name}, t = {p['t']:.1f}")
@@ -78,7 +86,9 @@ def draw(result: dict, path) -> None:
                      label=f"reference, t = {ref_then['t']:.1f}")
     axes[0].set(xlabel="t", ylabel="h / h0", yscale="log",
                 title="thinnest (solid), far trough (dotted), thickest (dashed)")
-    axes[1].set(xlabel="t", ylabel="far station", title="rms δh/h0 (solid), mean h/h0 - 1 (dashed)")
+    axes[1].set(xlabel="t", ylabel="far station",
+                title="far rms δh/h0 (solid), far mean h/h0 - 1 (dashed),\n"
+                      "largest mode shorter than 3 dy (dotted)")
     axes[2].set(xlabel="y", ylabel="h / h0", title="far station h(y), last record")
     for ax in axes:
         ax.legend(fontsize=7)
