@@ -16,7 +16,9 @@ version-specific calls themselves: they are written where they are used, with th
   ``ufl.VectorElement``, ``ufl.MixedElement``): ``fullmodel/stokes.py``;
 - the PETSc assembly (``dolfinx.fem.petsc``): ``fullmodel/solvers/``, ``column.py``,
   ``surface.py``; the output (``dolfinx.io.XDMFFile``): ``fullmodel/output.py``;
-  ``V.dofmap.list``: also ``fullmodel/surface.py``.
+  ``V.dofmap.list``: also ``fullmodel/surface.py``; the point location
+  (``dolfinx.geometry.BoundingBoxTree``, ``compute_collisions``,
+  ``compute_colliding_cells``, ``Function.eval``): ``fullmodel/remesh.py``.
 
 Later releases renamed or changed these (``fem.FunctionSpace`` → ``fem.functionspace``,
 ``ufl.VectorElement`` → ``basix.ufl.element``, ``BoundingBoxTree`` → ``bb_tree``,
