@@ -8,7 +8,8 @@ Each run folder is a full-model run (``series.h5``); the reference is the run th
 quenches restarted from.  For every record at t >= T: the thinnest and thickest points
 of the chute (h_min/h0 and where it is, h_max/h0), and at the far station (x = 0.9 Lx)
 the rms and mean of h/h0 and the deepest trough, and the largest amplitude of the
-transverse modes shorter than 3 dy (how much of h the mesh shapes).  The troughs' rate
+transverse modes shorter than 3 dy (how much of h the mesh shapes; ``--short-wavelength``
+sets one length for runs on different meshes).  The troughs' rate
 d(h_min/h0)/dt is fitted over each run's last half.  Writes ``quench.json`` (every
 array, each run's Gn and case) and ``quench.png``; there is no ``--short``: it only
 reads runs.
@@ -33,9 +34,12 @@ def far_profile(rec, k: int) -> dict:
             "h_over_h0": rec.h[k, :, rec.station(FAR_STATION)] / rec.h0}
 
 
-def history(rec, t_from: float) -> dict:
-    """The quench statistics of one run's record (see the module docstring)."""
+def history(rec, t_from: float, short_wavelength: float | None = None) -> dict:
+    """The quench statistics of one run's record (see the module docstring); the short
+    modes are those below ``short_wavelength`` (default: 3 dy of the run's own grid; give
+    one length to compare meshes on the same band)."""
     keep = rec.t >= t_from - 1e-9
+    dy = float(rec.y[1] - rec.y[0])
     if keep.sum() < 2:
         raise ValueError(f"{rec.directory}: fewer than two records at t >= {t_from:g}")
     t, h = rec.t[keep], rec.h[keep] / rec.h0
@@ -52,8 +56,10 @@ def history(rec, t_from: float) -> dict:
             "far_rms_over_h0": far.std(axis=1), "far_mean_over_h0": far.mean(axis=1),
             "far_trough_over_h0": far.min(axis=1),
             # modes shorter than 3 dy (comparison.saturation.grid_scale): the mesh's share
-            "short_mode_amplitude_over_h0": grid_scale(rec)["max_short_mode_amplitude"][keep]
-            if rec.periodic else None,
+            "short_wavelength": 3 * dy if short_wavelength is None else short_wavelength,
+            "short_mode_amplitude_over_h0": grid_scale(
+                rec, (3 * dy if short_wavelength is None else short_wavelength) / dy
+            )["max_short_mode_amplitude"][keep] if rec.periodic else None,
             "h_min_rate_last_half": slope,
             "far_profile_last": far_profile(rec, len(rec.t) - 1),
             "case": {k: v for k, v in rec.params.items() if k.split(".")[0] in
@@ -88,7 +94,7 @@ def draw(result: dict, path) -> None:
                 title="thinnest (solid), far trough (dotted), thickest (dashed)")
     axes[1].set(xlabel="t", ylabel="far station",
                 title="far rms δh/h0 (solid), far mean h/h0 - 1 (dashed),\n"
-                      "largest mode shorter than 3 dy (dotted)")
+                      "largest short transverse mode (dotted)")
     axes[2].set(xlabel="y", ylabel="h / h0", title="far station h(y), last record")
     for ax in axes:
         ax.legend(fontsize=7)
@@ -102,12 +108,16 @@ def main(argv=None) -> int:
     ap.add_argument("--reference", required=True, help="the run the quenches restarted from")
     ap.add_argument("--quench", nargs="+", required=True, help="the quench run folders")
     ap.add_argument("--t-from", type=float, required=True, help="the quenches' start time")
+    ap.add_argument("--short-wavelength", type=float,
+                    help="transverse wavelength below which modes count as the mesh's "
+                    "(default: 3 dy of each run's grid; one length compares meshes)")
     add_output_option(ap, "results folder (quench.json, quench.png)", old=(), required=True)
     args = ap.parse_args(argv)
     try:
         ref_rec = load_fullmodel(args.reference)
-        reference = history(ref_rec, args.t_from)
-        quenches = [history(load_fullmodel(q), args.t_from) for q in args.quench]
+        reference = history(ref_rec, args.t_from, args.short_wavelength)
+        quenches = [history(load_fullmodel(q), args.t_from, args.short_wavelength)
+                    for q in args.quench]
     except (OSError, ValueError, KeyError) as exc:
         print(f"{ap.prog}: {exc}", file=sys.stderr)
         return 2
