@@ -22,6 +22,21 @@ from .batch import OutputError, fault_point, rank0_io
 log = get_logger("fullmodel.simulation")  # the run's log lines keep their source name
 
 
+def zeta_candidates(levels: np.ndarray) -> np.ndarray:
+    """The ζ of the P2 dofs of a layered column: the layer levels and their midpoints."""
+    return np.sort(np.concatenate([levels, (levels[1:] + levels[:-1]) / 2]))
+
+
+def values_by_key(keys: np.ndarray, values: np.ndarray, wanted: np.ndarray, what: str
+                  ) -> np.ndarray:
+    """``values`` (sorted by ``keys``) at the keys ``wanted``; ValueError naming ``what``
+    if any is missing."""
+    where = np.clip(np.searchsorted(keys, wanted), 0, len(keys) - 1)
+    if not np.array_equal(keys[where], wanted):
+        raise ValueError(f"{what}: its ρ dofs do not match this case's mesh")
+    return values[where]
+
+
 def rho_dof_keys(Vrho, chute, h0: float) -> np.ndarray:
     """A rank-independent integer key of every local P2 dof of ρ, from its position
     in the flat slab: (2 nx x/Lx, 2 ny y/Ly, index of ζ among the layer levels and their
@@ -30,7 +45,7 @@ def rho_dof_keys(Vrho, chute, h0: float) -> np.ndarray:
     xyz = Vrho.tabulate_dof_coordinates()
     a = np.rint(xyz[:, 0] * 2 * m.nx / m.Lx).astype(np.int64)
     b = np.rint(xyz[:, 1] * 2 * m.ny / m.Ly).astype(np.int64)
-    candidates = np.sort(np.concatenate([levels, (levels[1:] + levels[:-1]) / 2]))
+    candidates = zeta_candidates(levels)
     zeta = xyz[:, 2] / h0
     c = np.clip(np.searchsorted(candidates, zeta - 1e-9), 0, len(candidates) - 1)
     if np.max(np.abs(candidates[c] - zeta), initial=0.0) > 1e-8:
@@ -105,13 +120,10 @@ def read_checkpoint(sim, path) -> None:
         sim.restart_attrs = {k: f.attrs[k] for k in f.attrs if k.startswith("output.")}
     if h.shape != sim.surface.h.shape:
         raise ValueError(f"{path}: the column grid does not match this case's mesh")
-    where = np.searchsorted(keys, sim.rho_keys)
-    where = np.clip(where, 0, len(keys) - 1)
-    if not np.array_equal(keys[where], sim.rho_keys):
-        raise ValueError(f"{path}: its ρ dofs do not match this case's mesh")
+    rho = values_by_key(keys, values, sim.rho_keys, str(path))
     sim.surface.h = h.copy()
     sim.move_mesh(h)
-    sim.rho.x.array[:] = values[where]
+    sim.rho.x.array[:] = rho
     sim.rho.x.scatter_forward()
     sim.ab2.previous = ab2
     sim.t, sim.step_count, sim.dt_next, sim.last_dt = t, step, dt_next, last_dt

@@ -35,7 +35,7 @@ from mpi4py import MPI
 from common.logs import get_logger
 from geometry import build_chute
 
-from .checkpoint import read_checkpoint, rho_dof_keys
+from .checkpoint import read_checkpoint, rho_dof_keys, values_by_key, zeta_candidates
 from .surface import ColumnGrid
 
 log = get_logger("fullmodel.simulation")
@@ -50,16 +50,20 @@ class RemeshError(ValueError):
     pass
 
 
-def checkpoint_mesh(path) -> dict:
-    """The mesh table of the case that wrote a checkpoint."""
+def checkpoint_attrs(path) -> dict:
+    """A checkpoint's attributes, as plain Python values."""
     with h5py.File(path, "r") as f:
-        return {k[len("case.mesh."):]: _plain(f.attrs[k]) for k in f.attrs
-                if k.startswith("case.mesh.")}
+        return {k: _plain(f.attrs[k]) for k in f.attrs}
+
+
+def mesh_of(attrs: dict) -> dict:
+    """The mesh table of the case that wrote a checkpoint (from its attributes)."""
+    return {k[len("case.mesh."):]: v for k, v in attrs.items() if k.startswith("case.mesh.")}
 
 
 def same_mesh(path, case) -> bool:
     """Whether the checkpoint was written on this case's mesh (a plain restart)."""
-    old, new = checkpoint_mesh(path), case.mesh.to_dict()
+    old, new = mesh_of(checkpoint_attrs(path)), case.mesh.to_dict()
     return all(old.get(k) == new[k] for k in MESH_KEYS + DOMAIN_KEYS)
 
 
@@ -75,7 +79,7 @@ def lattice_points(keys: np.ndarray, nx: int, ny: int, Lx: float, Ly: float,
                    levels: np.ndarray, h0: float) -> np.ndarray:
     """The flat-slab coordinates (x, y, ζ h0) of the P2 dofs with these keys
     (the inverse of :func:`fullmodel.checkpoint.rho_dof_keys`)."""
-    candidates = np.sort(np.concatenate([levels, (levels[1:] + levels[:-1]) / 2]))
+    candidates = zeta_candidates(levels)
     nc = len(candidates)
     ab, c = np.divmod(np.asarray(keys, dtype=np.int64), nc)
     a, b = np.divmod(ab, 2 * ny + 1)
@@ -88,11 +92,10 @@ def evaluate_at(function: fem.Function, points: np.ndarray) -> np.ndarray:
     tree = dgeometry.BoundingBoxTree(msh, msh.topology.dim)
     candidates = dgeometry.compute_collisions(tree, points)
     colliding = dgeometry.compute_colliding_cells(msh, candidates, points)
+    # The first colliding cell of each point (-1: none).
+    hit = np.diff(colliding.offsets) > 0
     cells = np.full(len(points), -1, dtype=np.int32)
-    for i in range(len(points)):
-        links = colliding.links(i)
-        if len(links):
-            cells[i] = links[0]
+    cells[hit] = colliding.array[colliding.offsets[:-1][hit]]
     if np.any(cells < 0):
         bad = points[np.argmax(cells < 0)]
         raise RemeshError(f"{np.count_nonzero(cells < 0)} points lie outside the old mesh "
@@ -100,13 +103,11 @@ def evaluate_at(function: fem.Function, points: np.ndarray) -> np.ndarray:
     return function.eval(points, cells).reshape(-1)
 
 
-def old_fields(path, h0: float):
-    """The checkpoint's h and ρ as functions on its own flat mesh, rebuilt on this rank:
-    (h as a 3D P1 function constant along columns, ρ as a P2 function, the attributes,
-    ∫ h dA)."""
-    mesh = checkpoint_mesh(path)
+def old_fields(path, mesh: dict, h0: float):
+    """The checkpoint's h and ρ as functions on its own flat mesh (table ``mesh``),
+    rebuilt on this rank: (h as a 3D P1 function constant along columns, ρ as a P2
+    function, ∫ h dA)."""
     with h5py.File(path, "r") as f:
-        attrs = {k: _plain(f.attrs[k]) for k in f.attrs}
         h, keys, values = f["h"][:], f["rho_keys"][:], f["rho"][:]
     old = build_chute(mesh["Lx"], mesh["Ly"], h0, mesh["nx"], mesh["ny"], mesh["nz"],
                       grading=mesh["grading"], comm=MPI.COMM_SELF, diagonal=mesh["diagonal"])
@@ -117,30 +118,30 @@ def old_fields(path, h0: float):
     h_old = fem.Function(V1)
     h_old.x.array[:] = h[old.column[old.node_of_p1_dof(V1)]]
     V2 = fem.FunctionSpace(old.msh, ("Lagrange", 2))
-    own_keys = rho_dof_keys(V2, old, h0)
-    where = np.clip(np.searchsorted(keys, own_keys), 0, len(keys) - 1)
-    if not np.array_equal(keys[where], own_keys):
-        raise RemeshError(f"{path}: its ρ dofs do not match its own mesh table")
     rho_old = fem.Function(V2)
-    rho_old.x.array[:] = values[where]
-    return h_old, rho_old, attrs, float(ColumnGrid(old).mass @ h)
+    try:
+        rho_old.x.array[:] = values_by_key(keys, values, rho_dof_keys(V2, old, h0),
+                                           f"{path} (its own mesh table)")
+    except ValueError as exc:
+        raise RemeshError(str(exc)) from None
+    return h_old, rho_old, float(ColumnGrid(old).mass @ h)
 
 
 def read_checkpoint_onto(sim, path) -> dict:
     """Set the simulation's state (h, ρ, time, step size) from a checkpoint written on
     another mesh of the same chute, interpolated; returns what the transfer did."""
     case_mesh = sim.case.mesh.to_dict()
-    mesh = checkpoint_mesh(path)
+    attrs = checkpoint_attrs(path)
+    mesh = mesh_of(attrs)
     for k in DOMAIN_KEYS:
         if mesh.get(k) != case_mesh[k]:
             raise RemeshError(f"{path}: written for mesh.{k} = {mesh.get(k)!r}, this case "
                               f"has {case_mesh[k]!r} (only {', '.join(MESH_KEYS)} may "
                               f"differ)")
-    with h5py.File(path, "r") as f:
-        h0_old = float(f.attrs["h0"])
+    h0_old = float(attrs["h0"])
     if abs(h0_old - sim.h0) > 1e-12 * sim.h0:
         raise RemeshError(f"{path}: written for h0 = {h0_old}, this case has {sim.h0}")
-    h_old, rho_old, attrs, mass_old = old_fields(path, sim.h0)
+    h_old, rho_old, mass_old = old_fields(path, mesh, sim.h0)
 
     grid, chute = sim.grid, sim.chute
     columns = np.column_stack([grid.x, grid.y, np.full(grid.ncol, 0.5 * sim.h0)])
