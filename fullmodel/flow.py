@@ -49,7 +49,10 @@ def solver_settings(solver: Solver) -> dict:
             "reuse_preconditioner": solver.reuse_preconditioner,
             "rebuild_iterations": solver.rebuild_iterations,
             "rebuild_rule": solver.rebuild_rule,
-            "solve_to_factor_flop_rate": solver.solve_to_factor_flop_rate}
+            "solve_to_factor_flop_rate": solver.solve_to_factor_flop_rate,
+            "memory_fraction": solver.memory_fraction,
+            "memory_limit_mb": solver.memory_limit_mb,
+            "blr_fallback": solver.blr_fallback}
 
 
 def wall_bcs(V, chute: Chute, walls=("sides",)):

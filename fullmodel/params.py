@@ -71,6 +71,22 @@ class Solver(Record):
                                  "CNTL(7)); the factors are only GMRES's preconditioner, "
                                  "so the tolerance of the solve is unchanged; 0 = exact "
                                  "factors", range=(0.0, 0.1))
+    memory_fraction: float = param(0.9, "'factored', 'direct': the memory guard: a Stokes "
+                                   "factorization may use at most this fraction of its "
+                                   "rank's even share of the memory available on the node "
+                                   "(or in the job's control group) when it starts; MUMPS "
+                                   "refuses one whose estimate is larger before allocating "
+                                   "it (ICNTL(23)), and the run stops with a checkpoint and "
+                                   "a message instead of being killed; 0 = no guard",
+                                   range=(0.0, 1.0))
+    memory_limit_mb: float = param(0.0, "the memory guard's limit per rank in MB, in place "
+                                   "of memory_fraction (a batch job's memory per rank); "
+                                   "0 = use memory_fraction", range=(0.0, None))
+    blr_fallback: float = param(1e-4, "'factored': when the memory guard refuses exact "
+                                "factors, use block low-rank factors with this tolerance "
+                                "for the rest of the run (they only precondition GMRES: "
+                                "the solve's tolerance is unchanged); 0 = stop instead",
+                                range=(0.0, 0.1))
     warm_start: bool = param(True, "start the Stokes Krylov solve from the previous step's "
                              "(v, p) (same tolerance, fewer iterations)")
     reuse_preconditioner: bool = param(True, "'iterative': keep the AMG set-up of an "

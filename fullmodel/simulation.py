@@ -357,6 +357,7 @@ class Simulation:
             "stokes_dofs": self.stokes.dofs, "ranks": self.comm.size,
             "stokes_factorizations": self.stokes.factorizations,
             "stokes_rebuilds": dict(self.stokes.rebuild_reasons),
+            "stokes_memory_fallbacks": self.stokes.memory_fallbacks,
             "cell_peclet": cell_peclet(self.u),  # > 1: switch on solver.supg
             "setup_time": self.setup_time, "wall": wall,
         } | ({"started_from": self.started_from} if self.started_from else {})

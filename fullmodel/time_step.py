@@ -49,6 +49,7 @@ from geometry import MeshMotionError
 
 from .batch import fault_point
 from .solvers.records import SolverError
+from .solvers.stokes_solver import FactorizationMemoryError
 
 log = get_logger("fullmodel.simulation")  # the run's log lines keep their source name
 
@@ -200,6 +201,11 @@ def advance(sim, t_end: float) -> StepRecord:
         if not sim.flow_current:
             try:
                 sim.solve_flow()
+            except FactorizationMemoryError as exc:  # a smaller step would not fit either
+                sim.checkpoint_now()
+                raise SimulationError(f"Stokes factorization refused at t = {sim.t:.6g} "
+                                      f"(step {sim.step_count}): {exc}",
+                                      sim.last_checkpoint) from None
             except SolverError as exc:
                 attempts += 1
                 if sim.previous is None or attempts > tp.max_retries:

@@ -60,6 +60,14 @@ PETSc options are a plain dict merged over the method's defaults
 the global options database right after it.  Option names are relative to the
 prefix; the velocity and pressure splits are ``fieldsplit_u_`` and
 ``fieldsplit_p_``.
+
+Memory guard (``"mumps"``, ``"factored"``): with ``memory_fraction`` (or
+``memory_limit_mb``) every factorization gets a per-rank limit in MUMPS's ICNTL(23).
+MUMPS then sizes its work space to fit the limit (never larger than without one) and
+refuses a factorization that cannot fit it (INFOG(1) = −19): exact factors before it
+allocates them.  The solver raises :class:`FactorizationMemoryError` (or, with
+``blr_fallback``, first retries with block low-rank factors) where the OOM killer would
+otherwise end the job.
 """
 
 from __future__ import annotations
@@ -77,12 +85,14 @@ from dolfinx.fem import petsc as fem_petsc
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from common.memory import return_freed_memory
+from common.logs import get_logger
+from common.memory import node_share_mb, return_freed_memory
 from fullmodel.params import SOLVE_TO_FACTOR_FLOP_RATE
 from fullmodel.solvers.records import SolveRecord, check, record_from_ksp
 
 __all__ = [
     "METHODS",
+    "FactorizationMemoryError",
     "REBUILD_RULES",
     "StokesSolver",
     "FactorCost",
@@ -99,6 +109,35 @@ REBUILD_RULES = ("amortized", "amortized_seconds", "iterations")
 # that needed more Krylov iterations than this — well inside one GMRES restart (30), where
 # the cost of an iteration stays what it was when the rule priced it.
 AMORTIZED_MAX_ITERATIONS = 20
+log = get_logger(__name__)
+MUMPS_MEMORY_REFUSED = -19  # INFOG(1): the estimate exceeds the work-space limit ICNTL(23)
+
+
+class FactorizationMemoryError(MemoryError):
+    """MUMPS refused a factorization that does not fit the guard's limit per rank.
+
+    Exact factors are refused after the analysis, before anything is allocated; block
+    low-rank ones, whose compression is known only as they are made, can also stop during
+    the factorization, inside the limit (measured: ``tests/test_memory_guard.py``).
+    ``estimate_mb`` is MUMPS's estimate for its largest rank (INFOG(16), compressed:
+    INFOG(36)), with its margin for delayed pivots (ICNTL(14)), which the limit may trim;
+    ``allocated_mb`` what MUMPS had allocated when it stopped (INFOG(18): 0 when refused
+    after the analysis)."""
+
+    def __init__(self, estimate_mb: float, limit_mb: float, detail: str, compressed: bool,
+                 allocated_mb: float = 0.0):
+        self.estimate_mb, self.limit_mb = float(estimate_mb), float(limit_mb)
+        self.compressed = compressed
+        self.allocated_mb = float(allocated_mb)
+        advice = ("run on more nodes or ranks, or set solver.stokes = 'iterative'"
+                  if compressed else "run on more nodes or ranks, or set "
+                  "solver.blr_tolerance (compressed factors) or solver.stokes = "
+                  "'iterative'")
+        kind = "block low-rank" if compressed else "exact"
+        super().__init__(
+            f"the Stokes factorization ({kind} factors) does not fit the memory guard's "
+            f"{limit_mb:.0f} MB per rank ({detail}; MUMPS estimates {estimate_mb:.0f} MB "
+            f"for its largest rank with its pivoting margin); {advice}")
 
 
 def amortized_rebuild_due(costs: Sequence[float]) -> bool:
@@ -367,6 +406,17 @@ class StokesSolver:
         ``"iterations"``: after a solve that needed more than ``rebuild_iterations``
         (the rule until 2026-12-16; deterministic, but in the nonlinear stage it
         refactorized every 2-3 steps).
+    memory_fraction:
+        ``"mumps"``, ``"factored"``: the memory guard (module docstring): each
+        factorization may use at most this fraction of its rank's even share of the
+        memory available on the node when it starts (``common.memory.node_share_mb``:
+        the kernel's available memory, or a control group's room); 0 = no guard.
+    memory_limit_mb:
+        The guard's limit per rank in MB, instead of ``memory_fraction`` (0 = unset).
+    blr_fallback:
+        ``"factored"``: when the guard refuses exact factors, factor with block low-rank
+        compression at this tolerance instead (only the preconditioner changes, not the
+        solve's tolerance), for this and every later factorization; 0 = raise.
     rebuild_iterations:
         ``"factored"`` with ``rebuild_rule = "iterations"``: :meth:`update_operator`
         rebuilds the factorization after a solve that needed more iterations than this.
@@ -404,6 +454,9 @@ class StokesSolver:
         reuse_preconditioner: bool = False,
         rebuild_rule: str = "amortized",
         solve_to_factor_flop_rate: float = SOLVE_TO_FACTOR_FLOP_RATE,
+        memory_fraction: float = 0.0,
+        memory_limit_mb: float = 0.0,
+        blr_fallback: float = 0.0,
     ):
         if method not in METHODS:
             raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
@@ -411,6 +464,10 @@ class StokesSolver:
             raise ValueError(
                 f"velocity_pc must be 'operator' or 'vector_laplacian', got {velocity_pc!r}"
             )
+        if not 0.0 <= memory_fraction <= 1.0:
+            raise ValueError(f"memory_fraction must be in [0, 1], got {memory_fraction!r}")
+        if memory_limit_mb < 0 or blr_fallback < 0:
+            raise ValueError("memory_limit_mb and blr_fallback must be >= 0")
         if rebuild_rule not in REBUILD_RULES:
             raise ValueError(f"unknown rebuild rule {rebuild_rule!r}; expected one of "
                              f"{REBUILD_RULES}")
@@ -430,6 +487,11 @@ class StokesSolver:
         self.rebuild_reasons: collections.Counter = collections.Counter()
         self._cycle_costs: list[float] = []  # cost of each solve since the factorization
         self.solve_to_factor_flop_rate = float(solve_to_factor_flop_rate)
+        self.memory_fraction = float(memory_fraction)
+        self.memory_limit_mb = float(memory_limit_mb)
+        self.blr_fallback = float(blr_fallback) if method == "factored" else 0.0
+        self.memory_fallbacks = 0  # exact factorizations refused, redone compressed
+        self.factor_memory_limit_mb: float | None = None  # of the last factorization
         self.factor_cost: FactorCost | None = None  # of the factorization in use
         self.pc_setup_seconds = 0.0  # of the last preconditioner set-up (this rank)
         self.monolithic = method in ("mumps", "factored")
@@ -590,14 +652,47 @@ class StokesSolver:
         self.P.assemble()
         self._pc_blocks = (P00, M)
 
+    def _guard_limit(self) -> tuple[int, str] | None:
+        """The memory guard's limit per rank in MB for a factorization starting now, and
+        how it was set; None without a guard or a factorization (collective)."""
+        if not (self.monolithic and self.options.get("pc_type") in ("lu", "cholesky")):
+            return None
+        if self.memory_limit_mb > 0:
+            return int(self.memory_limit_mb), "solver.memory_limit_mb"
+        if self.memory_fraction <= 0:
+            return None
+        share, ranks = node_share_mb(self.comm)
+        limit = int(self.memory_fraction * share)
+        return limit, (f"solver.memory_fraction = {self.memory_fraction:g} of "
+                       f"{share * ranks:.0f} MB available on the node, {ranks} rank(s)")
+
     def _make_ksp(self) -> None:
+        guard = self._guard_limit()
+        try:
+            self._make_guarded_ksp(guard)
+        except FactorizationMemoryError:
+            if not self.blr_fallback or self.options.get("mat_mumps_icntl_35"):
+                raise
+            self.memory_fallbacks += 1
+            if self.comm.rank == 0:  # a warning: every rank would print it
+                log.warning("exact Stokes factors refused by the memory guard (limit %d MB "
+                            "per rank); factoring with block low-rank compression, "
+                            "tolerance %g, from now on", guard[0], self.blr_fallback)
+            self.options |= {"mat_mumps_icntl_35": 1, "mat_mumps_cntl_7": self.blr_fallback}
+            self._make_guarded_ksp(guard)
+
+    def _make_guarded_ksp(self, guard: tuple[int, str] | None) -> None:
         ksp = PETSc.KSP().create(self.comm)
         ksp.setOptionsPrefix(self.prefix)
         ksp.setOperators(self.A, self.P)
         pc = ksp.getPC()
         opts = PETSc.Options()
-        keys = [self.prefix + k for k in self.options]
-        for k, v in self.options.items():
+        options = dict(self.options)
+        if guard is not None:
+            options["mat_mumps_icntl_23"] = max(guard[0], 1)
+        self.factor_memory_limit_mb = None if guard is None else float(guard[0])
+        keys = [self.prefix + k for k in options]
+        for k, v in options.items():
             opts[self.prefix + k] = v
         try:
             ksp.setFromOptions()
@@ -621,6 +716,15 @@ class StokesSolver:
             for k in keys:
                 opts.delValue(k)
         self.factor_cost = None
+        if guard is not None:
+            factor = pc.getFactorMatrix()
+            if factor.getMumpsInfog(1) == MUMPS_MEMORY_REFUSED:
+                compressed = bool(options.get("mat_mumps_icntl_35"))
+                estimate = factor.getMumpsInfog(36 if compressed else 16)
+                allocated = factor.getMumpsInfog(18)
+                ksp.destroy()
+                raise FactorizationMemoryError(estimate, guard[0], guard[1], compressed,
+                                               allocated)
         if self.monolithic and pc.getType() == "lu":
             self.factor_cost = mumps_factor_cost(pc.getFactorMatrix(), self.A,
                                                  self.solve_to_factor_flop_rate)
