@@ -668,6 +668,9 @@ class StokesSolver:
 
     def _make_ksp(self) -> None:
         guard = self._guard_limit()
+        if guard is not None and self.factorizations == 0:
+            log.info("memory guard: the Stokes factorization may use %d MB per rank (%s)",
+                     guard[0], guard[1])
         try:
             self._make_guarded_ksp(guard)
         except FactorizationMemoryError:
