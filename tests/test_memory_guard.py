@@ -48,6 +48,13 @@ def test_the_guard_is_on_by_default_and_leaves_the_answer_unchanged():
     assert np.array_equal(guarded.surface.h, free.surface.h)
     assert np.array_equal(guarded.u.x.array, free.u.x.array)
     assert guarded.summary()["stokes_memory_fallbacks"] == 0
+    # MUMPS gives its work space most of a limit (the first factorization here: about half
+    # of a 10 GB limit, virtual); from the second on, the cap is the last one's estimate,
+    # so a refactorization allocates what it would without a guard.
+    assert guarded.stokes.factorizations >= 2
+    allocated = [sim.stokes.ksp.getPC().getFactorMatrix().getMumpsInfog(18)
+                 for sim in (guarded, free)]
+    assert allocated[0] == allocated[1], allocated
 
 
 def test_exact_factors_that_do_not_fit_are_refused_before_they_are_allocated():

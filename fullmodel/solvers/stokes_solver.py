@@ -63,11 +63,13 @@ prefix; the velocity and pressure splits are ``fieldsplit_u_`` and
 
 Memory guard (``"mumps"``, ``"factored"``): with ``memory_fraction`` (or
 ``memory_limit_mb``) every factorization gets a per-rank limit in MUMPS's ICNTL(23).
-MUMPS then sizes its work space to fit the limit (never larger than without one) and
-refuses a factorization that cannot fit it (INFOG(1) = −19): exact factors before it
-allocates them.  The solver raises :class:`FactorizationMemoryError` (or, with
-``blr_fallback``, first retries with block low-rank factors) where the OOM killer would
-otherwise end the job.
+MUMPS then sizes its work space to fit the limit and refuses a factorization that cannot
+fit it (INFOG(1) = −19): exact factors before it allocates them.  It also gives its work
+space much of a generous limit (virtual memory, not touched): so from the second
+factorization on the limit passed is capped at the last factorization's own estimate
+(the sparsity never changes), which is what MUMPS allocates without a limit.  The
+solver raises :class:`FactorizationMemoryError` (or, with ``blr_fallback``, first retries
+with block low-rank factors) where the OOM killer would otherwise end the job.
 """
 
 from __future__ import annotations
@@ -492,6 +494,7 @@ class StokesSolver:
         self.blr_fallback = float(blr_fallback) if method == "factored" else 0.0
         self.memory_fallbacks = 0  # exact factorizations refused, redone compressed
         self.factor_memory_limit_mb: float | None = None  # of the last factorization
+        self._factor_estimate_mb: int | None = None  # MUMPS's, of the last one (all ranks)
         self.factor_cost: FactorCost | None = None  # of the factorization in use
         self.pc_setup_seconds = 0.0  # of the last preconditioner set-up (this rank)
         self.monolithic = method in ("mumps", "factored")
@@ -692,7 +695,15 @@ class StokesSolver:
         opts = PETSc.Options()
         options = dict(self.options)
         if guard is not None:
-            options["mat_mumps_icntl_23"] = max(guard[0], 1)
+            # MUMPS gives its work space most of the limit, needed or not (5.3 GB of a
+            # 10.5 GB limit for an 80 MB factorization: virtual, but it counts against a
+            # strict overcommit limit).  The operator's sparsity is fixed, so from the
+            # second factorization on the cap is the last one's own estimate, which is
+            # what MUMPS allocates without a limit.
+            cap = guard[0]
+            if self._factor_estimate_mb is not None:
+                cap = min(cap, self._factor_estimate_mb)
+            options["mat_mumps_icntl_23"] = max(cap, 1)
         self.factor_memory_limit_mb = None if guard is None else float(guard[0])
         keys = [self.prefix + k for k in options]
         for k, v in options.items():
@@ -726,8 +737,16 @@ class StokesSolver:
                 estimate = factor.getMumpsInfog(36 if compressed else 16)
                 allocated = factor.getMumpsInfog(18)
                 ksp.destroy()
+                if cap < guard[0]:  # the last estimate was too tight: the limit decides
+                    self._factor_estimate_mb = None
+                    self._make_guarded_ksp(guard)
+                    return
                 raise FactorizationMemoryError(estimate, guard[0], guard[1], compressed,
                                                allocated)
+            # INFO(15): this rank's estimate with the pivoting margin, full-rank (an upper
+            # bound for compressed factors too).
+            self._factor_estimate_mb = self.comm.allreduce(factor.getMumpsInfo(15),
+                                                           op=MPI.MAX)
         if self.monolithic and pc.getType() == "lu":
             self.factor_cost = mumps_factor_cost(pc.getFactorMatrix(), self.A,
                                                  self.solve_to_factor_flop_rate)
