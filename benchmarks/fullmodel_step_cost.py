@@ -64,6 +64,7 @@ stage, where the rebuild rules differ (the first steps of a fresh chute hardly m
 from __future__ import annotations
 
 import argparse
+import collections
 import datetime
 import logging
 import os
@@ -221,7 +222,8 @@ def main(argv=None) -> int:
                     help="comma-separated: default, report-full, report-coarse, a case file, "
                          "or run:DIR (a run folder: its case, from its checkpoint)")
     ap.add_argument("--configs", default="baseline,iterative-warm,new",
-                    help=f"comma-separated, the first is the reference: {', '.join(CONFIGS)}")
+                    help="comma-separated, the first is the reference (a name given twice "
+                    f"runs twice): {', '.join(CONFIGS)}")
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--short", action="store_true", help="CI: the default chute, 4 + 2 steps")
@@ -249,23 +251,27 @@ def main(argv=None) -> int:
     for chute in args.chutes.split(","):
         case = chute_case(chute)
         entry, states = {"configs": {}}, {}
-        for name in configs:
+        runs, seen = [], collections.Counter()  # a configuration named twice runs twice
+        for config in configs:  # (the machine's drift between them)
+            seen[config] += 1
+            runs.append(config if seen[config] == 1 else f"{config} (run {seen[config]})")
+        for name, config in zip(runs, configs, strict=True):
             if comm.rank == 0:
                 print(f"[step-cost] {chute}: {name} ...", file=sys.stderr, flush=True)
-            out, states[name] = run_config(case, CONFIGS[name](chute), args.steps,
+            out, states[name] = run_config(case, CONFIGS[config](chute), args.steps,
                                            args.warmup, comm, checkpoint_of(chute))
             entry |= out.pop("_info")
             entry["configs"][name] = out
-        ref = configs[0]
+        ref = runs[0]
         entry["simulated_time_speedup"] = {
             name: entry["configs"][name]["simulated_time_per_wall_second"]
-            / entry["configs"][ref]["simulated_time_per_wall_second"] for name in configs}
+            / entry["configs"][ref]["simulated_time_per_wall_second"] for name in runs}
         entry["state_difference"] = {
             name: {"max_dh_over_h0": float(np.max(np.abs(states[name]["h"] - states[ref]["h"]))
                                            / states[ref]["h0"]),
                    "max_drho": float(np.max(np.abs(states[name]["rho"] - states[ref]["rho"]))),
                    "dt_end": states[name]["t"] - states[ref]["t"]}
-            for name in configs}
+            for name in runs}
         result["chutes"][chute] = entry
     result["machine"]["load_after"] = os.getloadavg()
     result["wall_s"] = time.perf_counter() - wall0

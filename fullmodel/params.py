@@ -75,9 +75,10 @@ class Solver(Record):
                                    "factorization may use at most this fraction of its "
                                    "rank's even share of the memory available on the node "
                                    "(or in the job's control group) when it starts; MUMPS "
-                                   "refuses one whose estimate is larger before allocating "
-                                   "it (ICNTL(23)), and the run stops with a checkpoint and "
-                                   "a message instead of being killed; 0 = no guard",
+                                   "refuses one that cannot fit (ICNTL(23); exact factors "
+                                   "before allocating them), and the run stops with a "
+                                   "checkpoint and a message instead of being killed; "
+                                   "0 = no guard",
                                    range=(0.0, 1.0))
     memory_limit_mb: float = param(0.0, "the memory guard's limit per rank in MB, in place "
                                    "of memory_fraction (a batch job's memory per rank); "

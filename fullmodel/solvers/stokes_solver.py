@@ -92,6 +92,8 @@ from common.memory import node_share_mb, return_freed_memory
 from fullmodel.params import SOLVE_TO_FACTOR_FLOP_RATE
 from fullmodel.solvers.records import SolveRecord, check, record_from_ksp
 
+log = get_logger(__name__)
+
 __all__ = [
     "METHODS",
     "FactorizationMemoryError",
@@ -111,7 +113,6 @@ REBUILD_RULES = ("amortized", "amortized_seconds", "iterations")
 # that needed more Krylov iterations than this — well inside one GMRES restart (30), where
 # the cost of an iteration stays what it was when the rule priced it.
 AMORTIZED_MAX_ITERATIONS = 20
-log = get_logger(__name__)
 MUMPS_MEMORY_REFUSED = -19  # INFOG(1): the estimate exceeds the work-space limit ICNTL(23)
 
 
@@ -737,6 +738,7 @@ class StokesSolver:
                 estimate = factor.getMumpsInfog(36 if compressed else 16)
                 allocated = factor.getMumpsInfog(18)
                 ksp.destroy()
+                return_freed_memory()  # what a compressed attempt had allocated
                 if cap < guard[0]:  # the last estimate was too tight: the limit decides
                     self._factor_estimate_mb = None
                     self._make_guarded_ksp(guard)
