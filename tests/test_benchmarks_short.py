@@ -54,8 +54,10 @@ def test_fullmodel_stability_benchmark_short(tmp_path):
 @pytest.mark.serial
 def test_fullmodel_step_cost_benchmark_short(tmp_path):
     chute = run_short("fullmodel_step_cost.py", tmp_path / "step_cost.json",
-                      "--configs", "baseline,new")["chutes"]["default"]
-    assert set(chute["simulated_time_speedup"]) == {"baseline", "new"}
+                      "--configs", "baseline,new,new")["chutes"]["default"]
+    # A configuration named twice runs twice (the machine's drift between the two).
+    assert set(chute["simulated_time_speedup"]) == {"baseline", "new", "new (run 2)"}
+    assert chute["state_difference"]["new (run 2)"]["max_dh_over_h0"] < 1e-8
     for name, cfg in chute["configs"].items():
         for key in ("seconds_per_step", "seconds_per_simulated_time", "timers_per_step",
                     "stokes_iterations_mean", "spmv_equivalents_per_solve", "mean_dt",
