@@ -58,6 +58,8 @@ from .flow import FlowProblem, solver_settings
 from .inlet import Inlet, InletError, InletMode, InletNoise, inflow_column, p2_interpolate
 from .order_parameter import OrderParameterProblem, cell_peclet
 from .solvers.periodic import PeriodicMap
+from .solvers.records import SolverError
+from .solvers.stokes_solver import FactorizationMemoryError
 from .stokes import taylor_hood_spaces
 from .surface import AdamsBashforth2, ColumnGrid, FreeSurface, SurfaceFluxForms
 from .time_step import SimulationError, StepRecord, StepRejected  # noqa: F401 (re-exported)
@@ -332,6 +334,14 @@ class Simulation:
                         log.warning("stopping at t = %.6g, step %d: %s; checkpoint %s",
                                     self.t, self.step_count, reason, self.last_checkpoint)
                         raise RunStopped(reason, self.last_checkpoint)
+            if not self.flow_current:  # the final state's flow, which the observers record
+                try:
+                    self.solve_flow()
+                except (FactorizationMemoryError, SolverError) as exc:
+                    self.checkpoint_now()
+                    raise SimulationError(f"Stokes failed at the end, t = {self.t:.6g} "
+                                          f"(step {self.step_count}): {exc}",
+                                          self.last_checkpoint) from None
         except (SimulationError, OutputError):
             for obs in self.observers:
                 if hasattr(obs, "abort"):

@@ -116,6 +116,32 @@ def test_a_refactorization_that_does_not_fit_stops_the_run_with_its_checkpoint(t
         assert np.allclose(f["h"][:].max(), sim.surface.h.max())
 
 
+def test_a_final_flow_that_does_not_fit_stops_the_run_cleanly(tmp_path):
+    """The run's last flow (solved for the observers after the last step) is guarded too:
+    the same clean stop, not an exception from the output's end."""
+
+    class SqueezeAtTheEnd:
+        def start(self, sim):
+            pass
+
+        def step(self, sim, record):
+            if sim.t >= sim.case.time.t_end * (1 - 1e-12):
+                sim.stokes.memory_limit_mb = 5.0
+                sim.stokes._rebuild_next = "requested"  # the final flow refactorizes
+
+        def end(self, sim):
+            pass
+
+    out = tmp_path / "out"
+    case = _case({"blr_fallback": 0.0}, output=out)
+    sim = Simulation(case, comm=MPI.COMM_SELF, observers=[RunOutput(out), SqueezeAtTheEnd()])
+    with pytest.raises(SimulationError, match="Stokes failed at the end") as stopped:
+        sim.run()
+    assert "memory guard" in str(stopped.value)
+    with h5py.File(out / "checkpoint.h5", "r") as f:
+        assert f.attrs["step"] == sim.step_count and f.attrs["complete"]
+
+
 def test_bad_guard_settings_are_refused():
     sim = Simulation(_case({}), comm=MPI.COMM_SELF)
     for kwargs in ({"memory_fraction": 1.5}, {"memory_limit_mb": -1.0}, {"blr_fallback": -1}):
