@@ -334,21 +334,21 @@ class Simulation:
                         log.warning("stopping at t = %.6g, step %d: %s; checkpoint %s",
                                     self.t, self.step_count, reason, self.last_checkpoint)
                         raise RunStopped(reason, self.last_checkpoint)
-            if not self.flow_current:  # the final state's flow, which the observers record
-                try:
-                    self.solve_flow()
-                except (FactorizationMemoryError, SolverError) as exc:
-                    self.checkpoint_now()
-                    raise SimulationError(f"Stokes failed at the end, t = {self.t:.6g} "
-                                          f"(step {self.step_count}): {exc}",
-                                          self.last_checkpoint) from None
         except (SimulationError, OutputError):
             for obs in self.observers:
                 if hasattr(obs, "abort"):
                     obs.abort(self)
             raise
-        for obs in self.observers:
-            obs.end(self)
+        try:
+            for obs in self.observers:
+                obs.end(self)  # the output solves the final state's flow if it has none
+        except (FactorizationMemoryError, SolverError) as exc:
+            self.checkpoint_now()
+            for obs in self.observers:
+                if hasattr(obs, "abort"):
+                    obs.abort(self)
+            raise SimulationError(f"Stokes failed at the end, t = {self.t:.6g} (step "
+                                  f"{self.step_count}): {exc}", self.last_checkpoint) from None
         return self.summary(wall=time.perf_counter() - wall0)
 
     def summary(self, wall: float | None = None) -> dict:
