@@ -21,7 +21,7 @@ from petsc4py import PETSc
 from geometry import Chute, Tags
 
 from .params import Physics, Solver
-from .solvers.stokes_solver import StokesSolver
+from .solvers.stokes_solver import StokesSolver, block_low_rank_options
 from .stokes import StokesConstants, stokes_forms, taylor_hood_spaces
 
 WALLS = ("sides", "ends")
@@ -43,7 +43,7 @@ def solver_settings(solver: Solver) -> dict:
     arguments of :class:`FlowProblem` that choose and configure its Stokes solver."""
     options = {}
     if SOLVERS[solver.stokes] == "factored" and solver.blr_tolerance > 0:
-        options = {"mat_mumps_icntl_35": 1, "mat_mumps_cntl_7": solver.blr_tolerance}
+        options = block_low_rank_options(solver.blr_tolerance)
     return {"solver": solver.stokes, "rtol": solver.rtol, "options": options,
             "warm_start": solver.warm_start,
             "reuse_preconditioner": solver.reuse_preconditioner,

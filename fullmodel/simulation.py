@@ -335,21 +335,22 @@ class Simulation:
                                     self.t, self.step_count, reason, self.last_checkpoint)
                         raise RunStopped(reason, self.last_checkpoint)
         except (SimulationError, OutputError):
-            for obs in self.observers:
-                if hasattr(obs, "abort"):
-                    obs.abort(self)
+            self._abort_observers()
             raise
         try:
             for obs in self.observers:
                 obs.end(self)  # the output solves the final state's flow if it has none
         except (FactorizationMemoryError, SolverError) as exc:
             self.checkpoint_now()
-            for obs in self.observers:
-                if hasattr(obs, "abort"):
-                    obs.abort(self)
+            self._abort_observers()
             raise SimulationError(f"Stokes failed at the end, t = {self.t:.6g} (step "
                                   f"{self.step_count}): {exc}", self.last_checkpoint) from None
         return self.summary(wall=time.perf_counter() - wall0)
+
+    def _abort_observers(self) -> None:
+        for obs in self.observers:
+            if hasattr(obs, "abort"):
+                obs.abort(self)
 
     def summary(self, wall: float | None = None) -> dict:
         """The run's figures; ``wall``: the seconds of :meth:`run` (by default, since the

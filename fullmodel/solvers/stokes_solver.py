@@ -102,6 +102,7 @@ __all__ = [
     "FactorCost",
     "SOLVE_TO_FACTOR_FLOP_RATE",
     "amortized_rebuild_due",
+    "block_low_rank_options",
     "mumps_factor_cost",
     "default_options",
     "rigid_body_modes",
@@ -114,6 +115,12 @@ REBUILD_RULES = ("amortized", "amortized_seconds", "iterations")
 # the cost of an iteration stays what it was when the rule priced it.
 AMORTIZED_MAX_ITERATIONS = 20
 MUMPS_MEMORY_REFUSED = -19  # INFOG(1): the estimate exceeds the work-space limit ICNTL(23)
+
+
+def block_low_rank_options(tolerance: float) -> dict[str, Any]:
+    """The PETSc options (relative to the prefix) of MUMPS block low-rank factors with this
+    dropping tolerance (ICNTL(35), CNTL(7))."""
+    return {"mat_mumps_icntl_35": 1, "mat_mumps_cntl_7": tolerance}
 
 
 class FactorizationMemoryError(MemoryError):
@@ -685,7 +692,7 @@ class StokesSolver:
                 log.warning("exact Stokes factors refused by the memory guard (limit %d MB "
                             "per rank); factoring with block low-rank compression, "
                             "tolerance %g, from now on", guard[0], self.blr_fallback)
-            self.options |= {"mat_mumps_icntl_35": 1, "mat_mumps_cntl_7": self.blr_fallback}
+            self.options |= block_low_rank_options(self.blr_fallback)
             self._make_guarded_ksp(guard)
 
     def _make_guarded_ksp(self, guard: tuple[int, str] | None) -> None:
