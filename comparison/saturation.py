@@ -11,6 +11,9 @@ ones the issue names, each in one function:
   distance (where the h-modulation first reaches half its far-field level), the spatial
   rate fitted in the linear part, and the saturation test: the far-field growth rate
   d ln rms/dx between 0.7 Lx and the far station against the linear κ;
+* :func:`onset_distances`, :func:`onset_against_noise` — where the modulation reaches
+  fixed levels, and the fit of those distances against ln(1/ε) over runs at several
+  inlet noise levels (slope 1/κ in the linear range);
 * :func:`far_end_spectrum` — the transverse power spectrum at the far station
   (x = 0.9 Lx: clear of the outflow boundary) and its dominant ky; the far-station
   modulation's trend in time over the window (a front still passing is not saturated);
@@ -41,7 +44,6 @@ import h5py
 import numpy as np
 
 from common.serialize import json_dumps
-from fullmodel.output import read_series
 from thinlayer.coefficients import ModelCoefficients
 from thinlayer.equations import downhill_flux, transverse_flux
 
@@ -87,6 +89,8 @@ class PatternRecord:
 
 def load_fullmodel(run_dir) -> PatternRecord:
     """A full-model run folder (``series.h5`` and its journal)."""
+    from fullmodel.output import read_series  # here: reading stored records needs no dolfinx
+
     d = read_series(run_dir)
     attrs = d["attrs"]
     periodic = attrs.get("mesh.sides") == "periodic"
@@ -189,6 +193,16 @@ def modulation(rec: PatternRecord) -> dict:
             "A": np.sqrt((dA**2).mean(axis=1)) / rec.A0}
 
 
+def crossing_distance(x: np.ndarray, profile: np.ndarray, level: float) -> float | None:
+    """The first x at which ``profile`` reaches ``level`` (linear between the records), or
+    None if it never does or already does at the inlet."""
+    above = np.flatnonzero(profile >= level)
+    if above.size == 0 or above[0] == 0:
+        return None
+    i = above[0]
+    return float(np.interp(level, profile[i - 1:i + 1], x[i - 1:i + 1]))
+
+
 def downstream_profile(rec: PatternRecord, t_from=None, kappa_linear: float | None = None
                        ) -> dict:
     """Time-mean modulation against x; onset distance; linear-part rate; saturation test.
@@ -209,11 +223,7 @@ def downstream_profile(rec: PatternRecord, t_from=None, kappa_linear: float | No
     x = rec.x
 
     def first_crossing(value):
-        above = np.flatnonzero(mean_h >= value)
-        if above.size == 0 or above[0] == 0:
-            return None
-        i = above[0]
-        return float(np.interp(value, mean_h[i - 1:i + 1], x[i - 1:i + 1]))
+        return crossing_distance(x, mean_h, value)
 
     x_onset = first_crossing(0.5 * level)
     lo, hi = first_crossing(0.1 * level), first_crossing(0.5 * level)
@@ -247,6 +257,38 @@ def downstream_profile(rec: PatternRecord, t_from=None, kappa_linear: float | No
                       else bool(nonlinear and steady_in_time and far_slope < 0.2 * reference)),
         "far_rms_h_over_h0_against_t": mod["h"][:, far],
     }
+
+
+def onset_distances(rec: PatternRecord, t_from: float, levels) -> dict:
+    """Where the time-mean modulation rms_y(δh)/h0 over t ≥ t_from first reaches each of
+    ``levels`` (x_L; None where it never does)."""
+    idx = window(rec, t_from)
+    profile = modulation(rec)["h"][idx].mean(axis=0)
+    return {"t_from": float(rec.t[idx[0]]), "t_to": float(rec.t[idx[-1]]),
+            "records": int(idx.size), "x": rec.x, "rms_h_over_h0": profile,
+            "x_level": {f"{L:g}": crossing_distance(rec.x, profile, L)
+                        for L in levels}}
+
+
+def onset_against_noise(eps, tables, levels) -> dict:
+    """x_L = a + b ln(1/ε) for each level L over the runs (``tables``: their
+    :func:`onset_distances`, None for a run not analysed) that reach it; κ = 1/b.  Linear
+    amplification of an inlet amplitude ∝ ε predicts b = 1/κ at every L of the linear
+    range."""
+    fits = {}
+    for L in levels:
+        pts = [(np.log(1 / e), t["x_level"][f"{L:g}"]) for e, t in zip(eps, tables, strict=True)
+               if t is not None and t["x_level"][f"{L:g}"] is not None]
+        if len(pts) < 3:
+            fits[f"{L:g}"] = {"points": len(pts), "slope": None}
+            continue
+        u, x = np.array(pts).T
+        b, a = np.polyfit(u, x, 1)
+        spread = float(np.sqrt(((x - a - b * u) ** 2).sum() / (u.size - 2)))
+        fits[f"{L:g}"] = {"points": len(pts), "slope": float(b), "intercept": float(a),
+                          "slope_stderr": spread / float(np.sqrt(((u - u.mean()) ** 2).sum())),
+                          "residual_rms": spread, "kappa": float(1 / b) if b > 0 else None}
+    return fits
 
 
 def far_end_spectrum(rec: PatternRecord, t_from=None, station=None) -> dict:
@@ -425,10 +467,20 @@ def secondary_flow(run_dir, x_station: float, snapshot: pathlib.Path | None = No
     Y, Z, V = (a[order].reshape(ny, nz, *a.shape[1:]) for a in (Y, Z, V))
     if periodic:
         Y, Z, V = Y[:-1], Z[:-1], V[:-1]
+    sec = {"snapshot": snapshot.name, "t": t, "x": float(x_at), "y": Y, "z": Z,
+           "vy": V[..., 1], "vz": V[..., 2], "vx": V[..., 0]}
+    return sec | section_statistics(sec)
+
+
+def section_statistics(sec: dict) -> dict:
+    """The rolls' measures of one y-z section (``y``, ``z``, ``vx``, ``vy``, ``vz`` shaped
+    (ny, nz), the levels from the bottom up): see :func:`secondary_flow`."""
+    Y, Z = np.asarray(sec["y"]), np.asarray(sec["z"])
+    V = np.stack([np.asarray(sec[k]) for k in ("vx", "vy", "vz")], axis=-1)
+    nz = Z.shape[1]
     h = Z[:, -1]
     dh = h - h.mean()
-    mid = nz // 2
-    vz_mid = V[:, mid, 2]
+    vz_mid = V[:, nz // 2, 2]
     vy_top = V[:, -1, 1]
 
     def corr(a, b):
@@ -436,9 +488,7 @@ def secondary_flow(run_dir, x_station: float, snapshot: pathlib.Path | None = No
 
     # ∂y v_y at the surface > 0 on a crest: the surface flow leaves the crest.
     div_top = np.gradient(vy_top, Y[:, -1])
-    return {"snapshot": snapshot.name, "t": t, "x": float(x_at), "y": Y, "z": Z,
-            "vy": V[..., 1], "vz": V[..., 2], "vx": V[..., 0],
-            "rms_vy": float(np.sqrt((V[..., 1]**2).mean())),
+    return {"rms_vy": float(np.sqrt((V[..., 1]**2).mean())),
             "rms_vz": float(np.sqrt((V[..., 2]**2).mean())),
             "corr_vz_mid_h": corr(vz_mid, dh), "corr_surface_divergence_h": corr(div_top, dh),
             # < 0: the flow across turns over (a roll), the lowest interior level against

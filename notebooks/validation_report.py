@@ -18,8 +18,9 @@
 # `bash .ci/main`) interactively: one operating point shared by the layer-resolved model
 # and the thin-layer theory and, section by section, where the theory holds — the ansatz
 # against full columns, the flux coefficients from 3D Stokes flows, the fold of the steady
-# states, transverse and spatial growth rates, the chute pattern of both models, and where
-# the paper's printed formulas and numbers disagree.
+# states, transverse and spatial growth rates, the chute pattern of both models, where
+# the paper's printed formulas and numbers disagree, and the stored studies of the
+# nonlinear stage (do the stripes saturate?).
 #
 # **Time:** a few seconds in full mode when the report folder exists; 1–2 minutes in
 # short mode (`CHUTEFLOW_SHORT=1`, the tests' mode), which computes the `tiny` preset
@@ -158,3 +159,24 @@ plt.show()
 # %%
 for r in paper_discrepancies(inp):
     print(f"{r['item']} [{r['where']}]: paper {r['paper']}, project {r['project']}")
+
+# %% [markdown]
+# ## 7. The nonlinear stage: stored pattern studies
+#
+# The saturation studies (`benchmarks/saturation_study.py`, hours each) are read from their
+# stored fields, their statistics recomputed and checked against the study's own record;
+# `notebooks/saturation_study.py` explores one in depth.
+
+# %%
+for st in inp["data"]["saturation"]["result"]["studies"]:
+    d, sm = st["summary"]["downstream"], st["summary"]
+    print(f"{st['label']}: Gn = {st['case']['physics'].get('Gn', 0.0)}, t = {st['t_last']:.4g}, "
+          f"far rms δh/h0 = {d['far_rms_h_over_h0']:.3g}, steady in t: {d['steady_in_time']}, "
+          f"saturated in x: {d['saturated']}, dominant ky = {sm['spectrum']['dominant_ky']:.4g} "
+          f"(exact ky_max {st['linear_theory']['ky_max']:.4g}), min h/h0 at the end "
+          f"{st['ended']['h_min_last_over_h0']:.3g}")
+    fig, axes = plt.subplots(1, 2, figsize=(12, 3.5))
+    for ax, name in zip(axes, ("amplitude_x.png", "far_station_in_time.png"), strict=True):
+        ax.imshow(plt.imread(out / "saturation" / st["label"] / name))
+        ax.axis("off")
+    plt.show()

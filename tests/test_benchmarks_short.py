@@ -136,3 +136,27 @@ def test_saturation_study_short(short_saturation_study, tmp_path):
     res = subprocess.run(quench + ["--t-from", "1e9", "--output", str(tmp_path / "no")],
                          cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert res.returncode == 2 and "Traceback" not in res.stderr
+
+
+@pytest.mark.serial
+def test_saturation_onset_short(tmp_path):
+    """The onset-against-noise study's pipeline: runs, tables, fits, figure (not physics)."""
+    out = tmp_path / "onset"
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "saturation_onset.py"),
+                          "--short", "--output", str(out), "--levels", "1e-4", "1e-3"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    data = json.loads((out / "onset.json").read_text())  # valid JSON: no NaN
+    for key in ("case", "eps", "levels", "t_from", "theory", "runs", "tables", "fits",
+                "load_average_at_start", "wall_s", "figure"):
+        assert key in data
+    assert len(data["runs"]) == 2 and all(r["exit_code"] == 0 for r in data["runs"])
+    assert data["theory"]["kappa"] is not None and data["theory"]["wave_speed"] > 0
+    assert set(data["fits"]) == {"0.0001", "0.001"}  # two runs: too few to fit, reported
+    assert all(f["slope"] is None for f in data["fits"].values())
+    assert (out / "onset.png").stat().st_size > 10_000
+    bad = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "saturation_onset.py"),
+                          "--short", "--output", str(tmp_path / "bad"), "--eps", "0.02", "0.7"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "ε must be" in bad.stderr
+    assert not (tmp_path / "bad").exists()

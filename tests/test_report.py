@@ -32,8 +32,18 @@ def test_report_compares_the_models(report_dir, comm):
     for fig in numbers["figures"].values():
         assert (out / fig).stat().st_size > 10_000
     text = (out / "report.md").read_text()
-    for heading in ("## 1.", "## 2.", "## 3.", "## 4.", "## 5.", "## 6."):
+    for heading in ("## 1.", "## 2.", "## 3.", "## 4.", "## 5.", "## 6.", "## 7."):
         assert heading in text
+    # Section 7 reads the stored studies and draws each one's figures.
+    studies = numbers["saturation"]["studies"]
+    assert [st["folder"] for st in studies] == numbers["config"]["saturation"]["studies"]
+    for st in studies:
+        assert st["consistency"]["largest_relative_difference"] < 1e-3
+        assert st["consistency"]["compared"] > 30
+        names = numbers["saturation_figures"][st["label"]]
+        assert len(names) >= 6
+        for name in names:
+            assert (out / name).stat().st_size > 10_000 and f"]({name})" in text
 
     co = numbers["sections"]["coefficients"]
     # μ of the exact ansatz on 2 layers: error 1.9e-4 relative (4.7e-5 absolute at nz = 4).
@@ -112,6 +122,16 @@ def test_render_refuses_inconsistent_inputs(report_dir, comm, tmp_path):
 
     with pytest.raises(ReportInputError, match="config.json"):
         load_inputs(tmp_path / "nowhere")
+
+    # A stored saturation study whose fields changed after the section was computed.
+    stale = tmp_path / "stale"
+    shutil.copytree(good, stale)
+    path = stale / "data" / "saturation.json"
+    d = json.loads(path.read_text())
+    d["result"]["studies"][0]["sha256"]["pattern_full.h5"] = "0" * 64
+    path.write_text(json.dumps(d))
+    with pytest.raises(ReportInputError, match="changed since the saturation section"):
+        load_inputs(stale)
 
 
 @pytest.mark.serial

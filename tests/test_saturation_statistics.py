@@ -190,3 +190,30 @@ def test_grid_scale_content_of_a_smooth_pattern_and_of_a_planted_odd_even_mode()
     assert g2["max_short_mode_amplitude"] == pytest.approx(b / H0, rel=1e-12)
     assert g2["max_second_difference_y"][0] == pytest.approx(
         4 * b / H0 + a * 4 * np.sin(np.pi * m / ny) ** 2, rel=0.02)
+
+
+def test_onset_distances_of_linear_amplification_give_back_kappa():
+    """A mode fed with amplitude c ε and amplified like e^{κx}: rms δh/h0 = c ε e^{κx}/√2
+    reaches L at x_L = ln(√2 L/(c ε))/κ, a line of slope 1/κ in ln(1/ε) at every L."""
+    t, x, y = _grid(nx=401)
+    kappa, c, ky = 0.09, 0.5, 2 * np.pi / LY
+    eps, levels = [0.0025, 0.005, 0.01, 0.02, 0.04], [0.02, 0.05, 0.1, 0.2]
+    tables = []
+    for e in eps:
+        amp = np.minimum(c * e * np.exp(kappa * x), 0.3)  # capped: a saturated far field
+        h = H0 * (1 + amp[None, None, :] * np.cos(ky * y)[None, :, None]) * np.ones((t.size, 1, 1))
+        tables.append(saturation.onset_distances(_record(h, A0 + 0 * h, t, x, y), 100.0, levels))
+    for e, tab in zip(eps, tables, strict=True):
+        for L in levels:  # linear interpolation of an exponential between records 0.25 apart
+            assert tab["x_level"][f"{L:g}"] == pytest.approx(
+                np.log(np.sqrt(2) * L / (c * e)) / kappa, abs=2e-3)
+    fits = saturation.onset_against_noise(eps, tables, levels)
+    for L in levels:
+        assert fits[f"{L:g}"]["points"] == len(eps)
+        assert fits[f"{L:g}"]["kappa"] == pytest.approx(kappa, rel=1e-4)
+        assert fits[f"{L:g}"]["residual_rms"] < 2e-3
+    # a run that is not analysed (None) and a level no run reaches are skipped, not fitted
+    assert all(tab["x_level"]["0.5"] is None for tab in (
+        saturation.onset_distances(_record(h, A0 + 0 * h, t, x, y), 100.0, [0.5]),))
+    fits = saturation.onset_against_noise(eps, tables[:2] + [None] * 3, [0.02])
+    assert fits["0.02"] == {"points": 2, "slope": None}

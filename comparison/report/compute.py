@@ -10,6 +10,7 @@ full model's run folder, ``fullmodel.output``) and ``OUT/thinlayer``
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import pathlib
@@ -22,6 +23,7 @@ from scipy.optimize import brentq
 from common.ansatz import TRACTION_FREE_ALPHA1_SHIFT, ansatz_integrals
 from common.logs import get_logger
 from common.serialize import json_dumps
+from comparison import saturation as saturation_stats
 from comparison.growth import (
     reduced_forced_profile,
     reduced_transverse_growth,
@@ -43,7 +45,7 @@ from .config import ReportConfig
 
 log = get_logger(__name__)
 
-SECTIONS = ("columns", "coefficients", "growth", "spatial", "chute")
+SECTIONS = ("columns", "coefficients", "growth", "spatial", "chute", "saturation")
 FORMAT = 2  # of the data files; the renderer refuses others (recompute them)
 
 
@@ -314,6 +316,106 @@ def chute(cfg: ReportConfig, out_dir, comm=MPI.COMM_WORLD) -> dict:
             "thinlayer": {"directory": "thinlayer", "summary": thin}}
 
 
+# --- 7: the nonlinear stage, from stored studies -------------------------------------------
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+STUDY_CONSISTENCY = 1e-3  # the stored fields are float32: their statistics move by ~1e-6
+
+
+def study_folder(path) -> pathlib.Path:
+    """A study folder of the configuration: absolute, or relative to the repository."""
+    path = pathlib.Path(path)
+    return path if path.is_absolute() else ROOT / path
+
+
+def sha256(path) -> str:
+    return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
+
+
+def _scalar_leaves(d: dict, prefix="") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_scalar_leaves(v, f"{prefix}{k}."))
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[f"{prefix}{k}"] = float(v)
+    return out
+
+
+def saturation_study(path) -> dict:
+    """One stored study (``benchmarks/saturation_study.py``): its statistics recomputed
+    from ``pattern_full.h5`` and checked against its ``saturation.json``; the far
+    station's y–z sections' roll measures from the same file.  Raises ValueError for a
+    study that is not one, or whose stored numbers do not follow from its fields."""
+    folder = study_folder(path)
+    record_path, data_path = folder / "saturation.json", folder / "pattern_full.h5"
+    for f in (record_path, data_path):
+        if not f.exists():
+            raise ValueError(f"{f}: missing (a study folder holds saturation.json and "
+                             f"pattern_full.h5: benchmarks/saturation_study.py CASE "
+                             f"--full-run RUN --output {path})")
+    record = json.loads(record_path.read_text())
+    missing = [k for k in ("case", "linear_theory", "t_from", "results") if k not in record]
+    if missing:
+        raise ValueError(f"{record_path}: not a saturation study's record (no {missing}; "
+                         f"made by benchmarks/saturation_study.py)")
+    rec, sections = saturation_stats.load_pattern_data(data_path)
+    theory, t_from = record["linear_theory"], float(record["t_from"])
+    summary = saturation_stats.scalars(
+        saturation_stats.summarize(rec, t_from, theory["kappa_at_ky_max"]))
+    stored = _scalar_leaves(record["results"]["full"])
+    now = _scalar_leaves(summary)
+    worst, where = 0.0, None
+    for key in sorted(set(now) & set(stored)):
+        a, b = now[key], stored[key]
+        rel = abs(a - b) / max(abs(a), abs(b), 1e-6)
+        if rel > worst:
+            worst, where = rel, key
+    if worst > STUDY_CONSISTENCY:
+        raise ValueError(f"{folder}: its saturation.json does not follow from its "
+                         f"pattern_full.h5 ({where}: relative difference {worst:.2g}); "
+                         f"remake the study")
+    late = [s | saturation_stats.section_statistics(s) for s in sections
+            if s["t"] >= t_from - 1e-9]
+    keys = ("rms_vy", "rms_vz", "corr_vz_mid_h", "corr_surface_divergence_h",
+            "corr_vy_low_top", "corr_surface_vx_h", "surface_vx_crests", "surface_vx_troughs")
+    flow = {"t": [s["t"] for s in late], "x": late[-1]["x"] if late else None,
+            **{f"mean_{k}": float(np.mean([s[k] for s in late if s[k] is not None]))
+               for k in keys if any(s[k] is not None for s in late)}}
+    amplitude = record["results"]["full"].get("a_priori_amplitude")
+    summary["directory"] = str(path)  # not this machine's absolute path
+    ended = {"h_min_last_over_h0": float(rec.h[-1].min() / rec.h0),
+             "h_max_last_over_h0": float(rec.h[-1].max() / rec.h0),
+             "floor_over_h0": float(record["case"]["time"]["h_min_factor"]),
+             "t_end_of_case": float(record["case"]["time"]["t_end"])}
+    return {"folder": str(path), "label": folder.name,
+            "sha256": {"saturation.json": sha256(record_path),
+                       "pattern_full.h5": sha256(data_path)},
+            "case": record["case"], "linear_theory": theory, "t_from": t_from,
+            "t_first": float(rec.t[0]), "t_last": float(rec.t[-1]), "records": int(rec.t.size),
+            "consistency": {"largest_relative_difference": worst, "where": where,
+                            "compared": len(set(now) & set(stored))},
+            "ended": ended, "summary": summary, "secondary_flow": flow,
+            # eq. 14 against the full model's states needs the exact columns' table
+            # (minutes): the stored numbers, not recomputed
+            "a_priori_amplitude_stored": None if amplitude is None else
+            saturation_stats.scalars(amplitude),
+            "thin_run": record.get("thin_run")}
+
+
+def saturation(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
+    result, error = None, None
+    if comm.rank == 0:  # reading files: one process
+        try:
+            result = {"studies": [saturation_study(p) for p in cfg.saturation.studies]}
+        except (OSError, ValueError, KeyError) as exc:
+            error = f"{type(exc).__name__}: {exc}"
+    result, error = comm.bcast((result, error), root=0)
+    if error:
+        raise RuntimeError(f"the saturation section: {error}")
+    return result
+
+
 # --- driver --------------------------------------------------------------------------------
 
 def compute_all(cfg: ReportConfig, out_dir, sections=SECTIONS, comm=MPI.COMM_WORLD) -> list:
@@ -338,6 +440,8 @@ def compute_all(cfg: ReportConfig, out_dir, sections=SECTIONS, comm=MPI.COMM_WOR
             result = spatial(cfg, out_dir, comm)
         elif name == "chute":
             result = chute(cfg, out_dir, comm)
+        elif name == "saturation":
+            result = saturation(cfg, comm)
         else:
             raise ValueError(f"unknown section {name!r}; sections: {', '.join(SECTIONS)}")
         wall = time.perf_counter() - t0

@@ -116,6 +116,20 @@ class Chute(Record):
     thin_dt: float = param(0.25, "thin layer: time step", range=(0.0, None), open_low=True)
 
 
+STORED_STUDIES = ("benchmarks/results/saturation/report_point_dx1.5",)
+
+
+@dataclasses.dataclass(frozen=True)
+class Saturation(Record):
+    """The nonlinear stage (section 7), from stored saturation studies."""
+
+    studies: tuple[str, ...] = param(
+        STORED_STUDIES, "folders made by benchmarks/saturation_study.py (saturation.json and "
+        "pattern_full.h5), relative to the repository or absolute; their runs take hours, "
+        "so the report reads them, recomputes their statistics from the stored fields and "
+        "refuses a study whose stored numbers do not follow from its fields")
+
+
 @dataclasses.dataclass(frozen=True)
 class ReportConfig(Record):
     """The whole validation report."""
@@ -132,6 +146,7 @@ class ReportConfig(Record):
     growth: Growth = param(Growth(), "transverse growth rates")
     spatial: Spatial = param(Spatial(), "spatial growth of a forced inlet mode")
     chute: Chute = param(Chute(), "the pattern chute")
+    saturation: Saturation = param(Saturation(), "the nonlinear stage: stored pattern studies")
 
 
 def load(path_or_preset) -> ReportConfig:

@@ -18,11 +18,13 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from common.serialize import json_dumps
+from comparison import saturation as saturation_stats
+from comparison import saturation_plots
 from comparison.parameters import thin_layer_params
 from thinlayer import phase, stability, steady
 from thinlayer.params import ThinLayerParams
 
-from .compute import FORMAT, SECTIONS
+from .compute import FORMAT, SECTIONS, sha256, study_folder
 from .config import ReportConfig
 
 
@@ -131,9 +133,19 @@ def load_inputs(out_dir) -> dict:
             thin = {"h": H[last], "A": A[last], "x": x, "y": y, "t": float(times[last]),
                     "summary": s, "times": times[: last + 1], "h_series": H[: last + 1],
                     "completed": bool(s.get("completed")), "error": s.get("error")}
+    studies = []
+    for st in data.get("saturation", {}).get("result", {}).get("studies", []):
+        path = study_folder(st["folder"]) / "pattern_full.h5"
+        if not path.exists():
+            problems.append(f"missing saturation study data: {path}")
+        elif sha256(path) != st["sha256"]["pattern_full.h5"]:
+            problems.append(f"{path} changed since the saturation section was computed: "
+                            f"recompute it")
+        else:
+            studies.append((st, path))
     if problems:
         raise ReportInputError("cannot make the report:\n  " + "\n  ".join(problems))
-    return {"config": cfg, "data": data, "full": full, "thin": thin}
+    return {"config": cfg, "data": data, "full": full, "thin": thin, "studies": studies}
 
 
 # --- numbers ---------------------------------------------------------------------------
@@ -495,6 +507,95 @@ def _two(k):
     return "failed" if k is None else f"κ1 = {k[0]:.5g}, κ2 = {k[1]:.3g}"
 
 
+def _saturation_figures(st: dict, path: pathlib.Path, out: pathlib.Path) -> list[str]:
+    """One stored study's figures into OUT/saturation/<label>/ (names relative to OUT)."""
+    rec, sections = saturation_stats.load_pattern_data(path)
+    results = saturation_stats.summarize(rec, st["t_from"],
+                                         st["linear_theory"]["kappa_at_ky_max"])
+    late = [x for x in sections if x["t"] >= st["t_from"] - 1e-9] or sections[-1:]
+    if late:
+        results["secondary_flow"] = late[-1] | saturation_stats.section_statistics(late[-1])
+    folder = out / "saturation" / st["label"]
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = [saturation_plots.surface_maps(rec, folder), saturation_plots.space_time(rec, folder),
+             saturation_plots.downstream({"full": results}, folder),
+             saturation_plots.far_station_in_time({"full": rec}, {"full": results}, folder),
+             saturation_plots.spectra({"full": results}, folder, rec.h0)]
+    if "secondary_flow" in results:
+        paths.append(saturation_plots.section(results["secondary_flow"], folder))
+    if "a_priori_fluxes" in results:
+        paths.append(saturation_plots.fluxes(results["a_priori_fluxes"], folder))
+    return [str(p.relative_to(out)) for p in paths]
+
+
+def _saturation_lines(inp, out: pathlib.Path) -> tuple[list[str], dict]:
+    studies = inp["studies"]
+    L = ["## 7. The nonlinear stage: stored pattern studies", "",
+         "Periodic pattern chutes of the full model run for hours "
+         "(`benchmarks/saturation_study.py`); the report reads their stored fields "
+         "(`pattern_full.h5`), recomputes the statistics from them and checks them against "
+         "the study's own record (`comparison.saturation`; the largest relative difference "
+         "is listed: the fields are stored in single precision).  Far station x = 0.9 Lx; "
+         "analysis window t ≥ t_from.", ""]
+    if not studies:
+        return L + ["No study is configured (`saturation.studies`).", ""], {}
+    L += ["| study | Gn | chute, cells | ε | t reached | far rms δh/h0 | steady in t | "
+          "saturated in x | dominant ky (exact ky_max; reduced) | onset x (wavelengths) | "
+          "corr(h, A) | speed crests / troughs | min h/h0 at the end (floor) | reduced "
+          "model | consistency |", "|" + "---|" * 15]
+    figures = {}
+    for st, _ in studies:
+        c, th, sm = st["case"], st["linear_theory"], st["summary"]
+        m, d, sp = c["mesh"], sm["downstream"], sm.get("spectrum", {})
+        wavelength = th["wavelength_max"]
+        onset = d["onset_x"]
+        thin = st.get("thin_run") or {}
+        thin_text = ("completed" if thin.get("completed") else
+                     f"failed at t = {_g(thin.get('t_reached'), 4)}") if thin else "—"
+        L.append(f"| {st['label']} | {c['physics'].get('Gn', 0.0):g} | {m['Lx']:g} × "
+                 f"{m['Ly']:g}, {m['nx']}×{m['ny']}×{m['nz']} | {c['inlet']['eps']:g} | "
+                 f"{st['t_last']:.4g} | {d['far_rms_h_over_h0']:.3g} | {d['steady_in_time']} | "
+                 f"{d['saturated']} (far rate {_g(d['far_field_rate'], 3)} against "
+                 f"κ/5 = {_g(d['saturation_reference_rate'] / 5, 3)}) | "
+                 f"{_g(sp.get('dominant_ky'), 4)} ({th['ky_max']:.4g}; "
+                 f"{th['thinlayer']['ky_max']:.4g}) | "
+                 + ("—" if onset is None else f"{onset:.4g} ({onset / wavelength:.3g})")
+                 + f" | {_g(sm['crests']['corr_h_A'], 3)} | "
+                 f"{_g(sm['crests']['mean_speed_crests'], 3)} / "
+                 f"{_g(sm['crests']['mean_speed_troughs'], 3)} | "
+                 f"{st['ended']['h_min_last_over_h0']:.3g} ({st['ended']['floor_over_h0']:g}) | "
+                 f"{thin_text} | {st['consistency']['largest_relative_difference']:.1g} |")
+    for st, path in studies:
+        names = _saturation_figures(st, path, out)
+        figures[st["label"]] = names
+        sm, fl = st["summary"], st["secondary_flow"]
+        L += ["", f"### {st['label']}", "",
+              f"`{st['folder']}`: t = {st['t_first']:.4g} … {st['t_last']:.4g} "
+              f"({st['records']} records), window t ≥ {st['t_from']:.4g}; exact linear theory "
+              f"ky_max = {st['linear_theory']['ky_max']:.4g} (wavelength "
+              f"{st['linear_theory']['wavelength_max']:.4g}), κ(ky_max) = "
+              f"{_g(st['linear_theory']['kappa_at_ky_max'], 4)}, band edge "
+              f"{_g(st['linear_theory']['ky_band'], 4)}.  Stripes: "
+              f"{sm['stripes']['merges']} merges, {sm['stripes']['splits']} splits; h(y) at the "
+              f"far station decorrelates within the window: "
+              f"{sm['autocorrelation']['decorrelates_within_window']}.  Secondary flow at "
+              f"x = {_g(fl.get('x'), 4)} ({len(fl['t'])} sections): corr(v_z mid-depth, δh) = "
+              f"{_g(fl.get('mean_corr_vz_mid_h'), 3)}, corr(v_y low, v_y top) = "
+              f"{_g(fl.get('mean_corr_vy_low_top'), 3)} (< 0 would be a roll), surface v_x "
+              f"on crests / troughs {_g(fl.get('mean_surface_vx_crests'), 3)} / "
+              f"{_g(fl.get('mean_surface_vx_troughs'), 3)}.  Mass error ≤ "
+              f"{_g(sm['mass_and_mesh']['max_mass_error'], 2)}.", ""]
+        ap = sm.get("a_priori_fluxes")
+        if ap:
+            L += [f"A priori (the thin-layer fluxes on the full model's states): rms error of "
+                  f"Jx = μh³A {ap['Jx_rms_error_over_J0']:.3g} J0, of Jy "
+                  f"{ap['Jy_rms_error_over_rms_Jy']:.3g} × rms Jy; the best fit of the "
+                  f"measured Jy takes {ap['Jy_best_fit_factors']['alpha1_term']:.3g} × the α1 "
+                  f"term and {ap['Jy_best_fit_factors']['alpha2_term']:.3g} × the α2 term.", ""]
+        L += [f"![{st['label']}: {pathlib.Path(n).stem}]({n})" for n in names] + [""]
+    return L, figures
+
+
 def render(out_dir) -> pathlib.Path:
     """Check the inputs, write the figures, ``report.md`` and ``report.json``."""
     out = pathlib.Path(out_dir)
@@ -655,8 +756,12 @@ def render(out_dir) -> pathlib.Path:
     for r in disc:
         L.append(f"| {r['item']} | {r['where']} | {_g(r['paper'])} | {_g(r['project'])} | "
                  f"{_g(r.get('difference'), 3)} | {r['evidence']} |")
+    lines, saturation_figures = _saturation_lines(inp, out)
+    L += lines
     (out / "report.md").write_text("\n".join(L) + "\n")
-    numbers = {"config": cfg.to_dict(), "figures": figs, "sections": {
+    numbers = {"config": cfg.to_dict(), "figures": figs,
+               "saturation_figures": saturation_figures,
+               "saturation": data["saturation"]["result"], "sections": {
         k: data[k]["result"] for k in ("coefficients", "growth")},
         "columns": {k: col[k] for k in ("sweep", "folds")},
         "spatial": {k: v for k, v in sp.items() if k not in ("history",)},
