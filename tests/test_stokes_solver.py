@@ -161,6 +161,36 @@ def test_reassemble_after_mesh_motion_and_new_viscosity(comm):
     assert solver.solve(u, p).setup_time == 0.0
 
 
+@pytest.mark.parallel
+@pytest.mark.parametrize("cap", [1, None])
+def test_a_stale_factorization_that_gives_up_is_rebuilt_and_the_solve_made_again(
+        comm, cap, monkeypatch):
+    """'factored' keeps its factors when the mesh moves; a solve on them that stops at the
+    stale cap is made again on factors of the current operator: the exact solution, one
+    rebuild counted as "stale", the iterations of both attempts in the record.  Under the
+    default cap the same solve converges on the old factors, with no rebuild."""
+    import fullmodel.solvers.stokes_solver as module
+
+    if cap is not None:
+        monkeypatch.setattr(module, "STALE_MAX_ITERATIONS", cap)
+    msh, solver, eta, (v_ex, p_ex), (u, p), first = _solve_quadratic(comm, "factored")
+    assert first.converged and solver.factorizations == 1
+    msh.geometry.x[:, 2] *= 1.7  # z = 0 stays put
+    solver.update_operator()  # refilled in place, the factors of the unstretched mesh kept
+    assert solver.factorizations == 1
+    record = solver.solve(u, p)
+    err_u, nrm_u = _l2_error(u, v_ex)
+    err_p, nrm_p = _l2_error(p, p_ex)
+    assert err_u / nrm_u < 1e-8 and err_p / nrm_p < 1e-8, (err_u / nrm_u, err_p / nrm_p)
+    if cap is None:
+        assert solver.rebuild_reasons["stale"] == 0 and solver.factorizations == 1
+        assert record.iterations > 1 and "stale_attempt" not in record.info
+    else:
+        assert solver.rebuild_reasons["stale"] == 1 and solver.factorizations == 2
+        assert "DIVERGED_MAX_IT" in record.info["stale_attempt"]
+        assert record.iterations >= cap + 1 and record.setup_time > 0
+
+
 @pytest.mark.parametrize("method", ["gmres", "mumps"])
 def test_reassembling_the_operator_does_not_grow_memory(comm, method):
     """petsc4py 3.18 queues dropped objects for a collective clean-up instead of freeing

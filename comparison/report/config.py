@@ -116,7 +116,8 @@ class Chute(Record):
     thin_dt: float = param(0.25, "thin layer: time step", range=(0.0, None), open_low=True)
 
 
-STORED_STUDIES = ("benchmarks/results/saturation/report_point_dx1.5",)
+STORED_STUDIES = ("benchmarks/results/saturation/report_point_dx1.5",
+                  "benchmarks/results/saturation/gn0.35_stationary")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -119,6 +119,12 @@ REFILL_TOLERANCE = 1e-12
 # that needed more Krylov iterations than this — well inside one GMRES restart (30), where
 # the cost of an iteration stays what it was when the rule priced it.
 AMORTIZED_MAX_ITERATIONS = 20
+# A Krylov solve on the preconditioner of an earlier operator (the kept factorization or
+# AMG) stops after this many iterations, and the solver rebuilds the preconditioner for the
+# current operator and solves again from where it stopped: on the pattern chute near a
+# rupture, GMRES on stale factors ran to its 200-iteration limit (9 s at 8e4 DOFs) and the
+# time loop halved Δt and redid the step, where a fresh factorization costs 1-2 s.
+STALE_MAX_ITERATIONS = 3 * AMORTIZED_MAX_ITERATIONS
 MUMPS_MEMORY_REFUSED = -19  # INFOG(1): the estimate exceeds the work-space limit ICNTL(23)
 
 
@@ -840,6 +846,7 @@ class StokesSolver:
                     sub.getPC().setReusePreconditioner(True)
         if self.warm_start and self.method != "mumps":
             ksp.setInitialGuessNonzero(True)
+        self._max_iterations = ksp.getTolerances()[3]  # the method's own limit
         self.ksp = ksp
         self.factorizations += 1
         self.solves_since_setup = 0
@@ -914,10 +921,37 @@ class StokesSolver:
 
         Returns the :class:`SolveRecord`; raises :class:`SolverError` if the
         solve did not converge.  The current values of ``u`` and ``p`` are the
-        initial guess only if ``ksp_initial_guess_nonzero`` is set.
+        initial guess only if ``ksp_initial_guess_nonzero`` is set.  A solve on a kept
+        preconditioner of an earlier operator that does not converge (``"factored"``:
+        within ``STALE_MAX_ITERATIONS``) is made again on a preconditioner rebuilt for
+        this operator (counted in ``rebuild_reasons["stale"]``; the record sums both).
         """
         if self.ksp is None:
             self.assemble_operator()
+        stale = self.reuse and self.solves_since_setup > 0
+        cap = STALE_MAX_ITERATIONS if stale and self.method == "factored" else None
+        record = self._solve_once(u, p, max_iterations=cap)
+        if stale and not record.converged:
+            log.warning("%s on the preconditioner of an operator %d solve(s) old; rebuilding "
+                        "it for this operator and solving again from there",
+                        record.summary(), self.solves_since_setup)
+            self.rebuild_reasons["stale"] += 1
+            self.assemble_operator()
+            retry = self._solve_once(u, p)  # the stopped iterate is the initial guess
+            record = dataclasses.replace(
+                retry, iterations=record.iterations + retry.iterations,
+                setup_time=record.setup_time + retry.setup_time,
+                solve_time=record.solve_time + retry.solve_time,
+                info={**retry.info, "stale_attempt": record.summary()})
+        return self._checked(record)
+
+    def _solve_once(self, u: fem.Function, p: fem.Function,
+                    max_iterations: int | None = None) -> SolveRecord:
+        """One Krylov (or direct) solve for the current right-hand side, unchecked;
+        ``max_iterations`` caps it below the method's own limit."""
+        limit = self._max_iterations
+        self.ksp.setTolerances(max_it=limit if max_iterations is None
+                               else min(limit, max_iterations))
         b = self._assemble_rhs()
         if self.periodic is not None:
             return self._solve_reduced(b, u, p)
@@ -940,7 +974,7 @@ class StokesSolver:
         record = self._record(b, x, solve_time)
         if not self.monolithic:
             x.destroy()
-        return self._checked(record)
+        return record
 
     def _checked(self, record: SolveRecord) -> SolveRecord:
         self.solves_since_setup += 1
@@ -1008,7 +1042,7 @@ class StokesSolver:
         record = self._record(b_hat, x_hat, solve_time)
         for vec in (b_hat, x_hat, *folded):
             vec.destroy()
-        return self._checked(record)
+        return record
 
     def _record(self, b: PETSc.Vec, x: PETSc.Vec, solve_time: float) -> SolveRecord:
         true_residual = self._true_residual(b, x)
