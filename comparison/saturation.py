@@ -259,15 +259,20 @@ def downstream_profile(rec: PatternRecord, t_from=None, kappa_linear: float | No
     }
 
 
-def onset_distances(rec: PatternRecord, t_from: float, levels) -> dict:
+def onset_distances(rec: PatternRecord, t_from: float, levels,
+                    rate_window=(0.15, 0.55)) -> dict:
     """Where the time-mean modulation rms_y(δh)/h0 over t ≥ t_from first reaches each of
-    ``levels`` (x_L; None where it never does)."""
+    ``levels`` (x_L; None where it never does), and the profile's growth rate: the slope
+    of its logarithm over x/Lx in ``rate_window``."""
     idx = window(rec, t_from)
     profile = modulation(rec)["h"][idx].mean(axis=0)
+    sel = (rec.x >= rate_window[0] * rec.Lx) & (rec.x <= rate_window[1] * rec.Lx)
     return {"t_from": float(rec.t[idx[0]]), "t_to": float(rec.t[idx[-1]]),
             "records": int(idx.size), "x": rec.x, "rms_h_over_h0": profile,
             "x_level": {f"{L:g}": crossing_distance(rec.x, profile, L)
-                        for L in levels}}
+                        for L in levels},
+            "rate_window_x": [float(rec.x[sel][0]), float(rec.x[sel][-1])],
+            "profile_rate": float(np.polyfit(rec.x[sel], np.log(profile[sel]), 1)[0])}
 
 
 def onset_against_noise(eps, tables, levels) -> dict:

@@ -125,6 +125,12 @@ class InletNoise:
         w = s - k
         return (1 - w) * self._knot(k) + w * self._knot(k + 1)
 
+    def power_spectrum(self, omega) -> np.ndarray:
+        """The shape of each mode coefficient's power spectrum in ω, 1 at ω = 0: a
+        linear interpolation of independent knots spaced τ apart, sinc⁴(ωτ/2)."""
+        half = 0.5 * np.asarray(omega, dtype=float) * self.correlation_time
+        return np.sinc(half / np.pi) ** 4
+
     def __call__(self, y: np.ndarray, t: float) -> np.ndarray:
         c = self.coefficients(t)
         m = np.arange(self.modes + 1)

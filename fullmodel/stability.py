@@ -673,6 +673,25 @@ def spatial_growth(layer: LinearLayer, k0: float, **kw) -> tuple[float, complex]
     return -k.imag, k
 
 
+def spatial_growth_at_frequencies(layer: LinearLayer, k0: float, omegas) -> np.ndarray:
+    """kx(ω), κ(ω) = -Im kx(ω), of the inlet mode exp(i k0 y) forced at frequency ω (λ = iω), for
+    ``omegas`` ≥ 0 in increasing order from 0: the downstream root of the stationary mode
+    (:func:`spatial_growth`) followed in ω, step by step to the nearest root (κ is even
+    in ω).  Steps much smaller than the root's motion keep it on its branch; NaN where the
+    stationary mode has no downstream root."""
+    omegas = np.asarray(omegas, dtype=float)
+    if omegas.size == 0 or omegas[0] != 0.0 or np.any(np.diff(omegas) <= 0):
+        raise StabilityError("omegas must start at 0 and increase")
+    start = spatial_growth(layer, k0)
+    if start is None:
+        return np.full(omegas.shape, np.nan + 0j)
+    roots = [start[1]]
+    for w in omegas[1:]:
+        candidates = layer.spatial_roots(1j * w, k0)
+        roots.append(complex(candidates[np.argmin(np.abs(candidates - roots[-1]))]))
+    return np.array(roots)
+
+
 def _branch_derivatives(layer, k, ky, lam_ref, step):
     """λ, λ', λ'' of the eigenvalue branch nearest ``lam_ref`` at kx = k (central
     differences; λ(kx) is analytic)."""

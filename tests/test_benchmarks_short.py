@@ -155,6 +155,18 @@ def test_saturation_onset_short(tmp_path):
     assert set(data["fits"]) == {"0.0001", "0.001"}  # two runs: too few to fit, reported
     assert all(f["slope"] is None for f in data["fits"].values())
     assert (out / "onset.png").stat().st_size > 10_000
+    th = data["theory"]  # the noise-driven rate: κ(ω) weighted by the noise's spectrum
+    assert th["frequency_response"]["kappa"][0] == pytest.approx(th["kappa"], rel=1e-12)
+    assert 0 < th["noise_driven_rate"] < th["kappa"]
+    assert all("profile_rate" in t for t in data["tables"])
+    # the same runs analysed again without running them: the same tables
+    again = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "saturation_onset.py"),
+                            "--short", "--from-runs", "--output", str(out), "--levels",
+                            "1e-4", "1e-3"], cwd=ROOT, capture_output=True, text=True,
+                           timeout=600)
+    assert again.returncode == 0, again.stderr[-3000:]
+    redone = json.loads((out / "onset.json").read_text())
+    assert redone["from_runs"] and redone["tables"] == data["tables"]
     bad = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "saturation_onset.py"),
                           "--short", "--output", str(tmp_path / "bad"), "--eps", "0.02", "0.7"],
                          cwd=ROOT, capture_output=True, text=True, timeout=120)

@@ -51,6 +51,27 @@ def test_inlet_noise_is_reproducible_and_normalized():
     assert abs(ms - 1.0) < 0.1
 
 
+def test_inlet_noise_power_spectrum_is_that_of_linearly_interpolated_knots():
+    """A mode coefficient's periodogram, averaged over a long record, has the shape
+    sinc⁴(ωτ/2) that ``power_spectrum`` states (band means within their sampling error)."""
+    tau, dt = 2.0, 0.25
+    noise = InletNoise(8.0, seed=5, modes=1, correlation_time=tau)
+    knots = np.array([noise._knot(k)[1] for k in range(8001)])
+    t = np.arange(0, 8000 * tau, dt)
+    c = np.interp(t, tau * np.arange(knots.size), knots)  # the coefficient of mode 1
+    assert np.allclose(c[:40], [noise.coefficients(tt)[1] for tt in t[:40]], atol=1e-12)
+    segments = c.reshape(-1, 256)
+    power = (np.abs(np.fft.rfft(segments, axis=1)) ** 2).mean(axis=0)
+    omega = 2 * np.pi * np.fft.rfftfreq(256, dt)
+    shape = noise.power_spectrum(omega)
+    low = omega < 0.5
+    scale = power[low].mean() / shape[low].mean()
+    for lo, hi in ((0.0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.5)):
+        band = (omega >= lo) & (omega < hi)
+        assert power[band].mean() / (scale * shape[band].mean()) == pytest.approx(1, abs=0.1)
+    assert noise.power_spectrum(0.0) == 1.0 and noise.power_spectrum(np.pi) < 0.2
+
+
 @pytest.mark.parallel
 def test_column_sums_are_exact_depth_integrals(comm):
     """Σ over a column's P1 hats of ∫ f φ dV = ∫ (∫ f dz) ψ dA: for f = z² on h = 1 + x y/4,

@@ -121,6 +121,24 @@ def test_spatial_roots_are_roots_and_the_downstream_root_grows_like_the_long_wav
     assert abs(kappa0 / estimate - 1) < 0.02
 
 
+def test_the_spatial_rate_of_a_forced_frequency_follows_the_stationary_root():
+    """kx(ω) solves λ(kx, k0) = iω on the stationary mode's branch: at ω = 0 it is the
+    stationary root, and κ(ω) = -Im kx(ω) falls from there (the noise-driven chute's
+    response is a sum over these); a grid that does not start at 0 is refused."""
+    layer = _layer()
+    k0 = 0.4323
+    omegas = np.linspace(0.0, 0.12, 7)
+    kx = st.spatial_growth_at_frequencies(layer, k0, omegas)
+    kappa0, k_stationary = st.spatial_growth(layer, k0)
+    assert kx[0] == k_stationary
+    for w, k in zip(omegas, kx, strict=True):
+        assert abs(st.slow_mode(layer, k, k0) - 1j * w) < 1e-8
+    kappa = -kx.imag
+    assert np.all(np.diff(kappa) < 0) and kappa[0] == kappa0
+    with pytest.raises(st.StabilityError):
+        st.spatial_growth_at_frequencies(layer, k0, [0.1, 0.2])
+
+
 def test_band_and_absolute_growth_at_the_report_point():
     layer = _layer()
     band = st.transverse_band(layer)

@@ -207,6 +207,9 @@ def test_onset_distances_of_linear_amplification_give_back_kappa():
         for L in levels:  # linear interpolation of an exponential between records 0.25 apart
             assert tab["x_level"][f"{L:g}"] == pytest.approx(
                 np.log(np.sqrt(2) * L / (c * e)) / kappa, abs=2e-3)
+    # the profile's own rate over x/Lx in [0.15, 0.55], where the weakest run stays linear
+    assert tables[0]["profile_rate"] == pytest.approx(kappa, rel=1e-9)
+    assert tables[0]["rate_window_x"] == pytest.approx([15.0, 55.0])
     fits = saturation.onset_against_noise(eps, tables, levels)
     for L in levels:
         assert fits[f"{L:g}"]["points"] == len(eps)
