@@ -674,11 +674,11 @@ def spatial_growth(layer: LinearLayer, k0: float, **kw) -> tuple[float, complex]
 
 
 def spatial_growth_at_frequencies(layer: LinearLayer, k0: float, omegas) -> np.ndarray:
-    """kx(ω), κ(ω) = -Im kx(ω), of the inlet mode exp(i k0 y) forced at frequency ω (λ = iω), for
-    ``omegas`` ≥ 0 in increasing order from 0: the downstream root of the stationary mode
-    (:func:`spatial_growth`) followed in ω, step by step to the nearest root (κ is even
-    in ω).  Steps much smaller than the root's motion keep it on its branch; NaN where the
-    stationary mode has no downstream root."""
+    """kx(ω) of the inlet mode exp(i k0 y) forced at frequency ω (λ = iω; its spatial rate
+    is κ(ω) = -Im kx(ω), even in ω), for ``omegas`` increasing from 0: the downstream root
+    of the stationary mode (:func:`spatial_growth`) followed step by step to the nearest
+    root, which keeps it on its branch while a step moves it much less than the distance
+    to the next root; NaN where the stationary mode has no downstream root."""
     omegas = np.asarray(omegas, dtype=float)
     if omegas.size == 0 or omegas[0] != 0.0 or np.any(np.diff(omegas) <= 0):
         raise StabilityError("omegas must start at 0 and increase")

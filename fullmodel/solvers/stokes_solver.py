@@ -119,11 +119,12 @@ REFILL_TOLERANCE = 1e-12
 # that needed more Krylov iterations than this — well inside one GMRES restart (30), where
 # the cost of an iteration stays what it was when the rule priced it.
 AMORTIZED_MAX_ITERATIONS = 20
-# A Krylov solve on the preconditioner of an earlier operator (the kept factorization or
-# AMG) stops after this many iterations, and the solver rebuilds the preconditioner for the
-# current operator and solves again from where it stopped: on the pattern chute near a
-# rupture, GMRES on stale factors ran to its 200-iteration limit (9 s at 8e4 DOFs) and the
-# time loop halved Δt and redid the step, where a fresh factorization costs 1-2 s.
+# "factored": GMRES on the factorization of an earlier operator stops after this many
+# iterations, and the solver refactorizes the current operator and solves again from where
+# it stopped (a kept AMG is rebuilt likewise after a solve that failed at its own limit):
+# on the pattern chute near a rupture, GMRES on stale factors ran to its 200-iteration
+# limit (9 s at 8e4 DOFs) and the time loop halved Δt and redid the step, where a fresh
+# factorization costs 1-2 s.
 STALE_MAX_ITERATIONS = 3 * AMORTIZED_MAX_ITERATIONS
 MUMPS_MEMORY_REFUSED = -19  # INFOG(1): the estimate exceeds the work-space limit ICNTL(23)
 
