@@ -144,15 +144,8 @@ def main(argv=None) -> int:
                                                 periodic=full.periodic)
     if sections:
         results["full"]["secondary_flow"] = sections[-1]
-        late = [s for s in sections if s["t"] >= t_from - 1e-9] or sections[-1:]
-        keys = ("rms_vy", "rms_vz", "corr_vz_mid_h", "corr_surface_divergence_h",
-                "corr_vy_low_top", "corr_surface_vx_h", "surface_vx_crests",
-                "surface_vx_troughs")
-        results["full"]["secondary_flow_window"] = {
-            "t": [s["t"] for s in late],
-            **{k: [s[k] for s in late] for k in keys},
-            **{f"mean_{k}": float(np.mean([s[k] for s in late if s[k] is not None]))
-               for k in keys if any(s[k] is not None for s in late)}}
+        results["full"]["secondary_flow_window"] = saturation.secondary_flow_window(
+            sections, t_from)
     else:
         results["full"]["secondary_flow"] = {"error": f"{full_dir}: no XDMF snapshot"}
     results["full"]["a_priori_amplitude"] = amplitude_a_priori(

@@ -116,33 +116,33 @@ def chute_problem(comm, nz: int, Lx: float, Ly: float, h: float, aspect: float, 
     return msh, V, Q, a, L, bcs, eta, (nx, ny, nz)
 
 
-# Benchmark variants: name -> (StokesSolver method, options over its defaults).
+# Benchmark variants: name -> (StokesSolver method, options over its defaults, other
+# StokesSolver keywords).
 VARIANTS = {
-    "gmres": ("gmres", {}),
-    "minres": ("minres", {}),
-    "mumps": ("mumps", {}),
+    "gmres": ("gmres", {}, {}),
+    "minres": ("minres", {}, {}),
+    "mumps": ("mumps", {}, {}),
     # LDL^T of the symmetric indefinite matrix: the strongest direct baseline.
-    "mumps_ldlt": ("mumps", {"pc_type": "cholesky"}),
+    "mumps_ldlt": ("mumps", {"pc_type": "cholesky"}, {}),
     # GMRES preconditioned by the MUMPS factorization of the operator of another mesh
     # (the time loop's solver): factorized with the surface moved by 3 % of h (z stretched
     # by 1 + 0.03 cos(πx/Lx) cos(πy/Ly)), then timed on the benchmark's flat layer with
     # that factorization, from a zero guess ("iterations", the same problem as the other
     # methods) and from the moved mesh's solution ("warm_iterations": a time step).
-    "factored": ("factored", {}),
+    "factored": ("factored", {}, {}),
     # The same with dolfinx's block assembly of the operator (before 2026-12-17) instead
     # of the vectorized refill (fullmodel/solvers/stokes_refill.py).
-    "factored_dolfinx_assembly": ("factored", {}),
+    "factored_dolfinx_assembly": ("factored", {}, {"operator_assembly": "dolfinx"}),
 }
-VARIANT_SOLVER_KWARGS = {"factored_dolfinx_assembly": {"operator_assembly": "dolfinx"}}
 MOVED_SURFACE = 0.03
 
 
 def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Regions) -> dict:
-    method, options = VARIANTS[variant]
+    method, options, keywords = VARIANTS[variant]
     rss_before = comm.allreduce(resident_mb(), op=MPI.MAX)
     reset = reset_peak_resident()
     solver = StokesSolver(V, Q, a, L, bcs, eta, method=method, options=options,
-                          prefix=f"bench_{variant}_", **VARIANT_SOLVER_KWARGS.get(variant, {}))
+                          prefix=f"bench_{variant}_", **keywords)
     z_flat = None
     if method == "factored":  # factorize on the moved mesh, solve on the benchmark's
         x = V.mesh.geometry.x
@@ -250,7 +250,7 @@ def main(argv=None) -> int:
     # Methods outer, sizes inner, iterative before direct: a method's peak memory is
     # not inflated by what an earlier (bigger) factorization left in the heap.
     cases = []
-    factored = {m for m, (kind, _) in VARIANTS.items() if kind in ("mumps", "factored")}
+    factored = {m for m, (kind, *_) in VARIANTS.items() if kind in ("mumps", "factored")}
     order = sorted(args.methods, key=lambda m: m in factored)
     for method in order:
         for nz in args.sizes:

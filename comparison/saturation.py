@@ -512,6 +512,22 @@ def secondary_flow_series(run_dir, x_station: float, t_from: float = 0.0,
     return [s for s in sections if s["t"] >= t_from - 1e-9]
 
 
+SECTION_MEASURES = ("rms_vy", "rms_vz", "corr_vz_mid_h", "corr_surface_divergence_h",
+                    "corr_vy_low_top", "corr_surface_vx_h", "surface_vx_crests",
+                    "surface_vx_troughs")
+
+
+def secondary_flow_window(sections: list[dict], t_from: float) -> dict:
+    """The roll measures (:func:`section_statistics`) of the sections from ``t_from`` on
+    (the last section if none is that late): each against t, and their means."""
+    late = [s for s in sections if s["t"] >= t_from - 1e-9] or sections[-1:]
+    stats = [s | section_statistics(s) for s in late]
+    return {"t": [s["t"] for s in stats], "x": stats[-1]["x"] if stats else None,
+            **{k: [s[k] for s in stats] for k in SECTION_MEASURES},
+            **{f"mean_{k}": float(np.mean([s[k] for s in stats if s[k] is not None]))
+               for k in SECTION_MEASURES if any(s[k] is not None for s in stats)}}
+
+
 def mass_and_mesh(rec: PatternRecord) -> dict:
     """Mass balance of the steps and the height range (the layered mesh's quality): over
     the whole record, against t, and the rate at which the thinnest point thins over the

@@ -251,9 +251,9 @@ class Simulation:
             * self.h0)
         factorizations = self.stokes.factorizations
         self.stokes.update_operator(rebuild="surface" if moved else False)
+        self.stokes_record = self.stokes.solve(self.u, self.p)  # may refactorize (stale)
         if self.stokes.factorizations > factorizations:
             self._h_factorized = h.copy()
-        self.stokes_record = self.stokes.solve(self.u, self.p)
         self.fluxes = self.forms.fluxes()
         self.flow_current = True
         for obs in self.observers:

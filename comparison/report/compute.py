@@ -375,13 +375,7 @@ def saturation_study(path) -> dict:
         raise ValueError(f"{folder}: its saturation.json does not follow from its "
                          f"pattern_full.h5 ({where}: relative difference {worst:.2g}); "
                          f"remake the study")
-    late = [s | saturation_stats.section_statistics(s) for s in sections
-            if s["t"] >= t_from - 1e-9]
-    keys = ("rms_vy", "rms_vz", "corr_vz_mid_h", "corr_surface_divergence_h",
-            "corr_vy_low_top", "corr_surface_vx_h", "surface_vx_crests", "surface_vx_troughs")
-    flow = {"t": [s["t"] for s in late], "x": late[-1]["x"] if late else None,
-            **{f"mean_{k}": float(np.mean([s[k] for s in late if s[k] is not None]))
-               for k in keys if any(s[k] is not None for s in late)}}
+    flow = saturation_stats.secondary_flow_window(sections, t_from)
     amplitude = record["results"]["full"].get("a_priori_amplitude")
     summary["directory"] = str(path)  # not this machine's absolute path
     ended = {"h_min_last_over_h0": float(rec.h[-1].min() / rec.h0),

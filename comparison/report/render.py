@@ -512,9 +512,9 @@ def _saturation_figures(st: dict, path: pathlib.Path, out: pathlib.Path) -> list
     rec, sections = saturation_stats.load_pattern_data(path)
     results = saturation_stats.summarize(rec, st["t_from"],
                                          st["linear_theory"]["kappa_at_ky_max"])
-    late = [x for x in sections if x["t"] >= st["t_from"] - 1e-9] or sections[-1:]
-    if late:
-        results["secondary_flow"] = late[-1] | saturation_stats.section_statistics(late[-1])
+    if sections:  # in time order: the window's last section is the run's last
+        results["secondary_flow"] = sections[-1] | saturation_stats.section_statistics(
+            sections[-1])
     folder = out / "saturation" / st["label"]
     folder.mkdir(parents=True, exist_ok=True)
     paths = [saturation_plots.surface_maps(rec, folder), saturation_plots.space_time(rec, folder),

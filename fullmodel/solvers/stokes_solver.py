@@ -936,8 +936,7 @@ class StokesSolver:
             log.warning("%s on the preconditioner of an operator %d solve(s) old; rebuilding "
                         "it for this operator and solving again from there",
                         record.summary(), self.solves_since_setup)
-            self.rebuild_reasons["stale"] += 1
-            self.assemble_operator()
+            self.update_operator(rebuild="stale")
             retry = self._solve_once(u, p)  # the stopped iterate is the initial guess
             record = dataclasses.replace(
                 retry, iterations=record.iterations + retry.iterations,
