@@ -5,7 +5,8 @@ A case is a TOML file with the tables below (every key optional; defaults shown 
 wrong types and out-of-range values are rejected with one message listing every
 problem, before anything is computed or written.
 
-    [mesh]      Lx, Ly, nx, ny, nz, grading, diagonal, ends ("inflow" | "walls"), sides
+    [mesh]      Lx, Ly, nx, ny, nz, grading, diagonal, ends ("inflow" | "walls" | "periodic"),
+                sides
     [physics]   G, Gn, eta, alpha_x, alpha_y, alpha_z, delta0, beta, closure
     [inlet]     J0, eps, seed, modes, correlation_time, forcing, forcing_mode, column_cells
     [initial]   h0, amplitude, mode_x, mode_y
@@ -21,7 +22,11 @@ Units are the paper's (MODEL.md).  ``mesh.ends = "inflow"``: fixed flux J0 carri
 the column state at x = 0 (h0 found from J0), natural outflow at x = Lx.
 ``mesh.ends = "walls"``: closed smooth ends (vx = 0, no flux of h; for x-uniform
 studies with G = 0), the layer starts from the column state of thickness
-``initial.h0``.  ``mesh.sides = "walls"``: smooth side walls; ``"periodic"``: y = Ly is
+``initial.h0``.  ``mesh.ends = "periodic"``: x = Lx is identified with x = 0, a layer
+without ends (the temporal problem of a uniform flow: no inlet, no noise, mass
+conserved); it starts from the column state of thickness ``initial.h0``, or with
+``initial.h0 = 0`` the one that carries ``inlet.J0``, perturbed by ``initial``.
+``mesh.sides = "walls"``: smooth side walls; ``"periodic"``: y = Ly is
 identified with y = 0 (``fullmodel.solvers.periodic``), and every transverse mode
 cos(mπy/Ly) of the case (``initial.mode_y``, ``inlet.forcing_mode``) must then have an
 even m; the inlet noise takes cos and sin of 2πmy/Ly.
@@ -52,7 +57,9 @@ class ChuteMesh(Record):
     diagonal: str = param("alternating", "how the base rectangles are cut into triangles",
                           choices=("alternating", "alternating-left", "left", "right"))
     ends: str = param("inflow", "'inflow': fixed flux J0 at x = 0, outflow at x = Lx; "
-                      "'walls': closed smooth ends (vx = 0)", choices=("inflow", "walls"))
+                      "'walls': closed smooth ends (vx = 0); 'periodic': x = Lx identified "
+                      "with x = 0 (an x-periodic layer: temporal studies)",
+                      choices=("inflow", "walls", "periodic"))
     sides: str = param("walls", "sides y = 0, Ly: 'walls', smooth walls (vy = 0, "
                        "∂yρ = ∂yh = 0); 'periodic', y = Ly identified with y = 0",
                        choices=("walls", "periodic"))
@@ -79,7 +86,8 @@ class InletParams(Record):
 @dataclasses.dataclass(frozen=True)
 class Initial(Record):
     h0: float = param(0.0, "layer thickness of the initial column state when ends = 'walls' "
-                      "(with 'inflow', 0: the h0 that carries J0)", units="length",
+                      "or 'periodic' (with 'inflow', and 0 with 'periodic': the h0 that "
+                      "carries J0)", units="length",
                       range=(0.0, None))
     amplitude: float = param(0.0, "relative perturbation a of the initial surface, "
                              "h = h0 (1 + a cos(mode_x π x/Lx) cos(mode_y π y/Ly))",
@@ -152,6 +160,15 @@ class Case(Record):
             problems.append("mesh.ends = 'inflow' needs physics.G > 0 (no flux without it)")
         if self.mesh.ends == "walls" and self.initial.h0 <= 0:
             problems.append("mesh.ends = 'walls' needs initial.h0 > 0")
+        if self.mesh.ends == "periodic":
+            if self.initial.h0 <= 0 and self.physics.G <= 0:
+                problems.append("mesh.ends = 'periodic' with initial.h0 = 0 takes the h0 "
+                                "that carries inlet.J0, which needs physics.G > 0")
+            if self.initial.amplitude and self.initial.mode_x % 2:
+                problems.append(f"initial.mode_x = {self.initial.mode_x}: cos(mπx/Lx) is not "
+                                "periodic for odd m (mesh.ends = 'periodic' needs an even m)")
+            if self.mesh.nx < 2:
+                problems.append("mesh.ends = 'periodic' needs mesh.nx ≥ 2")
         if self.mesh.sides == "periodic":
             used = [("initial.mode_y", self.initial.mode_y)] if self.initial.amplitude else []
             if self.mesh.ends == "inflow" and self.inlet.forcing == "mode":

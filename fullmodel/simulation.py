@@ -91,14 +91,15 @@ class Simulation:
         # Physically impossible cases are refused here, before any file is written (a
         # CaseError, the same on every rank: the column is solved on each).
         try:
-            if m.ends == "inflow":
+            from_flux = m.ends == "inflow" or (m.ends == "periodic" and case.initial.h0 <= 0)
+            if from_flux:
                 self.column = inflow_column(case.inlet.J0, ph.delta0, G=ph.G, eta=ph.eta,
                                             n=n_col)
             else:
                 self.column = solve_column(case.initial.h0, ph.delta0, G=ph.G, eta=ph.eta,
                                            n=n_col)
         except (InletError, ColumnError) as exc:
-            if m.ends == "inflow":
+            if from_flux:
                 raise CaseError(f"inlet.J0 = {case.inlet.J0:g}: no fluidized inflow state "
                                 f"at physics.delta0 = {ph.delta0:g} carries it ({exc}); "
                                 f"raise inlet.J0 or lower physics.delta0") from None
@@ -118,14 +119,19 @@ class Simulation:
                                          comm=comm, diagonal=m.diagonal)
         msh = chute.msh
         periodic = m.sides == "periodic"
-        self.grid = grid = ColumnGrid(chute, periodic=periodic)
+        periodic_x = m.ends == "periodic"
+        self.grid = grid = ColumnGrid(chute, periodic=periodic, periodic_x=periodic_x)
 
         # Spaces first: the inlet's conditions are built on them.
         V, Q = taylor_hood_spaces(msh)
         Vrho = fem.FunctionSpace(msh, ("Lagrange", 2))
-        # Periodic sides: the dofs on y = Ly are paired now, on the uniform mesh.
-        self.periodic = ((PeriodicMap(V, m.Ly), PeriodicMap(Q, m.Ly),
-                          PeriodicMap(Vrho, m.Ly)) if periodic else None)
+        # Periodic sides (ends): the dofs on y = Ly (x = Lx) are paired now, on the uniform
+        # mesh.
+        self.periodic = None
+        if periodic or periodic_x:
+            self.periodic = tuple(PeriodicMap(S, m.Ly if periodic else None,
+                                              Lx=m.Lx if periodic_x else None)
+                                  for S in (V, Q, Vrho))
         self.h_fun = fem.Function(grid.V1, name="h")
         self.w_z = fem.Function(grid.V1, name="mesh_velocity_z")
         self.zeta_p1 = chute.zeta[grid.node_of_dof]
@@ -144,7 +150,8 @@ class Simulation:
             fixed = grid.inlet.copy()
         else:
             fixed = np.zeros(grid.ncol, bool)
-        walls = (() if periodic else ("sides",)) + (() if m.ends == "inflow" else ("ends",))
+        walls = ((() if periodic else ("sides",))
+                 + (("ends",) if m.ends == "walls" else ()))
         sp = case.solver
 
         # ρ: the ALE θ-step, advected by v - w (v is the flow's velocity, made below: the

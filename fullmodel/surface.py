@@ -87,7 +87,7 @@ class ColumnGrid:
     the extruded hat ψ_i as test function.
     """
 
-    def __init__(self, chute: Chute, periodic: bool = False):
+    def __init__(self, chute: Chute, periodic: bool = False, periodic_x: bool = False):
         self.chute = chute
         self.nx, self.ny, self.Lx, self.Ly = chute.nx, chute.ny, chute.Lx, chute.Ly
         self.ncol = (self.nx + 1) * (self.ny + 1)
@@ -106,11 +106,14 @@ class ColumnGrid:
         self.mass = self.column_sum(fem.form(self.phi * self.ds(Tags.BOTTOM)))  # m_i = ∫ ψ_i dA
         self.inlet = self.i == 0
         self.outlet = self.i == self.nx
-        # Periodic sides: source_of[i] is column i itself, or for the image on y = Ly its
-        # source on y = 0.
-        self.periodic = bool(periodic)
-        self.image = (self.j == self.ny) if self.periodic else np.zeros(self.ncol, bool)
-        self.source_of = np.where(self.image, col - self.ny * (self.nx + 1), col)
+        # Periodic sides (and ends): source_of[i] is column i itself, or for an image on
+        # y = Ly (x = Lx) the column it wraps to on y = 0 (x = 0).
+        self.periodic_x = bool(periodic_x)
+        self.periodic = bool(periodic) or self.periodic_x
+        wrap_j = (self.j == self.ny) & bool(periodic)
+        wrap_i = (self.i == self.nx) & self.periodic_x
+        self.image = wrap_i | wrap_j
+        self.source_of = np.where(wrap_i, 0, self.i) + (self.nx + 1) * np.where(wrap_j, 0, self.j)
         # The lumped masses of the unknowns (the images' set to 1: they are not divided).
         self.folded_mass = np.where(self.image, 1.0, self.fold(self.mass))
 
@@ -182,7 +185,12 @@ class SurfaceFluxForms:
 
     def fluxes(self) -> SurfaceFluxes:
         g = self.grid
-        residual = g.column_sum(self._residual) - g.column_sum(self._outlet_weighted)
+        residual = g.column_sum(self._residual)
+        if g.periodic_x:  # x = Lx is a seam, not an outlet: nothing leaves
+            return SurfaceFluxes(residual=residual, Jx=g.lumped(g.column_sum(self._Jx)),
+                                 Jy=g.lumped(g.column_sum(self._Jy)), outlet=0.0,
+                                 inlet_face=0.0)
+        residual -= g.column_sum(self._outlet_weighted)
         return SurfaceFluxes(residual=residual, Jx=g.lumped(g.column_sum(self._Jx)),
                              Jy=g.lumped(g.column_sum(self._Jy)),
                              outlet=self._scalar(self._outlet),
@@ -266,6 +274,17 @@ class FreeSurface:
         if xi == 0.0 or speed == 0.0 or g.nx < 2:
             return np.zeros(g.ncol)
         H = g.as_grid(h)
+        w = np.ones(g.ny + 1)
+        w[[0, -1]] = 0.5
+        gamma = xi * speed / (16 * g.dx)
+        if g.periodic_x:
+            # Periodic differences on the unique columns i < nx; the seam column i = nx
+            # gets 0, and folding adds nothing to its source (the images' rows are 0).
+            U = H[:, :-1]
+            L1 = 2 * U - np.roll(U, 1, axis=1) - np.roll(U, -1, axis=1)
+            L2 = np.zeros_like(H)
+            L2[:, :-1] = 2 * L1 - np.roll(L1, 1, axis=1) - np.roll(L1, -1, axis=1)
+            return (-gamma * g.dx * g.dy * w[:, None] * L2).ravel()
 
         def D(a):
             return np.diff(a, axis=1)
@@ -277,9 +296,6 @@ class FreeSurface:
             return out
 
         L2 = Dt(D(Dt(D(H))))
-        w = np.ones(g.ny + 1)
-        w[[0, -1]] = 0.5
-        gamma = xi * speed / (16 * g.dx)
         return (-gamma * g.dx * g.dy * w[:, None] * L2).ravel()
 
     def rate(self, fluxes: SurfaceFluxes, damping: np.ndarray | None = None

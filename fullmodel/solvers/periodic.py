@@ -1,4 +1,5 @@
-r"""Periodic sides y = 0 ≡ y = Ly by prolongation: u = P û.
+r"""Periodic sides y = 0 ≡ y = Ly (and periodic ends x = 0 ≡ x = Lx) by prolongation:
+u = P û.
 
 The dofs of a space on the side y = Ly ("images") are identified with their translates
 on y = 0 ("sources"); the reduced unknowns û are the values of all the other dofs.  P
@@ -16,9 +17,10 @@ the order-parameter Jacobian) is reduced by ``MatPtAP`` and solved with the unch
 solvers, on any number of ranks.
 
 The sides must match: the chute's mesh is a structured slab whose side y = Ly is the
-translate of y = 0 (``geometry.chute``); dofs are paired by their (x, z) at set-up
-(a uniform surface), once.  ``P`` keeps the space's block size, so the reduced
-velocity block keeps its nodal (3 × 3) structure for BoomerAMG.
+translate of y = 0, and x = Lx that of x = 0 (``geometry.chute``); dofs are paired by
+their wrapped positions at set-up (a uniform surface), once.  ``P`` keeps the space's
+block size, so the reduced velocity block keeps its nodal (3 × 3) structure for
+BoomerAMG.
 """
 
 from __future__ import annotations
@@ -30,36 +32,62 @@ from scipy.spatial import cKDTree
 
 
 class PeriodicMap:
-    """The prolongation P of a space with y = Ly identified with y = 0 (collective)."""
+    """The prolongation P of a space with y = Ly identified with y = 0, and with x = Lx
+    identified with x = 0 if ``Lx`` is given (periodic ends; collective).
 
-    def __init__(self, V: fem.FunctionSpace, Ly: float, tol: float | None = None):
+    A dof on a seam (x = Lx or y = Ly) is an image; its source is the dof at its wrapped
+    position (x mod Lx, y mod Ly, z), so the edge x = Lx, y = Ly maps to x = 0, y = 0
+    directly, not through a chain of images.
+    """
+
+    def __init__(self, V: fem.FunctionSpace, Ly: float | None, tol: float | None = None,
+                 Lx: float | None = None):
+        if Ly is None and Lx is None:
+            raise ValueError("PeriodicMap needs Ly, Lx or both")
         comm = V.mesh.comm
         index_map = V.dofmap.index_map
         bs = V.dofmap.index_map_bs
         n_owned = index_map.size_local
         x = V.tabulate_dof_coordinates()[:n_owned]
-        tol = 1e-9 * max(Ly, float(np.abs(x).max(initial=1.0))) if tol is None else tol
-        image = np.abs(x[:, 1] - Ly) < tol
-        source = np.abs(x[:, 1]) < tol
+        scale = max(Ly or 0.0, Lx or 0.0, float(np.abs(x).max(initial=1.0)))
+        tol = 1e-9 * scale if tol is None else tol
+        wrapped = x.copy()
+        seams = [(axis, L) for axis, L in ((1, Ly), (0, Lx)) if L is not None]
+        on_seam = {axis: np.abs(x[:, axis] - L) < tol for axis, L in seams}
+        on_line = {axis: np.abs(x[:, axis]) < tol for axis, _ in seams}
+        image = np.zeros(n_owned, bool)
+        for axis, _ in seams:
+            wrapped[on_seam[axis], axis] = 0.0
+            image |= on_seam[axis]
+        # The sources: dofs on the lines the seams wrap onto, that are not images.
+        source = ~image & np.logical_or.reduce([on_line[axis] for axis, _ in seams])
+        sides = " and ".join({0: "x = Lx", 1: "y = Ly"}[axis] for axis, _ in seams)
         keep = ~image
         n_reduced = int(keep.sum())
         start = comm.exscan(n_reduced) or 0
         reduced = np.full(n_owned, -1, dtype=np.int64)
         reduced[keep] = start + np.arange(n_reduced)
 
+        # Opposite sides hold as many dofs, seam by seam (collective: all ranks refuse).
+        for axis, _ in seams:
+            n_images, n_sources = (comm.allreduce(int(a[axis].sum()))
+                                   for a in (on_seam, on_line))
+            if n_images != n_sources:
+                what, name = {0: ("ends", "x"), 1: ("sides", "y")}[axis]
+                raise ValueError(f"periodic {what} do not match: {n_images} dofs on "
+                                 f"{name} = L{name}, {n_sources} on {name} = 0")
+
         # Pair every owned image with its source, wherever that is owned.
-        keys = np.concatenate(comm.allgather(x[source][:, [0, 2]]))
+        keys = np.concatenate(comm.allgather(x[source]))
         targets = np.concatenate(comm.allgather(reduced[source]))
         n_images = comm.allreduce(int(image.sum()))
-        if n_images != len(keys):
-            raise ValueError(f"periodic sides do not match: {n_images} dofs on y = Ly, "
-                             f"{len(keys)} on y = 0")
         if image.any():
-            distance, nearest = cKDTree(keys).query(x[image][:, [0, 2]])
+            distance, nearest = cKDTree(keys).query(wrapped[image])
             if distance.max() > tol:
-                raise ValueError(f"periodic sides do not match: a dof on y = Ly is "
-                                 f"{distance.max():.3g} from every dof on y = 0")
+                raise ValueError(f"periodic sides do not match: a dof on {sides} is "
+                                 f"{distance.max():.3g} from every dof it could wrap to")
             reduced[image] = targets[nearest]
+        self.periodic_x = Lx is not None
 
         self.comm, self.bs = comm, bs
         self.n_owned, self.n_reduced = n_owned, n_reduced

@@ -1,0 +1,226 @@
+r"""Do x-uniform stripes saturate?  The temporal problem at several Gn and meshes (#12).
+
+    python benchmarks/saturation_temporal.py [CASE.toml] [--gn G ...] [--ny N ...] \
+        [--amplitude A] [--e-foldings E] [--t-end-max T] [--output DIR] [--note TEXT] \
+        [--from-runs] [--short]
+
+The far field of a pattern chute is a set of x-uniform stripes; the same stripes grow
+in time, without an inlet, in a layer periodic in x and y (``mesh.ends = "periodic"``,
+case ``benchmarks/saturation/temporal.toml``: the report's point, Lx = 4, nx = 2, four
+layers).  For each Gn the box is one exact most-unstable wavelength wide
+(Ly = 2π/ky_max, ``fullmodel.stability``), the layer starts from h0 (1 + a cos 2πy/Ly),
+and the run goes on until t_end = E/λ_max (capped by ``--t-end-max``) or until the
+thinnest point reaches the floor 0.05 h0.  Per run (``comparison.temporal``): the
+mode's growth rate fitted in the linear stage against the exact λ(ky); h_min, h_max and
+rms_y(δh) against t; the fate (ruptured, saturated, growing) and when; the trough's
+shape at the end; the 2Δy content (the mesh's own mode).  Per Gn, over the meshes
+(ny refined by 2): the convergence of the rupture time, or of the saturated rms.
+
+Writes ``temporal.json`` and ``temporal.png``; run folders go to DIR/gn<G>_ny<N> (one
+process each: the runs are small; start two calls with different ``--gn`` into one DIR
+to use two cores, then one ``--from-runs`` call with all of them for the record).
+``--short``: one Gn, two coarse meshes, a short t_end (seconds, CI): the pipeline, not
+the physics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import sys
+import time
+
+import numpy as np
+from mpi4py import MPI
+
+from common.cli import add_output_option
+from common.serialize import json_dumps
+from comparison import saturation, temporal
+from fullmodel import stability
+from fullmodel.case import Case, load_case
+from fullmodel.output import write_atomic
+from fullmodel.runner import run_case
+
+HERE = pathlib.Path(__file__).resolve().parent
+DEFAULT_CASE = HERE / "saturation" / "temporal.toml"
+DEFAULT_GN = (0.0, 0.35, 0.6, 0.8)
+DEFAULT_NY = (10, 20, 40)
+SHORT = {"gn": [0.35], "ny": [6, 12], "t_end": 60.0}
+
+
+def theory(case: Case, Gn: float) -> dict:
+    """The exact linear theory at this Gn: ky_max, λ_max, the band, the box's rate."""
+    d = case.to_dict()
+    d["physics"]["Gn"] = Gn
+    physics = Case.from_dict(d).physics
+    layer = stability.layer_for(physics, J0=case.inlet.J0)
+    band = stability.transverse_band(layer)
+    return {"Gn": Gn, "h0": layer.base.h0, "A0": layer.base.A,
+            "B": stability.longwave_B(layer), "ky_max": band["ky_max"],
+            "growth_max": band["growth_max"], "ky_band": band["ky_band"],
+            "Ly": 2 * np.pi / band["ky_max"]}
+
+
+def run_folder(out: pathlib.Path, Gn: float, ny: int) -> pathlib.Path:
+    return out / f"gn{Gn:g}_ny{ny}"
+
+
+def case_for(base: Case, th: dict, ny: int, args, folder) -> Case:
+    d = base.to_dict()
+    d["physics"]["Gn"] = th["Gn"]
+    d["mesh"] |= {"Ly": th["Ly"], "ny": ny}
+    d["initial"]["amplitude"] = args.amplitude
+    d["time"]["t_end"] = args.t_end if args.t_end else min(
+        args.t_end_max, args.e_foldings / th["growth_max"])
+    d["output"]["directory"] = str(folder)
+    return Case.from_dict(d)
+
+
+def analyse(folder: pathlib.Path, th: dict) -> dict:
+    rec = saturation.load_fullmodel(folder)
+    p = temporal.profiles(rec)
+    amplitude = temporal.mode_amplitude(p["h"])
+    linear = temporal.linear_rate(rec.t, amplitude, rec.h0)
+    exact = float(stability.transverse_growth(
+        stability.layer_for(Case.from_toml(folder / "case.toml").physics,
+                            J0=float(rec.params["inlet.J0"])),
+        [2 * np.pi / rec.Ly])[0])
+    hist = temporal.history(rec)
+    scale = saturation.grid_scale(rec)
+    ny = p["h"].shape[1]
+    nyquist = np.abs(np.fft.rfft(p["h"], axis=1)[:, ny // 2]) / ny / rec.h0 if ny % 2 == 0 \
+        else np.zeros(rec.t.size)
+    return {"ny": ny, "dy": rec.Ly / ny, "exact_rate": exact,
+            "linear": linear | {"relative_error": None if linear["rate"] is None
+                                else linear["rate"] / exact - 1},
+            "history": hist, "trough_end": temporal.trough(rec),
+            "grid_scale": {"t": rec.t, "nyquist_amplitude_over_h0": nyquist,
+                           "max_short_mode_amplitude": scale.get("max_short_mode_amplitude"),
+                           "max_second_difference_y": scale["max_second_difference_y"]},
+            "mode_amplitude_over_h0": amplitude / rec.h0}
+
+
+def across_meshes(runs: list[dict]) -> dict:
+    """The fates and, over the meshes refined by 2, the rupture time's or the saturated
+    rms's convergence."""
+    fates = [r["history"]["fate"] for r in runs]
+    out = {"ny": [r["ny"] for r in runs], "fates": fates}
+    dys = [r["dy"] for r in runs]
+    if all(f == "ruptured" for f in fates):
+        out["rupture_time"] = temporal.convergence(dys, [r["history"]["t_end"] for r in runs])
+    if all(f == "saturated" for f in fates):
+        out["saturated_rms"] = temporal.convergence(
+            dys, [r["history"]["rms_over_h0_end"] for r in runs])
+    out["linear_rate_error"] = [r["linear"]["relative_error"] for r in runs]
+    return out
+
+
+def draw(record: dict, out: pathlib.Path) -> pathlib.Path:
+    from matplotlib.figure import Figure
+
+    studies = record["studies"]
+    fig = Figure(figsize=(13, 3.2 * len(studies)))
+    axes = fig.subplots(len(studies), 3, squeeze=False)
+    for row, st in zip(axes, studies, strict=True):
+        th = st["theory"]
+        for r in st["runs"]:
+            hst = r["history"]
+            label = f"ny = {r['ny']} ({hst['fate']} at t = {hst['t_end']:.4g})"
+            row[0].plot(hst["t"], hst["h_min_over_h0"], label=label)
+            row[1].semilogy(hst["t"], hst["rms_over_h0"], label=f"ny = {r['ny']}")
+            tr = r["trough_end"]
+            y = (np.arange(tr["profile_over_h0"].size) + 0.5) / tr["profile_over_h0"].size
+            row[2].plot(y, tr["profile_over_h0"], ".-", ms=3,
+                        label=f"ny = {r['ny']}, t = {tr['t']:.4g}")
+        row[0].axhline(record["floor_over_h0"], color="k", lw=0.6, ls=":")
+        row[0].set_ylabel("h_min / h0")
+        row[0].set_title(f"Gn = {th['Gn']:g}: Ly = {th['Ly']:.4g}, λ_max = "
+                         f"{th['growth_max']:.3g}", fontsize=9)
+        row[0].legend(fontsize=7)
+        row[1].set_ylabel("rms_y(δh) / h0")
+        row[1].legend(fontsize=7)
+        row[2].set_ylabel("h / h0 at the end (trough centred)")
+        row[2].legend(fontsize=7)
+        for ax in row[:2]:
+            ax.set_xlabel("t")
+        row[2].set_xlabel("y / Ly")
+    fig.tight_layout()
+    path = out / "temporal.png"
+    fig.savefig(path, dpi=100)
+    return path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("case", nargs="?", default=str(DEFAULT_CASE))
+    ap.add_argument("--gn", type=float, nargs="+", default=list(DEFAULT_GN))
+    ap.add_argument("--ny", type=int, nargs="+", default=list(DEFAULT_NY))
+    ap.add_argument("--amplitude", type=float, default=0.01,
+                    help="initial amplitude a of the mode, relative to h0")
+    ap.add_argument("--e-foldings", type=float, default=12.0,
+                    help="t_end = E / λ_max (default 12)")
+    ap.add_argument("--t-end-max", type=float, default=6000.0)
+    ap.add_argument("--t-end", type=float, help="one t_end for every Gn instead")
+    add_output_option(ap, "folder of the study", default="saturation-temporal")
+    ap.add_argument("--note", default="", help="what else ran on the machine (recorded)")
+    ap.add_argument("--from-runs", action="store_true",
+                    help="analyse the run folders made before instead of running")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="run again the runs that finished before")
+    ap.add_argument("--short", action="store_true")
+    args = ap.parse_args(argv)
+    if args.short:
+        args.gn, args.ny, args.t_end = SHORT["gn"], SHORT["ny"], SHORT["t_end"]
+    bad = [n for n in args.ny if n < 4 or n % 2] + [g for g in args.gn if g < 0]
+    if bad or not 0 < args.amplitude < 0.5:
+        print(f"error: ny must be even and ≥ 4, Gn ≥ 0, 0 < amplitude < 0.5: {bad}",
+              file=sys.stderr)
+        return 2
+    comm = MPI.COMM_SELF  # small runs, one process each
+    out = pathlib.Path(args.output)
+    base = load_case(args.case)
+    t0 = time.perf_counter()
+    record = {"benchmark": "saturation_temporal", "case_file": args.case,
+              "short": args.short, "note": args.note, "from_runs": args.from_runs,
+              "load_average_at_start": [round(x, 2) for x in os.getloadavg()],
+              "case": base.to_dict(), "amplitude": args.amplitude,
+              "floor_over_h0": base.time.h_min_factor, "studies": []}
+    for Gn in args.gn:
+        th = theory(base, Gn)
+        if th["ky_max"] is None:
+            print(f"Gn = {Gn:g}: no unstable transverse band; skipped", flush=True)
+            record["studies"].append({"theory": th, "runs": []})
+            continue
+        runs = []
+        for ny in sorted(args.ny):
+            folder = run_folder(out, Gn, ny)
+            case = case_for(base, th, ny, args, folder)
+            info = {"t_end_asked": case.time.t_end}
+            done = (folder / "summary.json").is_file()
+            if not args.from_runs and (args.overwrite or not done):
+                t1 = time.perf_counter()
+                code, summary, error = run_case(case, overwrite=True, comm=comm)
+                write_atomic(folder / "summary.json", json_dumps(
+                    (summary or {}) | {"exit_code": code, "error": error}, indent=1))
+                info["wall_s"] = time.perf_counter() - t1
+            run = info | analyse(folder, th)
+            hst = run["history"]
+            print(f"Gn = {Gn:g}, ny = {ny}: {hst['fate']} at t = {hst['t_end']:.5g}; "
+                  f"rms {hst['rms_over_h0_end']:.3g}, h_min {hst['h_min_over_h0_end']:.3g}; "
+                  f"linear rate error {run['linear']['relative_error']}", flush=True)
+            runs.append(run)
+        record["studies"].append({"theory": th, "runs": runs,
+                                  "across_meshes": across_meshes(runs)})
+    record["wall_s"] = time.perf_counter() - t0
+    record["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
+    out.mkdir(parents=True, exist_ok=True)
+    record["figure"] = draw(record, out).name
+    write_atomic(out / "temporal.json", json_dumps(record, indent=1))
+    print(json_dumps([{"theory": s["theory"], "across_meshes": s.get("across_meshes")}
+                      for s in record["studies"]], indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

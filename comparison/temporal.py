@@ -1,0 +1,155 @@
+"""The temporal problem (#12): a flowing layer periodic in x and y, its transverse mode
+grown from a small initial perturbation.
+
+A run of ``mesh.ends = "periodic"`` (``fullmodel.case``) has no inlet: the uniform
+column state of thickness h0, perturbed by a cos(2πy/Ly), evolves in time as the far
+field of a pattern chute does in x, with the mass conserved exactly.  Its statistics,
+each in one function, read a :class:`~comparison.saturation.PatternRecord`:
+
+* :func:`profiles` — h(t, y) at x = 0 and how far the other columns x are from it (an
+  x-uniform state stays x-uniform up to the tetrahedra's asymmetry);
+* :func:`mode_amplitude` and :func:`linear_rate` — the amplitude of the box's mode
+  against t and its growth rate fitted where it is small, for the exact λ(ky);
+* :func:`history` — h_min, h_max and rms_y(h - <h>_y) against t, and the run's fate:
+  ``ruptured`` (the thinnest point reached the floor ``time.h_min_factor`` h0 and the
+  run stopped there), ``saturated`` (rms steady over the last quarter) or ``growing``;
+* :func:`trough` — the shape of the thinnest trough at the last record: its depth, its
+  width at half depth and the pit's width, in grid cells and in units of h0;
+* :func:`convergence` — a quantity on meshes refined by 2: the differences and the
+  observed order.
+
+Everything here reads files on one process; no solve is made.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from .saturation import PatternRecord
+
+SATURATED_CHANGE = 0.01  # largest relative change of rms over the last quarter of a steady run
+LINEAR_WINDOW = (2.0, 20.0)  # the fit's amplitudes, in units of the initial amplitude …
+LINEAR_CEILING = 0.05  # … and at most this fraction of h0 (the linear regime)
+
+
+def profiles(rec: PatternRecord) -> dict:
+    """h(t, y) on the line x = 0 (periodic duplicate y = Ly dropped by the record), and
+    the largest |h(t, y, x) - h(t, y, 0)| over the record, relative to the largest
+    modulation (x-uniformity)."""
+    h = rec.h[:, :, 0]
+    delta = h - h.mean(axis=1, keepdims=True)
+    spread = np.abs(rec.h - rec.h[:, :, :1]).max()
+    return {"t": rec.t, "y": rec.y, "h": h,
+            "x_nonuniformity": float(spread / max(np.abs(delta).max(), 1e-300))}
+
+
+def mode_amplitude(h: np.ndarray, m: int = 1) -> np.ndarray:
+    """The amplitude a of a cos(2πmy/Ly + φ) in each row of h (t, y) on a periodic grid."""
+    ny = h.shape[1]
+    return 2 * np.abs(np.fft.rfft(h, axis=1)[:, m]) / ny
+
+
+def linear_rate(t: np.ndarray, amplitude: np.ndarray, h0: float,
+                window=LINEAR_WINDOW, ceiling=LINEAR_CEILING) -> dict:
+    """The growth rate of the mode, a least-squares fit of ln a over the records whose
+    amplitude lies in [window[0], window[1]] times the initial one and below ceiling·h0
+    (before the first record above that range: the linear stage)."""
+    a0 = amplitude[0]
+    hi = min(window[1] * a0, ceiling * h0)
+    above = np.flatnonzero(amplitude > hi)
+    end = above[0] if above.size else amplitude.size
+    use = np.arange(end)[amplitude[:end] >= window[0] * a0]
+    if use.size < 3:
+        return {"rate": None, "reason": f"only {use.size} records in the linear window"}
+    slope, intercept = np.polyfit(t[use], np.log(amplitude[use]), 1)
+    resid = np.log(amplitude[use]) - (intercept + slope * t[use])
+    return {"rate": float(slope), "t_window": [float(t[use[0]]), float(t[use[-1]])],
+            "amplitude_window": [float(amplitude[use[0]] / h0), float(amplitude[use[-1]] / h0)],
+            "records": int(use.size), "rms_residual_of_ln_a": float(np.sqrt(np.mean(resid**2)))}
+
+
+def run_status(rec: PatternRecord) -> dict:
+    """The run's ``summary.json`` (status, error, t reached) if the folder has one."""
+    path = None if rec.directory is None else rec.directory / "summary.json"
+    if path is None or not path.is_file():
+        return {}
+    summary = json.loads(path.read_text())
+    return {k: summary.get(k) for k in ("status", "error", "t", "steps", "wall", "h_min")}
+
+
+def history(rec: PatternRecord) -> dict:
+    """h_min/h0, h_max/h0 and rms_y(δh)/h0 against t (line x = 0), and the fate (from the
+    run's ``summary.json``: a failed run whose thinnest point is at the floor ruptured)."""
+    p = profiles(rec)
+    h = p["h"]
+    rms = np.sqrt(((h - h.mean(axis=1, keepdims=True)) ** 2).mean(axis=1)) / rec.h0
+    out = {"t": rec.t, "h_min_over_h0": h.min(axis=1) / rec.h0,
+           "h_max_over_h0": h.max(axis=1) / rec.h0, "rms_over_h0": rms,
+           "x_nonuniformity": p["x_nonuniformity"]}
+    status = run_status(rec)
+    floor = float(rec.params.get("time.h_min_factor", 0.0))
+    last = rec.t >= rec.t[0] + 0.75 * (rec.t[-1] - rec.t[0])
+    change = float(np.ptp(rms[last]) / max(rms[last].mean(), 1e-300)) if last.sum() > 1 else None
+    h_min_end = float(rec.h.min(axis=(1, 2))[-1] / rec.h0)
+    if status.get("status") == "failed" and floor > 0 and h_min_end < 1.5 * floor:
+        fate = "ruptured"  # it stopped with the thinnest point at the floor
+    elif change is not None and change < SATURATED_CHANGE:
+        fate = "saturated"
+    else:
+        fate = "growing"
+    # The run stops a few steps after the last record; its summary has the final time.
+    t_end = float(status["t"]) if status.get("t") is not None else float(rec.t[-1])
+    out |= {"fate": fate, "t_end": t_end, "status": status.get("status"),
+            "rms_change_last_quarter": change, "floor_over_h0": floor,
+            "h_min_over_h0_end": h_min_end, "rms_over_h0_end": float(rms[-1]),
+            "h_max_over_h0_end": float(out["h_max_over_h0"][-1])}
+    return out
+
+
+def trough(rec: PatternRecord) -> dict:
+    """The deepest trough of the last record (line x = 0): its depth, its width where
+    h < (h_min + <h>)/2 and the pit's width where h < 2 h_min, in cells and in h0."""
+    h = rec.h[-1, :, 0]
+    dy = float(rec.y[1] - rec.y[0])
+    j = int(np.argmin(h))
+    rolled = np.roll(h, h.size // 2 - j)  # the trough in the middle, away from the seam
+    centre = h.size // 2
+
+    def width(level):
+        below = rolled < level
+        lo = hi = centre
+        while lo > 0 and below[lo - 1]:
+            lo -= 1
+        while hi < h.size - 1 and below[hi + 1]:
+            hi += 1
+        return hi - lo + 1
+
+    half = width(0.5 * (h.min() + h.mean()))
+    pit = width(2 * h.min())
+    return {"t": float(rec.t[-1]), "y_min": float(rec.y[j]),
+            "h_min_over_h0": float(h.min() / rec.h0),
+            "profile_over_h0": rolled / rec.h0, "dy": dy,
+            "half_depth_width_cells": half, "half_depth_width_over_h0": half * dy / rec.h0,
+            "pit_width_cells": pit, "pit_width_over_h0": pit * dy / rec.h0}
+
+
+def convergence(spacings, values) -> dict:
+    """Values on meshes refined by 2 (coarse first): their successive differences and,
+    for each three, the observed order p = log2(|q1 - q2| / |q2 - q3|) and the
+    Richardson estimate of the limit (None where the differences do not shrink)."""
+    q = [None if v is None else float(v) for v in values]
+    diffs = [None if a is None or b is None else b - a for a, b in zip(q, q[1:], strict=False)]
+    orders, limits = [], []
+    for d1, d2, v in zip(diffs, diffs[1:], q[2:], strict=False):
+        if d1 is None or d2 is None or d2 == 0 or abs(d2) >= abs(d1):
+            orders.append(None)
+            limits.append(None)
+            continue
+        p = math.log2(abs(d1) / abs(d2))
+        orders.append(p)
+        limits.append(v + d2 / (2**p - 1))
+    return {"spacings": list(spacings), "values": q, "differences": diffs,
+            "observed_orders": orders, "richardson_limits": limits}
