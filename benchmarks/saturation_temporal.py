@@ -46,31 +46,42 @@ HERE = pathlib.Path(__file__).resolve().parent
 DEFAULT_CASE = HERE / "saturation" / "temporal.toml"
 DEFAULT_GN = (0.0, 0.35, 0.6, 0.8)
 DEFAULT_NY = (10, 20, 40)
+DEFAULT_AMPLITUDE = 0.01
 SHORT = {"gn": [0.35], "ny": [6, 12], "t_end": 60.0}
 
 
-def theory(case: Case, Gn: float) -> dict:
-    """The exact linear theory at this Gn: ky_max, λ_max, the band, the box's rate."""
+def theory(case: Case, Gn: float, Ly: float | None = None) -> dict:
+    """The exact linear theory at this Gn: ky_max, λ_max, the band, and the box (one
+    most-unstable wavelength wide, or ``Ly``) with its mode's rate."""
     d = case.to_dict()
     d["physics"]["Gn"] = Gn
     physics = Case.from_dict(d).physics
     layer = stability.layer_for(physics, J0=case.inlet.J0)
     band = stability.transverse_band(layer)
+    if Ly is None and band["ky_max"] is None:
+        Ly = None  # no band: the caller needs --ly
+    elif Ly is None:
+        Ly = 2 * np.pi / band["ky_max"]
+    box_rate = None if Ly is None else float(stability.transverse_growth(
+        layer, [2 * np.pi / Ly])[0])
     return {"Gn": Gn, "h0": layer.base.h0, "A0": layer.base.A,
             "B": stability.longwave_B(layer), "ky_max": band["ky_max"],
             "growth_max": band["growth_max"], "ky_band": band["ky_band"],
-            "Ly": 2 * np.pi / band["ky_max"]}
+            "Ly": Ly, "box_rate": box_rate}
 
 
-def run_folder(out: pathlib.Path, Gn: float, ny: int) -> pathlib.Path:
-    return out / f"gn{Gn:g}_ny{ny}"
+def run_folder(out: pathlib.Path, Gn: float, ny: int, amplitude: float = DEFAULT_AMPLITUDE,
+               Ly: float | None = None) -> pathlib.Path:
+    tags = ([] if amplitude == DEFAULT_AMPLITUDE else [f"a{amplitude:g}"]) + (
+        [] if Ly is None else [f"ly{Ly:g}"])
+    return out / "_".join([f"gn{Gn:g}", *tags, f"ny{ny}"])
 
 
-def case_for(base: Case, th: dict, ny: int, args, folder) -> Case:
+def case_for(base: Case, th: dict, ny: int, amplitude: float, args, folder) -> Case:
     d = base.to_dict()
     d["physics"]["Gn"] = th["Gn"]
     d["mesh"] |= {"Ly": th["Ly"], "ny": ny}
-    d["initial"]["amplitude"] = args.amplitude
+    d["initial"]["amplitude"] = amplitude
     d["time"]["t_end"] = args.t_end if args.t_end else min(
         args.t_end_max, args.e_foldings / th["growth_max"])
     d["output"]["directory"] = str(folder)
@@ -82,6 +93,8 @@ def analyse(folder: pathlib.Path, th: dict) -> dict:
     p = temporal.profiles(rec)
     amplitude = temporal.mode_amplitude(p["h"])
     linear = temporal.linear_rate(rec.t, amplitude, rec.h0)
+    rates = temporal.amplitude_rates(rec.t, amplitude, rec.h0)
+    landau = temporal.landau_fit(rates)
     exact = float(stability.transverse_growth(
         stability.layer_for(Case.from_toml(folder / "case.toml").physics,
                             J0=float(rec.params["inlet.J0"])),
@@ -94,6 +107,9 @@ def analyse(folder: pathlib.Path, th: dict) -> dict:
     return {"ny": ny, "dy": rec.Ly / ny, "exact_rate": exact,
             "linear": linear | {"relative_error": None if linear["rate"] is None
                                 else linear["rate"] / exact - 1},
+            "amplitude_rates": rates,
+            "landau": landau | {"lambda0_relative_error": None if landau["lambda0"] is None
+                                else landau["lambda0"] / exact - 1},
             "history": hist, "trough_end": temporal.trough(rec),
             "grid_scale": {"t": rec.t, "nyquist_amplitude_over_h0": nyquist,
                            "max_short_mode_amplitude": scale.get("max_short_mode_amplitude"),
@@ -113,13 +129,15 @@ def across_meshes(runs: list[dict]) -> dict:
         out["saturated_rms"] = temporal.convergence(
             dys, [r["history"]["rms_over_h0_end"] for r in runs])
     out["linear_rate_error"] = [r["linear"]["relative_error"] for r in runs]
+    out["lambda0_error"] = [r["landau"]["lambda0_relative_error"] for r in runs]
+    out["landau_c"] = [r["landau"]["c"] for r in runs]
     return out
 
 
 def draw(record: dict, out: pathlib.Path) -> pathlib.Path:
     from matplotlib.figure import Figure
 
-    studies = record["studies"]
+    studies = [st for st in record["studies"] if st["runs"]]
     fig = Figure(figsize=(13, 3.2 * len(studies)))
     axes = fig.subplots(len(studies), 3, squeeze=False)
     for row, st in zip(axes, studies, strict=True):
@@ -135,8 +153,8 @@ def draw(record: dict, out: pathlib.Path) -> pathlib.Path:
                         label=f"ny = {r['ny']}, t = {tr['t']:.4g}")
         row[0].axhline(record["floor_over_h0"], color="k", lw=0.6, ls=":")
         row[0].set_ylabel("h_min / h0")
-        row[0].set_title(f"Gn = {th['Gn']:g}: Ly = {th['Ly']:.4g}, λ_max = "
-                         f"{th['growth_max']:.3g}", fontsize=9)
+        row[0].set_title(f"Gn = {th['Gn']:g}, a = {st['amplitude']:g}: Ly = {th['Ly']:.4g}, "
+                         f"box rate {th['box_rate']:.3g}", fontsize=9)
         row[0].legend(fontsize=7)
         row[1].set_ylabel("rms_y(δh) / h0")
         row[1].legend(fontsize=7)
@@ -156,8 +174,10 @@ def main(argv=None) -> int:
     ap.add_argument("case", nargs="?", default=str(DEFAULT_CASE))
     ap.add_argument("--gn", type=float, nargs="+", default=list(DEFAULT_GN))
     ap.add_argument("--ny", type=int, nargs="+", default=list(DEFAULT_NY))
-    ap.add_argument("--amplitude", type=float, default=0.01,
-                    help="initial amplitude a of the mode, relative to h0")
+    ap.add_argument("--amplitude", type=float, nargs="+", default=[DEFAULT_AMPLITUDE],
+                    help="initial amplitudes a of the mode, relative to h0 (one study each)")
+    ap.add_argument("--ly", type=float, help="box width instead of 2π/ky_max (needed "
+                    "where no band is unstable: the subcritical test beyond its edge)")
     ap.add_argument("--e-foldings", type=float, default=12.0,
                     help="t_end = E / λ_max (default 12)")
     ap.add_argument("--t-end-max", type=float, default=6000.0)
@@ -172,10 +192,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.short:
         args.gn, args.ny, args.t_end = SHORT["gn"], SHORT["ny"], SHORT["t_end"]
-    bad = [n for n in args.ny if n < 4 or n % 2] + [g for g in args.gn if g < 0]
-    if bad or not 0 < args.amplitude < 0.5:
-        print(f"error: ny must be even and ≥ 4, Gn ≥ 0, 0 < amplitude < 0.5: {bad}",
-              file=sys.stderr)
+    bad = ([n for n in args.ny if n < 4 or n % 2] + [g for g in args.gn if g < 0]
+           + [a for a in args.amplitude if not 0 < a < 0.5])
+    if bad or (args.ly is not None and args.ly <= 0):
+        print(f"error: ny must be even and ≥ 4, Gn ≥ 0, 0 < amplitude < 0.5, Ly > 0: "
+              f"{bad or args.ly}", file=sys.stderr)
         return 2
     comm = MPI.COMM_SELF  # small runs, one process each
     out = pathlib.Path(args.output)
@@ -184,34 +205,38 @@ def main(argv=None) -> int:
     record = {"benchmark": "saturation_temporal", "case_file": args.case,
               "short": args.short, "note": args.note, "from_runs": args.from_runs,
               "load_average_at_start": [round(x, 2) for x in os.getloadavg()],
-              "case": base.to_dict(), "amplitude": args.amplitude,
+              "case": base.to_dict(), "amplitudes": args.amplitude, "Ly": args.ly,
               "floor_over_h0": base.time.h_min_factor, "studies": []}
     for Gn in args.gn:
-        th = theory(base, Gn)
-        if th["ky_max"] is None:
-            print(f"Gn = {Gn:g}: no unstable transverse band; skipped", flush=True)
-            record["studies"].append({"theory": th, "runs": []})
+        th = theory(base, Gn, args.ly)
+        if th["Ly"] is None or (th["growth_max"] <= 0 and not args.t_end):
+            print(f"Gn = {Gn:g}: no unstable transverse band; give --ly and --t-end to run "
+                  "it (skipped)", flush=True)
+            record["studies"].append({"theory": th, "amplitude": None, "runs": []})
             continue
-        runs = []
-        for ny in sorted(args.ny):
-            folder = run_folder(out, Gn, ny)
-            case = case_for(base, th, ny, args, folder)
-            info = {"t_end_asked": case.time.t_end}
-            done = (folder / "summary.json").is_file()
-            if not args.from_runs and (args.overwrite or not done):
-                t1 = time.perf_counter()
-                code, summary, error = run_case(case, overwrite=True, comm=comm)
-                write_atomic(folder / "summary.json", json_dumps(
-                    (summary or {}) | {"exit_code": code, "error": error}, indent=1))
-                info["wall_s"] = time.perf_counter() - t1
-            run = info | analyse(folder, th)
-            hst = run["history"]
-            print(f"Gn = {Gn:g}, ny = {ny}: {hst['fate']} at t = {hst['t_end']:.5g}; "
-                  f"rms {hst['rms_over_h0_end']:.3g}, h_min {hst['h_min_over_h0_end']:.3g}; "
-                  f"linear rate error {run['linear']['relative_error']}", flush=True)
-            runs.append(run)
-        record["studies"].append({"theory": th, "runs": runs,
-                                  "across_meshes": across_meshes(runs)})
+        for amplitude in args.amplitude:
+            runs = []
+            for ny in sorted(args.ny):
+                folder = run_folder(out, Gn, ny, amplitude, args.ly)
+                case = case_for(base, th, ny, amplitude, args, folder)
+                info = {"t_end_asked": case.time.t_end, "folder": folder.name}
+                done = (folder / "summary.json").is_file()
+                if not args.from_runs and (args.overwrite or not done):
+                    t1 = time.perf_counter()
+                    code, summary, error = run_case(case, overwrite=True, comm=comm)
+                    write_atomic(folder / "summary.json", json_dumps(
+                        (summary or {}) | {"exit_code": code, "error": error}, indent=1))
+                    info["wall_s"] = time.perf_counter() - t1
+                run = info | analyse(folder, th)
+                hst = run["history"]
+                print(f"Gn = {Gn:g}, a = {amplitude:g}, ny = {ny}: {hst['fate']} at t = "
+                      f"{hst['t_end']:.5g}; rms {hst['rms_over_h0_end']:.3g}, h_min "
+                      f"{hst['h_min_over_h0_end']:.3g}; λ0 error "
+                      f"{run['landau']['lambda0_relative_error']}, c {run['landau']['c']}",
+                      flush=True)
+                runs.append(run)
+            record["studies"].append({"theory": th, "amplitude": amplitude, "runs": runs,
+                                      "across_meshes": across_meshes(runs)})
     record["wall_s"] = time.perf_counter() - t0
     record["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
     out.mkdir(parents=True, exist_ok=True)

@@ -10,6 +10,9 @@ each in one function, read a :class:`~comparison.saturation.PatternRecord`:
   x-uniform state stays x-uniform up to the tetrahedra's asymmetry);
 * :func:`mode_amplitude` and :func:`linear_rate` — the amplitude of the box's mode
   against t and its growth rate fitted where it is small, for the exact λ(ky);
+* :func:`amplitude_rates` and :func:`landau_fit` — the growth rate against the mode's
+  amplitude, and its fit λ0 + c a²: the linear rate as a → 0, and the sign of the
+  Landau coefficient c (> 0: subcritical, the nonlinearity accelerates the growth);
 * :func:`history` — h_min, h_max and rms_y(h - <h>_y) against t, and the run's fate:
   ``ruptured`` (the thinnest point reached the floor ``time.h_min_factor`` h0 and the
   run stopped there), ``saturated`` (rms steady over the last quarter) or ``growing``;
@@ -71,12 +74,61 @@ def linear_rate(t: np.ndarray, amplitude: np.ndarray, h0: float,
             "records": int(use.size), "rms_residual_of_ln_a": float(np.sqrt(np.mean(resid**2)))}
 
 
+EXIT_STATUS = {0: "done", 1: "failed", 2: "invalid", 75: "checkpointed"}  # fullmodel.batch
+
+
+def amplitude_rates(t: np.ndarray, amplitude: np.ndarray, h0: float, top: float = 0.2,
+                    bins_per_e: float = 4.0) -> dict:
+    """The mode's growth rate against its amplitude: d ln a/dt, a least-squares slope of
+    ln a over the records in each of the log-spaced amplitude bins from the initial
+    amplitude (after it has doubled: the initial state is not the eigenmode) up to
+    ``top`` h0, before the amplitude first exceeds ``top``."""
+    a = amplitude / h0
+    above = np.flatnonzero(a > top)
+    end = above[0] if above.size else a.size
+    lo = 2 * a[0]
+    if a[:end].max(initial=0.0) <= lo:
+        return {"amplitude": np.array([]), "rate": np.array([])}
+    edges = np.exp(np.arange(np.log(lo), np.log(min(top, a[:end].max())) + 1e-12,
+                             1 / bins_per_e))
+    centres, rates = [], []
+    for e0, e1 in zip(edges, edges[1:], strict=False):
+        use = np.flatnonzero((a[:end] >= e0) & (a[:end] < e1))
+        if use.size >= 3:
+            centres.append(float(np.sqrt(e0 * e1)))
+            rates.append(float(np.polyfit(t[use], np.log(a[use]), 1)[0]))
+    return {"amplitude": np.array(centres), "rate": np.array(rates)}
+
+
+def landau_fit(rates: dict, weakly_nonlinear: float = 0.08) -> dict:
+    """rate(a) = λ0 + c a² over the bins with a ≤ ``weakly_nonlinear`` (relative to h0):
+    λ0 the linear rate (a → 0), c the Landau coefficient (> 0: the nonlinearity
+    accelerates the growth, a subcritical bifurcation; < 0: it saturates it, at
+    a ≈ (λ0/|c|)^(1/2) if supercritical), and a_nl = (λ0/|c|)^(1/2), the amplitude from
+    which the cubic term is as large as the linear one."""
+    a, r = rates["amplitude"], rates["rate"]
+    use = a <= weakly_nonlinear
+    if use.sum() < 3:
+        return {"lambda0": None, "c": None, "reason": f"{int(use.sum())} bins with "
+                f"a ≤ {weakly_nonlinear} (3 needed)"}
+    c, lam0 = np.polyfit(a[use] ** 2, r[use], 1)
+    resid = r[use] - (lam0 + c * a[use] ** 2)
+    return {"lambda0": float(lam0), "c": float(c), "bins": int(use.sum()),
+            "amplitude_range": [float(a[use].min()), float(a[use].max())],
+            "rms_residual": float(np.sqrt(np.mean(resid**2))),
+            "a_nonlinear": float(np.sqrt(lam0 / abs(c))) if c != 0 and lam0 > 0 else None,
+            "subcritical": bool(c > 0)}
+
+
 def run_status(rec: PatternRecord) -> dict:
-    """The run's ``summary.json`` (status, error, t reached) if the folder has one."""
+    """The run's ``summary.json`` (status, error, t reached) if the folder has one; a
+    summary with an ``exit_code`` (``fullmodel.runner.run_case``'s) gets its status."""
     path = None if rec.directory is None else rec.directory / "summary.json"
     if path is None or not path.is_file():
         return {}
     summary = json.loads(path.read_text())
+    if "status" not in summary and "exit_code" in summary:
+        summary["status"] = EXIT_STATUS.get(summary["exit_code"], "failed")
     return {k: summary.get(k) for k in ("status", "error", "t", "steps", "wall", "h_min")}
 
 

@@ -172,3 +172,44 @@ def test_saturation_onset_short(tmp_path):
                          cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "ε must be" in bad.stderr
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.serial
+def test_saturation_temporal_short(tmp_path):
+    """The temporal study's pipeline: two meshes of the x-periodic layer, their analysis
+    and the figure (not physics), the same analysis from the stored runs, and bad input."""
+    out = tmp_path / "temporal"
+    script = str(ROOT / "benchmarks" / "saturation_temporal.py")
+    res = subprocess.run([sys.executable, script, "--short", "--output", str(out)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    data = json.loads((out / "temporal.json").read_text())  # valid JSON: no NaN
+    for key in ("case", "amplitudes", "floor_over_h0", "studies", "wall_s", "figure",
+                "load_average_at_start"):
+        assert key in data
+    (study,) = data["studies"]
+    th = study["theory"]
+    assert th["Ly"] == pytest.approx(2 * np.pi / th["ky_max"])
+    assert th["box_rate"] == pytest.approx(th["growth_max"], rel=1e-9)
+    assert [r["ny"] for r in study["runs"]] == [6, 12]
+    for run in study["runs"]:
+        assert run["exact_rate"] == pytest.approx(th["box_rate"], rel=1e-9)
+        assert run["history"]["fate"] == "growing"  # t_end = 60: still linear
+        assert run["history"]["x_nonuniformity"] < 0.05
+        assert len(run["history"]["t"]) == len(run["mode_amplitude_over_h0"])
+    assert study["across_meshes"]["fates"] == ["growing", "growing"]
+    assert (out / "temporal.png").stat().st_size > 10_000
+    again = subprocess.run([sys.executable, script, "--short", "--from-runs", "--output",
+                            str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    redone = json.loads((out / "temporal.json").read_text())
+
+    def analysis(record):  # the runs' wall times are those of the call that ran them
+        return [[{k: v for k, v in r.items() if k != "wall_s"} for r in st["runs"]]
+                for st in record["studies"]]
+
+    assert redone["from_runs"] and analysis(redone) == analysis(data)
+    bad = subprocess.run([sys.executable, script, "--output", str(tmp_path / "bad"),
+                          "--ny", "7"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "ny must be even" in bad.stderr
+    assert not (tmp_path / "bad").exists()
