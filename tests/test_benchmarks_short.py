@@ -195,7 +195,7 @@ def test_saturation_temporal_short(tmp_path):
     for run in study["runs"]:
         assert run["exact_rate"] == pytest.approx(th["box_rate"], rel=1e-9)
         assert run["history"]["fate"] == "growing"  # t_end = 60: still linear
-        assert run["history"]["x_nonuniformity"] < 0.05
+        assert run["history"]["x_nonuniformity"] < 1e-10  # the "right" diagonals
         assert len(run["history"]["t"]) == len(run["mode_amplitude_over_h0"])
     assert study["across_meshes"]["fates"] == ["growing", "growing"]
     assert (out / "temporal.png").stat().st_size > 10_000
