@@ -37,16 +37,20 @@ from mpi4py import MPI
 from common.cli import add_output_option
 from common.serialize import json_dumps
 from comparison import saturation, temporal
+from comparison.parameters import thin_layer_params
 from fullmodel import stability
 from fullmodel.case import Case, load_case
 from fullmodel.output import write_atomic
 from fullmodel.runner import run_case
+from thinlayer import stability as thin_stability
+from thinlayer.steady import stable_uniform_state
 
 HERE = pathlib.Path(__file__).resolve().parent
 DEFAULT_CASE = HERE / "saturation" / "temporal.toml"
 DEFAULT_GN = (0.0, 0.35, 0.6, 0.8)
 DEFAULT_NY = (10, 20, 40)
 DEFAULT_AMPLITUDE = 0.01
+REDUCED_NY = 64  # the reduced model's Fourier modes across the box (dt 0.125)
 SHORT = {"gn": [0.35], "ny": [6, 12], "t_end": 60.0}
 
 
@@ -115,6 +119,22 @@ def analyse(folder: pathlib.Path, th: dict) -> dict:
                            "max_short_mode_amplitude": scale.get("max_short_mode_amplitude"),
                            "max_second_difference_y": scale["max_second_difference_y"]},
             "mode_amplitude_over_h0": amplitude / rec.h0}
+
+
+def reduced(base: Case, th: dict, amplitude: float, args) -> dict:
+    """The reduced model in the same box from the same relative perturbation (its own
+    uniform state carrying J0; it has no Gn term, so at Gn > 0 it is the Gn = 0 model)."""
+    p = base.physics
+    thin = thin_layer_params(delta0=p.delta0, beta=p.beta, G=p.G, eta=p.eta,
+                             alpha_y=p.alpha_y, J0=base.inlet.J0)
+    t_end = args.t_end if args.t_end else min(args.t_end_max, args.e_foldings / th["growth_max"])
+    run = temporal.reduced_model_run(thin, th["Ly"], REDUCED_NY, amplitude, t_end)
+    amplitude_t = temporal.mode_amplitude(run["h_over_h0"])
+    fit = temporal.landau_fit(temporal.amplitude_rates(run["t"], amplitude_t, 1.0))
+    exact = float(thin_stability.growth_rates(
+        thin, stable_uniform_state(thin), 0.0, 2 * np.pi / th["Ly"])[0].real)
+    return run | {"Gn_term": "none (the paper's model)", "landau": fit, "exact_rate": exact,
+                  "mode_amplitude": amplitude_t}
 
 
 def across_meshes(runs: list[dict]) -> dict:
@@ -236,7 +256,8 @@ def main(argv=None) -> int:
                       flush=True)
                 runs.append(run)
             record["studies"].append({"theory": th, "amplitude": amplitude, "runs": runs,
-                                      "across_meshes": across_meshes(runs)})
+                                      "across_meshes": across_meshes(runs),
+                                      "reduced_model": reduced(base, th, amplitude, args)})
     record["wall_s"] = time.perf_counter() - t0
     record["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
     out.mkdir(parents=True, exist_ok=True)

@@ -19,7 +19,9 @@ each in one function, read a :class:`~comparison.saturation.PatternRecord`:
 * :func:`trough` — the shape of the thinnest trough at the last record: its depth, its
   width at half depth and the pit's width, in grid cells and in units of h0;
 * :func:`convergence` — a quantity on meshes refined by 2: the differences and the
-  observed order.
+  observed order;
+* :func:`reduced_model_run` — the reduced model (the paper's eqs. 14-16, which have no
+  normal-gravity term) on the same temporal problem.
 
 Everything here reads files on one process; no solve is made.
 """
@@ -205,3 +207,44 @@ def convergence(spacings, values) -> dict:
         limits.append(v + d2 / (2**p - 1))
     return {"spacings": list(spacings), "values": q, "differences": diffs,
             "observed_orders": orders, "richardson_limits": limits}
+
+
+def reduced_model_run(thin_params, Ly: float, ny: int, amplitude: float, t_end: float,
+                      dt: float = 0.125, every: float = 0.5, floor: float = 0.05) -> dict:
+    """The reduced model (``thinlayer.solver2d`` in a periodic box, x-uniform) on the same
+    temporal problem: its own uniform state (h0, A0) carrying J0, h perturbed by
+    h0 a cos(2πy/Ly).  Stops at t_end, when the fields stop being finite or h ≤ 0
+    ("blew up"), or when min h falls to ``floor`` h0 ("ruptured", the full model's
+    floor).  Returns t, h(t, y)/h0 and A(t, y)/A0 every ``every``, the fate and when."""
+    from thinlayer.solver2d import ChuteSolver, Domain
+    from thinlayer.steady import stable_uniform_state
+
+    state = stable_uniform_state(thin_params)
+    solver = ChuteSolver(thin_params, Domain(Lx=4.0, Ly=Ly, nx=4, ny=ny,
+                                             x_boundary="periodic"), dt=dt, state=state)
+    h0, A0 = solver.h0, solver.A0
+    y = solver.grid.y
+    h = np.broadcast_to(h0 * (1 + amplitude * np.cos(2 * np.pi * y / Ly)), (4, ny))
+    solver.set_fields(np.full((4, ny), A0), h)
+    ts, hs, As = [], [], []
+    fate, t_fate, message = "growing", None, None
+    n_every = max(1, int(round(every / dt)))
+    n = 0
+    while solver.t < t_end - 1e-9 * dt:
+        if n % n_every == 0:
+            ts.append(solver.t)
+            hs.append(solver.h[0] / h0)
+            As.append(solver.A[0] / A0)
+        try:
+            solver.step()
+            solver.check_fields()
+        except RuntimeError as exc:
+            fate, t_fate, message = "blew up", float(solver.t), str(exc)
+            break
+        n += 1
+        if solver.h.min() <= floor * h0:
+            fate, t_fate = "ruptured", float(solver.t)
+            break
+    return {"h0": h0, "A0": A0, "dt": dt, "ny": ny, "t": np.array(ts), "h_over_h0": np.array(hs),
+            "A_over_A0": np.array(As), "fate": fate, "t_fate": t_fate, "message": message,
+            "mass_defect": float(solver.mass_defect())}

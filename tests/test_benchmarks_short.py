@@ -198,6 +198,9 @@ def test_saturation_temporal_short(tmp_path):
         assert run["history"]["x_nonuniformity"] < 1e-10  # the "right" diagonals
         assert len(run["history"]["t"]) == len(run["mode_amplitude_over_h0"])
     assert study["across_meshes"]["fates"] == ["growing", "growing"]
+    red = study["reduced_model"]  # the paper's model in the same box, its own linear rate
+    assert red["fate"] == "growing" and abs(red["mass_defect"]) < 1e-10
+    assert red["landau"]["lambda0"] == pytest.approx(red["exact_rate"], rel=1e-2)
     assert (out / "temporal.png").stat().st_size > 10_000
     again = subprocess.run([sys.executable, script, "--short", "--from-runs", "--output",
                             str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
