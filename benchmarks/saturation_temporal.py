@@ -145,6 +145,10 @@ def across_meshes(runs: list[dict]) -> dict:
     dys = [r["dy"] for r in runs]
     if all(f == "ruptured" for f in fates):
         out["rupture_time"] = temporal.convergence(dys, [r["history"]["t_end"] for r in runs])
+    for level in temporal.THINNING_LEVELS:
+        times = [r["history"]["t_first_below"][f"{level:g}"] for r in runs]
+        if all(t is not None for t in times):
+            out[f"t_first_below_{level:g}"] = temporal.convergence(dys, times)
     if all(f == "saturated" for f in fates):
         out["saturated_rms"] = temporal.convergence(
             dys, [r["history"]["rms_over_h0_end"] for r in runs])

@@ -15,7 +15,8 @@ each in one function, read a :class:`~comparison.saturation.PatternRecord`:
   Landau coefficient c (> 0: subcritical, the nonlinearity accelerates the growth);
 * :func:`history` — h_min, h_max and rms_y(h - <h>_y) against t, and the run's fate:
   ``ruptured`` (the thinnest point reached the floor ``time.h_min_factor`` h0 and the
-  run stopped there), ``saturated`` (rms steady over the last quarter) or ``growing``;
+  run stopped there), ``saturated`` (rms steady over the last quarter) or ``growing``,
+  and when h_min first falls to 0.5, 0.2 and 0.1 h0;
 * :func:`trough` — the shape of the thinnest trough at the last record: its depth, its
   width at half depth and the pit's width, in grid cells and in units of h0;
 * :func:`convergence` — a quantity on meshes refined by 2: the differences and the
@@ -38,6 +39,10 @@ from .saturation import PatternRecord
 SATURATED_CHANGE = 0.01  # largest relative change of rms over the last quarter of a steady run
 LINEAR_WINDOW = (2.0, 20.0)  # the fit's amplitudes, in units of the initial amplitude …
 LINEAR_CEILING = 0.05  # … and at most this fraction of h0 (the linear regime)
+# h_min/h0 levels whose first crossing times are recorded: the thinning's course is
+# mesh-converged down to about 0.1 h0, the last descent to the floor is not (a pit one
+# or two cells wide at the trough's rim).
+THINNING_LEVELS = (0.5, 0.2, 0.1)
 
 
 def profiles(rec: PatternRecord) -> dict:
@@ -156,7 +161,11 @@ def history(rec: PatternRecord) -> dict:
         fate = "growing"
     # The run stops a few steps after the last record; its summary has the final time.
     t_end = float(status["t"]) if status.get("t") is not None else float(rec.t[-1])
-    out |= {"fate": fate, "t_end": t_end, "status": status.get("status"),
+    hmin_all = rec.h.min(axis=(1, 2)) / rec.h0
+    below = {f"{level:g}": (float(rec.t[np.flatnonzero(hmin_all <= level)[0]])
+                            if (hmin_all <= level).any() else None)
+             for level in THINNING_LEVELS}
+    out |= {"fate": fate, "t_end": t_end, "t_first_below": below, "status": status.get("status"),
             "rms_change_last_quarter": change, "floor_over_h0": floor,
             "h_min_over_h0_end": h_min_end, "rms_over_h0_end": float(rms[-1]),
             "h_max_over_h0_end": float(out["h_max_over_h0"][-1])}

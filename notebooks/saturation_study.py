@@ -26,7 +26,9 @@
 # 4. the secondary flow (v_y, v_z) in the far station's y–z section;
 # 5. the a-priori test: the thin-layer fluxes evaluated on the full model's own h and A;
 # 6. the amplitude equation on the same states; 7. the quench at Gn = 0.35 (hydrostatics
-#    switched on in the grown pattern).
+#    switched on in the grown pattern); 8. the temporal problem: x-uniform stripes grown in
+#    time in a layer periodic in x and y, at four Gn, on three meshes, and beyond the
+#    band's edge.
 #
 # **Time:** a few seconds in full mode (it reads the committed study); about a minute in
 # short mode (`CHUTEFLOW_SHORT=1`, the tests' mode), which runs the study's tiny chute
@@ -39,7 +41,8 @@
 # model's run `mpirun -n 2 python -m fullmodel run
 # benchmarks/saturation/report_point_dx1.5.toml --output RUN` (hours on 2 cores: it
 # slows as the stripes grow; see the results folder's README).  `SATURATION_DIR=DIR`
-# reads another study.
+# reads another study.  Sections 7 and 8 read the committed `quench_gn0.35/quench.json` and
+# `temporal/temporal.json` in both modes.
 #
 # **Run:** open it with `bash .ci/lab`; execute every notebook into `results/notebooks/`
 # with `bash .ci/notebooks` (`--short` for the short mode).
@@ -237,3 +240,48 @@ print(f"quench to t = {q['t'][-1]:.1f}: crests {q['h_max_over_h0'][0]:.2f} -> "
       f"{q['h_max_over_h0'][-1]:.2f} h0, far rms {q['far_rms_over_h0'][0]:.3f} -> "
       f"{q['far_rms_over_h0'][-1]:.3f}, thinnest point {q['h_min_over_h0'][-1]:.3f} h0 "
       f"at x = {q['h_min_x'][-1]:.1f}, y = {q['h_min_y'][-1]:.1f}")
+
+# %% [markdown]
+# ## 8. The temporal problem: x-uniform stripes in a layer periodic in x and y
+#
+# The far field's stripes are x-uniform, so they can also be grown in time in a layer
+# without ends (`mesh.ends = "periodic"`), one exact most-unstable wavelength wide, from
+# h0 (1 + a cos 2πy/Ly): seconds to minutes per run instead of hours, on meshes down to
+# dy = 0.36. Read from the committed
+# `benchmarks/results/saturation/temporal/temporal.json` in both modes (made by
+# `benchmarks/saturation_temporal.py`; its README gives the calls and the load). Left: the
+# thinnest point against t at each Gn (finest mesh) and beyond the band's edge
+# (Gn = 1.05, linearly stable) from several amplitudes; right: the growth rate against the
+# mode's amplitude, divided by the linear rate, against a² — a rising line is a positive
+# Landau coefficient (subcritical: the nonlinearity speeds the growth up).
+
+# %%
+temporal_file = ROOT / "benchmarks" / "results" / "saturation" / "temporal" / "temporal.json"
+temporal = json.loads(temporal_file.read_text())
+fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 3.8))
+rows = []
+for st in temporal["studies"]:
+    if not st["runs"]:
+        continue
+    run = st["runs"][-1]  # the finest mesh
+    hist, th = run["history"], st["theory"]
+    label = f"Gn = {th['Gn']:g}, a = {st['amplitude']:g}"
+    ax1.plot(hist["t"], hist["h_min_over_h0"], label=f"{label} ({hist['fate']})")
+    rates, landau = run["amplitude_rates"], run["landau"]
+    if th["box_rate"] > 0 and len(rates["rate"]):
+        a = np.asarray(rates["amplitude"])
+        ax2.plot(a**2, np.asarray(rates["rate"]) / th["box_rate"], "o-", ms=3, label=label)
+    conv = st["across_meshes"].get("rupture_time")
+    rows.append((th["Gn"], st["amplitude"], st["across_meshes"]["ny"],
+                 st["across_meshes"]["fates"], None if conv is None else conv["values"],
+                 landau.get("c"), st["reduced_model"]["fate"], st["reduced_model"]["t_fate"]))
+ax1.axhline(temporal["floor_over_h0"], color="k", lw=0.6, ls=":")
+ax1.set(xlabel="t", ylabel="h_min / h0", title="thinnest point (finest mesh)")
+ax1.legend(fontsize=6)
+ax2.set(xlabel="a² (mode amplitude / h0, squared)", ylabel="d ln a/dt ÷ exact λ(ky)",
+        title="growth rate against amplitude")
+ax2.legend(fontsize=6)
+plt.show()
+print("Gn, a, ny, fates, rupture times, Landau c (finest), reduced model's fate at t")
+for row in rows:
+    print(row)
