@@ -11,7 +11,7 @@ problem, before anything is computed or written.
     [inlet]     J0, eps, seed, modes, correlation_time, forcing, forcing_mode, column_cells
     [initial]   h0, amplitude, mode_x, mode_y
     [time]      t_end, dt_initial, dt_min, dt_max, cfl, reaction_safety, diffusion_safety,
-                hyperdiffusion,
+                hyperdiffusion, hyperdiffusion_y,
                 growth, h_min_factor, h_max_factor, max_steps, max_retries, scheme, theta,
                 mass_tolerance
     [solver]    stokes, rtol, newton_rtol, newton_max_it
@@ -114,6 +114,10 @@ class TimeParams(Record):
     hyperdiffusion: float = param(0.5, "ξ of the conservative fourth-difference damping of "
                                   "h along x: the 2Δx mode decays at ξ c/Δx (0: off)",
                                   range=(0.0, 2.0))
+    hyperdiffusion_y: float = param(0.0, "ξ_y of the same damping of h across (along y), "
+                                    "scaled by the same downhill speed c: the 2Δy mode "
+                                    "decays at ξ_y c/Δy (0: off, the default)",
+                                    range=(0.0, 2.0))
     growth: float = param(1.25, "largest ratio of consecutive steps", range=(1.0, 10.0))
     h_min_factor: float = param(0.25, "a step making h < h_min_factor·h0 is rejected",
                                 range=(0.0, 1.0), open_low=True)

@@ -108,8 +108,8 @@ class ColumnGrid:
         self.outlet = self.i == self.nx
         # Periodic sides (and ends): source_of[i] is column i itself, or for an image on
         # y = Ly (x = Lx) the column it wraps to on y = 0 (x = 0).
-        self.periodic_x = bool(periodic_x)
-        self.periodic = bool(periodic) or self.periodic_x
+        self.periodic_x, self.periodic_y = bool(periodic_x), bool(periodic)
+        self.periodic = self.periodic_y or self.periodic_x
         wrap_j = (self.j == self.ny) & bool(periodic)
         wrap_i = (self.i == self.nx) & self.periodic_x
         self.image = wrap_i | wrap_j
@@ -297,6 +297,42 @@ class FreeSurface:
 
         L2 = Dt(D(Dt(D(H))))
         return (-gamma * g.dx * g.dy * w[:, None] * L2).ravel()
+
+    def hyperdiffusion_y(self, h: np.ndarray, speed: float, xi: float) -> np.ndarray:
+        """The same conservative fourth-difference damping across the chute (along y),
+        -γ ΔxΔy w_i (L_y² h)_ij with γ = ξ c/(16 Δy): periodic differences with periodic
+        sides, no flux past side walls; w_i = 1/2 on the lines x = 0, Lx (none with
+        periodic ends, whose seam column gets 0).  It removes a 2Δy mode at ξ c/Δy and
+        damps a resolved wave k at ξ c k⁴ Δy³/16; Σ_ij of the term is 0 exactly.
+        The central Galerkin fluxes leave the 2Δy mode undamped too, and at the steep
+        rim of an emptying trough it grows (``benchmarks/results/saturation/temporal``)."""
+        g = self.grid
+        if xi == 0.0 or speed == 0.0 or g.ny < 2:
+            return np.zeros(g.ncol)
+        H = g.as_grid(h)
+        w = np.ones(g.nx + 1)
+        if g.periodic_x:
+            w[-1] = 0.0
+        else:
+            w[[0, -1]] = 0.5
+        gamma = xi * speed / (16 * g.dy)
+        L2 = np.zeros_like(H)
+        if g.periodic_y:
+            U = H[:-1]
+            L1 = 2 * U - np.roll(U, 1, axis=0) - np.roll(U, -1, axis=0)
+            L2[:-1] = 2 * L1 - np.roll(L1, 1, axis=0) - np.roll(L1, -1, axis=0)
+        else:
+            def D(a):
+                return np.diff(a, axis=0)
+
+            def Dt(v):
+                out = np.zeros((v.shape[0] + 1, v.shape[1]))
+                out[:-1] -= v
+                out[1:] += v
+                return out
+
+            L2 = Dt(D(Dt(D(H))))
+        return (-gamma * g.dx * g.dy * w[None, :] * L2).ravel()
 
     def rate(self, fluxes: SurfaceFluxes, damping: np.ndarray | None = None
              ) -> tuple[np.ndarray, float, float]:

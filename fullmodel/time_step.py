@@ -227,6 +227,9 @@ def advance(sim, t_end: float) -> StepRecord:
             dt = remaining / 2
         fault_point("step")
         damping = sim.surface.hyperdiffusion(sim.surface.h, speed_x, tp.hyperdiffusion)
+        if tp.hyperdiffusion_y:
+            damping = damping + sim.surface.hyperdiffusion_y(sim.surface.h, speed_x,
+                                                             tp.hyperdiffusion_y)
         dhdt, Q_in, Q_out = sim.surface.rate(sim.fluxes, damping)
         Q = Q_in - Q_out
         before = snapshot(sim)

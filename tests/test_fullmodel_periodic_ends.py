@@ -26,6 +26,7 @@ from fullmodel import stability
 from fullmodel.case import Case
 from fullmodel.simulation import Simulation
 from fullmodel.solvers.periodic import PeriodicMap
+from fullmodel.surface import ColumnGrid
 from geometry import Tags, build_chute
 
 
@@ -197,3 +198,33 @@ def test_periodic_ends_agree_on_one_and_two_ranks(comm):
     assert world.step_count == alone.step_count
     assert np.max(np.abs(world.surface.h - alone.surface.h)) < 1e-10 * world.h0
     assert world.mass_error_max < 1e-12
+
+
+@pytest.mark.parametrize("sides", ["walls", "periodic"])
+def test_transverse_hyperdiffusion_conserves_mass_and_has_the_discrete_rates(sides):
+    """``time.hyperdiffusion_y``: Σ of the term is 0; on an interior line the weak-form term
+    of cos(k y) is -ξ c/(16 Δy) (2 - 2 cos kΔy)² cos(k y) times the cell area (the 2Δy mode:
+    -ξ c/Δy); a linear h across is untouched away from walls."""
+    from fullmodel.surface import FreeSurface
+
+    Ly, ny = 8.0, 8
+    chute = build_chute(4.0, Ly, 1.0, 2, ny, 1, comm=MPI.COMM_SELF)
+    grid = ColumnGrid(chute, periodic=sides == "periodic", periodic_x=True)
+    surface = FreeSurface(grid, np.ones(grid.ncol), np.zeros(grid.ncol, bool))
+    rng = np.random.default_rng(1)
+    h = grid.expand(1 + 0.1 * rng.standard_normal(grid.ncol))
+    term = surface.hyperdiffusion_y(h, speed=0.5, xi=0.5)
+    assert abs(grid.fold(term).sum()) < 1e-14 * np.abs(term).sum()
+    interior = (grid.j >= 2) & (grid.j <= ny - 2) & (grid.i < grid.nx)
+    for m in (1, 2, ny // 2):
+        k = 2 * np.pi * m / Ly
+        mode = np.cos(k * grid.y)
+        rate = -0.5 * 0.5 / (16 * grid.dy) * (2 - 2 * np.cos(k * grid.dy)) ** 2
+        got = surface.hyperdiffusion_y(mode, speed=0.5, xi=0.5)
+        assert np.allclose(got[interior] / (grid.dx * grid.dy), rate * mode[interior],
+                           rtol=1e-12, atol=1e-15)
+    assert rate == pytest.approx(-0.5 * 0.5 / grid.dy)  # the 2Δy mode
+    if sides == "walls":
+        line = surface.hyperdiffusion_y(grid.y, 0.5, 0.5)
+        assert np.allclose(line[interior], 0.0, atol=1e-13)
+    assert not surface.hyperdiffusion_y(h, speed=0.5, xi=0.0).any()
