@@ -15,7 +15,8 @@ each in one function, read a :class:`~comparison.saturation.PatternRecord`:
   Landau coefficient c (> 0: subcritical, the nonlinearity accelerates the growth);
 * :func:`history` — h_min, h_max and rms_y(h - <h>_y) against t, and the run's fate:
   ``ruptured`` (the thinnest point reached the floor ``time.h_min_factor`` h0 and the
-  run stopped there), ``saturated`` (rms steady over the last quarter) or ``growing``,
+  run stopped there), ``decayed`` (rms below a tenth of its start), ``saturated`` (rms
+  steady over the last quarter) or ``growing``,
   and when h_min first falls to 0.5, 0.2 and 0.1 h0;
 * :func:`trough` — the shape of the thinnest trough at the last record: its depth, its
   width at half depth and the pit's width, in grid cells and in units of h0;
@@ -37,6 +38,7 @@ import numpy as np
 from .saturation import PatternRecord
 
 SATURATED_CHANGE = 0.01  # largest relative change of rms over the last quarter of a steady run
+DECAYED = 0.1  # a run whose rms fell below this fraction of its initial rms decayed
 LINEAR_WINDOW = (2.0, 20.0)  # the fit's amplitudes, in units of the initial amplitude …
 LINEAR_CEILING = 0.05  # … and at most this fraction of h0 (the linear regime)
 # h_min/h0 levels whose first crossing times are recorded: the thinning's course is
@@ -155,6 +157,8 @@ def history(rec: PatternRecord) -> dict:
     h_min_end = float(rec.h.min(axis=(1, 2))[-1] / rec.h0)
     if status.get("status") == "failed" and floor > 0 and h_min_end < 1.5 * floor:
         fate = "ruptured"  # it stopped with the thinnest point at the floor
+    elif rms[-1] < DECAYED * rms[0]:
+        fate = "decayed"  # back to the uniform layer
     elif change is not None and change < SATURATED_CHANGE:
         fate = "saturated"
     else:
