@@ -20,6 +20,9 @@ Time step: Δt = min(growth · Δt_prev, dt_max, and the limits of the current s
   Stokes flux), c0 = dJx/dh of the column state at h0 (A following h; 3.27 against
   2.25 for the default case), scaled with the local flux;
 - reaction: Δt ≤ reaction_safety / max|∂R/∂ρ| at the ρ dofs;
+- with ``time.hyperdiffusion_y`` > 0, the explicit damping: Δt ≤ 1/(4 c (ξ/Δx + ξ_y/Δy))
+  (without it not checked: the x-damping's own bound, Δx/(4 c ξ), is the CFL limit's
+  0.5 Δx/c at the defaults ξ = cfl = 0.5, and the CFL limit is the smaller one beyond);
 - lateral surface diffusion (explicit): Δt ≤ diffusion_safety / max(D (Δx⁻² + Δy⁻²)),
   D = |α1| h² A with α1 = (π³ + 8π - 48)/(2π³) |αy - αz|/η (thin-layer estimate; under
   ``traction_free`` α1 is that minus |αy - αz|/2η, negative: anti-diffusion, whose
@@ -161,6 +164,12 @@ def limits(sim) -> tuple[dict, float]:
                                                      1e-300)
     else:
         out["diffusion"] = math.inf
+    if tp.hyperdiffusion_y > 0:
+        # The explicit damping's fastest mode, the (π, π) checkerboard, decays at up to 4 times
+        # its lumped rate ξ c/Δx + ξ_y c/Δy under the consistent mass matrix (P1: λ_min of
+        # M_lumped⁻¹ M ≥ 1/4); AB2 is stable for λΔt in (-1, 0).
+        rate = 4 * cx * (tp.hyperdiffusion / g.dx + tp.hyperdiffusion_y / g.dy)
+        out["damping"] = 1.0 / rate if rate > 0 else math.inf
     return out, float(cx)
 
 
