@@ -16,9 +16,11 @@ rms_y(δh) against t; the fate (ruptured, saturated, growing) and when; the trou
 shape at the end; the 2Δy content (the mesh's own mode).  Per Gn, over the meshes
 (ny refined by 2): the convergence of the rupture time, or of the saturated rms.
 
-Writes ``temporal.json`` and ``temporal.png``; run folders go to DIR/gn<G>_ny<N> (one
-process each: the runs are small; start two calls with different ``--gn`` into one DIR
-to use two cores, then one ``--from-runs`` call with all of them for the record).
+Writes ``temporal.json`` and ``temporal.png`` (``--record NAME``: NAME.json, NAME.png);
+run folders go to DIR/gn<G>[_a<a>][_ly<L>]_ny<N> (one process each: the runs are small;
+start two calls with different ``--gn`` into one DIR to use two cores, then one
+``--from-runs`` call with all of them for the record; it leaves out, and lists, the
+combinations that have no finished run).
 ``--short``: one Gn, two coarse meshes, a short t_end (seconds, CI): the pipeline, not
 the physics.
 """
@@ -104,6 +106,12 @@ def analyse(folder: pathlib.Path, th: dict) -> dict:
                             J0=float(rec.params["inlet.J0"])),
         [2 * np.pi / rec.Ly])[0])
     hist = temporal.history(rec)
+    decay = None
+    if hist["fate"] == "decayed":  # the linear decay of a linearly stable box, late on
+        late = rec.t >= 0.5 * rec.t[-1]
+        rate = float(np.polyfit(rec.t[late], np.log(amplitude[late]), 1)[0])
+        decay = {"rate": rate, "t_window": [float(rec.t[late][0]), float(rec.t[-1])],
+                 "relative_error": rate / exact - 1}
     scale = saturation.grid_scale(rec)
     ny = p["h"].shape[1]
     nyquist = np.abs(np.fft.rfft(p["h"], axis=1)[:, ny // 2]) / ny / rec.h0 if ny % 2 == 0 \
@@ -114,7 +122,7 @@ def analyse(folder: pathlib.Path, th: dict) -> dict:
             "amplitude_rates": rates,
             "landau": landau | {"lambda0_relative_error": None if landau["lambda0"] is None
                                 else landau["lambda0"] / exact - 1},
-            "history": hist, "trough_end": temporal.trough(rec),
+            "history": hist, "decay": decay, "trough_end": temporal.trough(rec),
             "grid_scale": {"t": rec.t, "nyquist_amplitude_over_h0": nyquist,
                            "max_short_mode_amplitude": scale.get("max_short_mode_amplitude"),
                            "max_second_difference_y": scale["max_second_difference_y"]},
@@ -133,8 +141,35 @@ def reduced(base: Case, th: dict, amplitude: float, args) -> dict:
     fit = temporal.landau_fit(temporal.amplitude_rates(run["t"], amplitude_t, 1.0))
     exact = float(thin_stability.growth_rates(
         thin, stable_uniform_state(thin), 0.0, 2 * np.pi / th["Ly"])[0].real)
+    fields = {k: run.pop(k) for k in ("h_over_h0", "A_over_A0")}  # the record keeps lines
     return run | {"Gn_term": "none (the paper's model)", "landau": fit, "exact_rate": exact,
-                  "mode_amplitude": amplitude_t}
+                  "mode_amplitude": amplitude_t,
+                  "h_min_over_h0": fields["h_over_h0"].min(axis=1) if len(run["t"]) else [],
+                  "h_max_over_h0": fields["h_over_h0"].max(axis=1) if len(run["t"]) else []}
+
+
+def store_fields(out: pathlib.Path, stem: str, folders: list[pathlib.Path]) -> pathlib.Path:
+    """The runs' surface on the line x = 0 (the states are x-uniform: ``x_nonuniformity``
+    in the record), h(t, y) and A(t, y) in float32, gzip, one group per run with its
+    case's parameters as attributes: the data of the record, without the run folders."""
+    import h5py
+
+    path = out / f"{stem}_fields.h5"
+    tmp = path.with_suffix(".h5.tmp")
+    with h5py.File(tmp, "w") as f:
+        for folder in folders:
+            rec = saturation.load_fullmodel(folder)
+            g = f.create_group(folder.name)
+            g.create_dataset("t", data=rec.t)
+            g.create_dataset("y", data=rec.y)
+            for name in ("h", "A"):
+                g.create_dataset(name, data=getattr(rec, name)[:, :, 0].astype(np.float32),
+                                 compression="gzip", compression_opts=6)
+            g.attrs.update({k: v for k, v in rec.params.items()
+                            if isinstance(v, (int, float, str, np.number))})
+            g.attrs["h0"], g.attrs["A0"] = rec.h0, rec.A0
+    os.replace(tmp, path)
+    return path
 
 
 def across_meshes(runs: list[dict]) -> dict:
@@ -158,7 +193,7 @@ def across_meshes(runs: list[dict]) -> dict:
     return out
 
 
-def draw(record: dict, out: pathlib.Path) -> pathlib.Path:
+def draw(record: dict, out: pathlib.Path, stem: str = "temporal") -> pathlib.Path:
     from matplotlib.figure import Figure
 
     studies = [st for st in record["studies"] if st["runs"]]
@@ -188,7 +223,7 @@ def draw(record: dict, out: pathlib.Path) -> pathlib.Path:
             ax.set_xlabel("t")
         row[2].set_xlabel("y / Ly")
     fig.tight_layout()
-    path = out / "temporal.png"
+    path = out / f"{stem}.png"
     fig.savefig(path, dpi=100)
     return path
 
@@ -212,6 +247,10 @@ def main(argv=None) -> int:
                     help="analyse the run folders made before instead of running")
     ap.add_argument("--overwrite", action="store_true",
                     help="run again the runs that finished before")
+    ap.add_argument("--record", default="temporal",
+                    help="stem of the JSON and PNG written in the output folder")
+    ap.add_argument("--store-fields", action="store_true",
+                    help="also write NAME_fields.h5: h and A against (t, y) of every run")
     ap.add_argument("--short", action="store_true")
     args = ap.parse_args(argv)
     if args.short:
@@ -230,7 +269,7 @@ def main(argv=None) -> int:
               "short": args.short, "note": args.note, "from_runs": args.from_runs,
               "load_average_at_start": [round(x, 2) for x in os.getloadavg()],
               "case": base.to_dict(), "amplitudes": args.amplitude, "Ly": args.ly,
-              "floor_over_h0": base.time.h_min_factor, "studies": []}
+              "floor_over_h0": base.time.h_min_factor, "studies": [], "left_out": []}
     for Gn in args.gn:
         th = theory(base, Gn, args.ly)
         if th["Ly"] is None or (th["growth_max"] <= 0 and not args.t_end):
@@ -245,6 +284,11 @@ def main(argv=None) -> int:
                 case = case_for(base, th, ny, amplitude, args, folder)
                 info = {"t_end_asked": case.time.t_end, "folder": folder.name}
                 done = (folder / "summary.json").is_file()
+                if args.from_runs and not done:
+                    print(f"Gn = {Gn:g}, a = {amplitude:g}, ny = {ny}: no finished run in "
+                          f"{folder}; left out", flush=True)
+                    record["left_out"].append(folder.name)
+                    continue
                 if not args.from_runs and (args.overwrite or not done):
                     t1 = time.perf_counter()
                     code, summary, error = run_case(case, overwrite=True, comm=comm)
@@ -259,14 +303,19 @@ def main(argv=None) -> int:
                       f"{run['landau']['lambda0_relative_error']}, c {run['landau']['c']}",
                       flush=True)
                 runs.append(run)
+            if not runs:
+                continue
             record["studies"].append({"theory": th, "amplitude": amplitude, "runs": runs,
                                       "across_meshes": across_meshes(runs),
                                       "reduced_model": reduced(base, th, amplitude, args)})
     record["wall_s"] = time.perf_counter() - t0
     record["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
     out.mkdir(parents=True, exist_ok=True)
-    record["figure"] = draw(record, out).name
-    write_atomic(out / "temporal.json", json_dumps(record, indent=1))
+    record["figure"] = draw(record, out, args.record).name
+    if args.store_fields:
+        folders = [out / r["folder"] for st in record["studies"] for r in st["runs"]]
+        record["fields"] = store_fields(out, args.record, folders).name
+    write_atomic(out / f"{args.record}.json", json_dumps(record, indent=1))
     print(json_dumps([{"theory": s["theory"], "across_meshes": s.get("across_meshes")}
                       for s in record["studies"]], indent=1))
     return 0

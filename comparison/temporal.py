@@ -169,7 +169,9 @@ def history(rec: PatternRecord) -> dict:
     below = {f"{level:g}": (float(rec.t[np.flatnonzero(hmin_all <= level)[0]])
                             if (hmin_all <= level).any() else None)
              for level in THINNING_LEVELS}
-    out |= {"fate": fate, "t_end": t_end, "t_first_below": below, "status": status.get("status"),
+    out |= {"fate": fate, "t_end": t_end, "t_first_below": below,
+            "steps": status.get("steps"), "run_wall_s": status.get("wall"),
+            "status": status.get("status"),
             "rms_change_last_quarter": change, "floor_over_h0": floor,
             "h_min_over_h0_end": h_min_end, "rms_over_h0_end": float(rms[-1]),
             "h_max_over_h0_end": float(out["h_max_over_h0"][-1])}

@@ -248,40 +248,48 @@ print(f"quench to t = {q['t'][-1]:.1f}: crests {q['h_max_over_h0'][0]:.2f} -> "
 # without ends (`mesh.ends = "periodic"`), one exact most-unstable wavelength wide, from
 # h0 (1 + a cos 2πy/Ly): seconds to minutes per run instead of hours, on meshes down to
 # dy = 0.36. Read from the committed
-# `benchmarks/results/saturation/temporal/temporal.json` in both modes (made by
-# `benchmarks/saturation_temporal.py`; its README gives the calls and the load). Left: the
-# thinnest point against t at each Gn (finest mesh) and beyond the band's edge
+# `benchmarks/results/saturation/temporal/temporal.json` and `beyond_edge.json` in both
+# modes (made by `benchmarks/saturation_temporal.py`; the folder's README gives the calls,
+# the load and the conclusions). Left: the
+# thinnest point against t at each Gn (finest mesh); middle: beyond the band's edge
 # (Gn = 1.05, linearly stable) from several amplitudes; right: the growth rate against the
 # mode's amplitude, divided by the linear rate, against a² — a rising line is a positive
 # Landau coefficient (subcritical: the nonlinearity speeds the growth up).
 
 # %%
-temporal_file = ROOT / "benchmarks" / "results" / "saturation" / "temporal" / "temporal.json"
-temporal = json.loads(temporal_file.read_text())
-fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 3.8))
+temporal_dir = ROOT / "benchmarks" / "results" / "saturation" / "temporal"
+temporal = json.loads((temporal_dir / "temporal.json").read_text())
+beyond = json.loads((temporal_dir / "beyond_edge.json").read_text())
+fig, (ax1, ax3, ax2) = plt.subplots(1, 3, figsize=(14, 3.8))
 rows = []
-for st in temporal["studies"]:
+for st in temporal["studies"] + beyond["studies"]:
     if not st["runs"]:
         continue
     run = st["runs"][-1]  # the finest mesh
     hist, th = run["history"], st["theory"]
     label = f"Gn = {th['Gn']:g}, a = {st['amplitude']:g}"
-    ax1.plot(hist["t"], hist["h_min_over_h0"], label=f"{label} ({hist['fate']})")
+    ax = ax1 if th["box_rate"] > 0 else ax3
+    ax.plot(hist["t"], hist["h_min_over_h0"], label=f"{label}, ny = {run['ny']} ({hist['fate']})")
     rates, landau = run["amplitude_rates"], run["landau"]
     if th["box_rate"] > 0 and len(rates["rate"]):
         a = np.asarray(rates["amplitude"])
         ax2.plot(a**2, np.asarray(rates["rate"]) / th["box_rate"], "o-", ms=3, label=label)
-    conv = st["across_meshes"].get("rupture_time")
+    half = [r["history"]["t_first_below"]["0.5"] for r in st["runs"]]
     rows.append((th["Gn"], st["amplitude"], st["across_meshes"]["ny"],
-                 st["across_meshes"]["fates"], None if conv is None else conv["values"],
-                 landau.get("c"), st["reduced_model"]["fate"], st["reduced_model"]["t_fate"]))
-ax1.axhline(temporal["floor_over_h0"], color="k", lw=0.6, ls=":")
-ax1.set(xlabel="t", ylabel="h_min / h0", title="thinnest point (finest mesh)")
-ax1.legend(fontsize=6)
+                 st["across_meshes"]["fates"], [None if t is None else round(t, 1) for t in half],
+                 landau.get("c")))
+for ax, title in ((ax1, "inside the band: the thinnest point"),
+                  (ax3, "Gn = 1.05, beyond the edge: from several a")):
+    ax.axhline(temporal["floor_over_h0"], color="k", lw=0.6, ls=":")
+    ax.set(xlabel="t", ylabel="h_min / h0", title=title)
+    ax.legend(fontsize=6)
 ax2.set(xlabel="a² (mode amplitude / h0, squared)", ylabel="d ln a/dt ÷ exact λ(ky)",
         title="growth rate against amplitude")
 ax2.legend(fontsize=6)
 plt.show()
-print("Gn, a, ny, fates, rupture times, Landau c (finest), reduced model's fate at t")
+print("Gn, a, meshes ny, fates, when h_min reached 0.5 h0 on each, Landau c (finest)")
 for row in rows:
     print(row)
+print("the reduced model in the same boxes:",
+      [(st["theory"]["Gn"], st["reduced_model"]["fate"], st["reduced_model"]["t_fate"])
+       for st in temporal["studies"]])

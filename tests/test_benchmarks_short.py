@@ -180,8 +180,9 @@ def test_saturation_temporal_short(tmp_path):
     and the figure (not physics), the same analysis from the stored runs, and bad input."""
     out = tmp_path / "temporal"
     script = str(ROOT / "benchmarks" / "saturation_temporal.py")
-    res = subprocess.run([sys.executable, script, "--short", "--output", str(out)], cwd=ROOT,
-                         capture_output=True, text=True, timeout=600)
+    res = subprocess.run([sys.executable, script, "--short", "--output", str(out),
+                          "--store-fields"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     data = json.loads((out / "temporal.json").read_text())  # valid JSON: no NaN
     for key in ("case", "amplitudes", "floor_over_h0", "studies", "wall_s", "figure",
@@ -202,6 +203,14 @@ def test_saturation_temporal_short(tmp_path):
     assert red["fate"] == "growing" and abs(red["mass_defect"]) < 1e-10
     assert red["landau"]["lambda0"] == pytest.approx(red["exact_rate"], rel=1e-2)
     assert (out / "temporal.png").stat().st_size > 10_000
+    import h5py
+
+    with h5py.File(out / data["fields"]) as f:  # the runs' h(t, y) with their parameters
+        assert sorted(f) == ["gn0.35_ny12", "gn0.35_ny6"]
+        g = f["gn0.35_ny12"]
+        assert g["h"].shape == (g["t"].size, 12) and g.attrs["mesh.ends"] == "periodic"
+        h_first = g["h"][0] / g.attrs["h0"]
+        assert np.ptp(h_first) == pytest.approx(0.02, rel=1e-5)  # 1 ± a cos, a = 0.01
     again = subprocess.run([sys.executable, script, "--short", "--from-runs", "--output",
                             str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
