@@ -87,7 +87,6 @@ class PeriodicMap:
                 raise ValueError(f"periodic sides do not match: a dof on {sides} is "
                                  f"{distance.max():.3g} from every dof it could wrap to")
             reduced[image] = targets[nearest]
-        self.periodic_x = Lx is not None
 
         self.comm, self.bs = comm, bs
         self.n_owned, self.n_reduced = n_owned, n_reduced
