@@ -1,8 +1,9 @@
 r"""Do x-uniform stripes saturate?  The temporal problem at several Gn and meshes (#12).
 
     python benchmarks/saturation_temporal.py [CASE.toml] [--gn G ...] [--ny N ...] \
-        [--amplitude A] [--e-foldings E] [--t-end-max T] [--output DIR] [--note TEXT] \
-        [--from-runs] [--short]
+        [--amplitude A ...] [--ly L] [--e-foldings E] [--t-end-max T | --t-end T] \
+        [--output DIR] [--note TEXT] [--from-runs] [--overwrite] [--record NAME] \
+        [--store-fields] [--short]
 
 The far field of a pattern chute is a set of x-uniform stripes; the same stripes grow
 in time, without an inlet, in a layer periodic in x and y (``mesh.ends = "periodic"``,
@@ -11,10 +12,14 @@ layers).  For each Gn the box is one exact most-unstable wavelength wide
 (Ly = 2π/ky_max, ``fullmodel.stability``), the layer starts from h0 (1 + a cos 2πy/Ly),
 and the run goes on until t_end = E/λ_max (capped by ``--t-end-max``) or until the
 thinnest point reaches the floor 0.05 h0.  Per run (``comparison.temporal``): the
-mode's growth rate fitted in the linear stage against the exact λ(ky); h_min, h_max and
-rms_y(δh) against t; the fate (ruptured, saturated, growing) and when; the trough's
-shape at the end; the 2Δy content (the mesh's own mode).  Per Gn, over the meshes
-(ny refined by 2): the convergence of the rupture time, or of the saturated rms.
+mode's growth rate against its amplitude and the fit λ0 + c a² (λ0 against the exact
+λ(ky), the sign of c); h_min, h_max and rms_y(δh) against t; the fate (ruptured,
+decayed, saturated, growing), when, and when h_min reached 0.5, 0.2, 0.1 h0; a decaying
+box's rate; the trough's shape at the end; the 2Δy content (the mesh's own mode).  Per
+study, over the meshes (ny refined by 2): the convergence of those times, or of the
+saturated rms; and the reduced model in the same box from the same perturbation.
+``--ly`` and ``--t-end`` run a box where no mode grows (beyond the band's edge: is the
+layer stable to finite perturbations?), ``--amplitude`` several perturbations.
 
 Writes ``temporal.json`` and ``temporal.png`` (``--record NAME``: NAME.json, NAME.png);
 run folders go to DIR/gn<G>[_a<a>][_ly<L>]_ny<N> (one process each: the runs are small;

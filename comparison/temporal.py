@@ -7,7 +7,8 @@ field of a pattern chute does in x, with the mass conserved exactly.  Its statis
 each in one function, read a :class:`~comparison.saturation.PatternRecord`:
 
 * :func:`profiles` — h(t, y) at x = 0 and how far the other columns x are from it (an
-  x-uniform state stays x-uniform up to the tetrahedra's asymmetry);
+  x-uniform state stays x-uniform to rounding on ``mesh.diagonal = "right"``, up to the
+  cut's asymmetry on the alternating one);
 * :func:`mode_amplitude` and :func:`linear_rate` — the amplitude of the box's mode
   against t and its growth rate fitted where it is small, for the exact λ(ky);
 * :func:`amplitude_rates` and :func:`landau_fit` — the growth rate against the mode's
@@ -42,9 +43,10 @@ DECAYED = 0.1  # a run whose rms fell below this fraction of its initial rms dec
 LINEAR_WINDOW = (2.0, 20.0)  # the fit's amplitudes, in units of the initial amplitude …
 LINEAR_CEILING = 0.05  # … and at most this fraction of h0 (the linear regime)
 # h_min/h0 levels whose first crossing times are recorded: the thinning's course is
-# mesh-converged down to about 0.1 h0, the last descent to the floor is not (a pit one
-# or two cells wide at the trough's rim).
+# mesh-converged down to about 0.2 h0, the last descent to the floor is not (a pit one
+# or two cells wide at the trough's rim; benchmarks/results/saturation/temporal).
 THINNING_LEVELS = (0.5, 0.2, 0.1)
+EXIT_STATUS = {0: "done", 1: "failed", 2: "invalid", 75: "checkpointed"}  # fullmodel.batch
 
 
 def profiles(rec: PatternRecord) -> dict:
@@ -81,9 +83,6 @@ def linear_rate(t: np.ndarray, amplitude: np.ndarray, h0: float,
     return {"rate": float(slope), "t_window": [float(t[use[0]]), float(t[use[-1]])],
             "amplitude_window": [float(amplitude[use[0]] / h0), float(amplitude[use[-1]] / h0)],
             "records": int(use.size), "rms_residual_of_ln_a": float(np.sqrt(np.mean(resid**2)))}
-
-
-EXIT_STATUS = {0: "done", 1: "failed", 2: "invalid", 75: "checkpointed"}  # fullmodel.batch
 
 
 def amplitude_rates(t: np.ndarray, amplitude: np.ndarray, h0: float, top: float = 0.2,
