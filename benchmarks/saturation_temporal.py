@@ -69,9 +69,7 @@ def theory(case: Case, Gn: float, Ly: float | None = None) -> dict:
     physics = Case.from_dict(d).physics
     layer = stability.layer_for(physics, J0=case.inlet.J0)
     band = stability.transverse_band(layer)
-    if Ly is None and band["ky_max"] is None:
-        Ly = None  # no band: the caller needs --ly
-    elif Ly is None:
+    if Ly is None and band["ky_max"] is not None:  # without a band the caller gives --ly
         Ly = 2 * np.pi / band["ky_max"]
     box_rate = None if Ly is None else float(stability.transverse_growth(
         layer, [2 * np.pi / Ly])[0])
@@ -269,6 +267,11 @@ def main(argv=None) -> int:
     comm = MPI.COMM_SELF  # small runs, one process each
     out = pathlib.Path(args.output)
     base = load_case(args.case)
+    if base.mesh.ends != "periodic" or base.initial.h0 != 0:
+        print(f"error: {args.case}: the study needs mesh.ends = 'periodic' and "
+              "initial.h0 = 0 (the layer carrying inlet.J0, whose linear theory it uses)",
+              file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     record = {"benchmark": "saturation_temporal", "case_file": args.case,
               "short": args.short, "note": args.note, "from_runs": args.from_runs,

@@ -225,3 +225,8 @@ def test_saturation_temporal_short(tmp_path):
                           "--ny", "7"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "ny must be even" in bad.stderr
     assert not (tmp_path / "bad").exists()
+    chute = subprocess.run([sys.executable, script, "--short", "--output", str(tmp_path / "bad"),
+                            str(ROOT / "fullmodel" / "cases" / "default.toml")], cwd=ROOT,
+                           capture_output=True, text=True, timeout=120)
+    assert chute.returncode == 2 and "mesh.ends = 'periodic'" in chute.stderr
+    assert not (tmp_path / "bad").exists()
