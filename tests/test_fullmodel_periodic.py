@@ -1,6 +1,7 @@
 """Periodic sides (fullmodel.solvers.periodic): the prolongation u = P û against a
-manufactured solution, and the chute with periodic sides against the column state, the
-mass balance, one rank and the reduced dispersion relation.
+manufactured solution (periodic in y, and in x and y for periodic ends), and the chute
+with periodic sides against the column state, the mass balance, one rank and the reduced
+dispersion relation.
 
 Measured (serial; λ fitted over the second half of t ≤ 60, δ0 = 1.5, h0 = 2.33, ky = 0.2,
 nz = 4): walls λ = 0.023228, 0.023100 at 8, 16 cells per half wavelength (first order in
@@ -27,20 +28,22 @@ from fullmodel.solvers.periodic import PeriodicMap
 from geometry import Tags, build_chute
 
 
-def _poisson_error(n, comm):
-    """-∇²u = f with u = sin(2πy + 0.3) sin(πx/2) sin(πz) on [0, 2] × [0, 1] × [0, 1]:
-    Dirichlet on the ends, bottom and top, periodic in y (P2)."""
+def _poisson_error(n, comm, periodic_ends=False):
+    """-∇²u = f on [0, 2] × [0, 1] × [0, 1] (P2), periodic in y, with
+    u = sin(2πy + 0.3) sin(πx/2) sin(πz) and Dirichlet on the ends, bottom and top; or
+    (``periodic_ends``) u = sin(2πy + 0.3) cos(πx + 0.7) sin(πz), periodic in x too and
+    Dirichlet on the bottom and top only."""
     chute = build_chute(2.0, 1.0, 1.0, 2 * n, n, n, comm=comm)
     msh = chute.msh
     V = fem.FunctionSpace(msh, ("Lagrange", 2))
     x = ufl.SpatialCoordinate(msh)
-    exact = ufl.sin(2 * math.pi * x[1] + 0.3) * ufl.sin(math.pi * x[0] / 2) * ufl.sin(
-        math.pi * x[2])
+    along_x = ufl.cos(math.pi * x[0] + 0.7) if periodic_ends else ufl.sin(math.pi * x[0] / 2)
+    exact = ufl.sin(2 * math.pi * x[1] + 0.3) * along_x * ufl.sin(math.pi * x[2])
     u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
     a = fem.form(ufl.inner(ufl.grad(u), ufl.grad(v)) * ufl.dx)
     L = fem.form(-ufl.div(ufl.grad(exact)) * v * ufl.dx)
-    facets = np.concatenate([chute.facets(t) for t in (Tags.BOTTOM, Tags.SURFACE, Tags.INLET,
-                                                        Tags.OUTLET)])
+    tags = (Tags.BOTTOM, Tags.SURFACE) + (() if periodic_ends else (Tags.INLET, Tags.OUTLET))
+    facets = np.concatenate([chute.facets(t) for t in tags])
     bc = fem.dirichletbc(PETSc.ScalarType(0), fem.locate_dofs_topological(V, 2, facets), V)
     A = fem_petsc.assemble_matrix(a, bcs=[bc])
     A.assemble()
@@ -48,7 +51,7 @@ def _poisson_error(n, comm):
     fem_petsc.apply_lifting(b, [a], [[bc]])
     b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
     fem_petsc.set_bc(b, [bc])
-    periodic = PeriodicMap(V, 1.0)
+    periodic = PeriodicMap(V, 1.0, Lx=2.0 if periodic_ends else None)
     A_hat = periodic.reduce(A)
     b_hat, x_hat = periodic.fold(b, periodic.create_vector()), periodic.create_vector()
     ksp = PETSc.KSP().create(comm)
@@ -60,8 +63,11 @@ def _poisson_error(n, comm):
     assert ksp.getConvergedReason() > 0
     uh = fem.Function(V)
     periodic.expand(x_hat, uh)
-    # The unknowns are the dofs off y = Ly: (4n+1)(2n+1) nodes of that side are images.
-    assert periodic.size_global == V.dofmap.index_map.size_global - (4 * n + 1) * (2 * n + 1)
+    # P2 nodes on a (4n+1) × (2n+1) × (2n+1) lattice.  The images: the (4n+1)(2n+1) nodes
+    # of y = Ly; with periodic ends those on x = Lx or y = Ly, (2n+1)[(4n+1)(2n+1) - 4n 2n].
+    side = (4 * n + 1) * (2 * n + 1)
+    images = (2 * n + 1) * (side - 4 * n * 2 * n) if periodic_ends else side
+    assert periodic.size_global == V.dofmap.index_map.size_global - images
     error = comm.allreduce(fem.assemble_scalar(fem.form((uh - exact) ** 2 * ufl.dx)),
                            op=MPI.SUM)
     for obj in (ksp, A, A_hat, b, b_hat, x_hat):
@@ -100,6 +106,40 @@ def test_sides_that_do_not_match_are_refused():
     V = fem.FunctionSpace(chute.msh, ("Lagrange", 1))
     with pytest.raises(ValueError, match="periodic sides do not match"):
         PeriodicMap(V, 0.75)
+
+
+@pytest.mark.parallel
+def test_prolongation_periodic_in_x_and_y_converges_at_third_order_for_p2(comm):
+    errors = [_poisson_error(n, comm, periodic_ends=True)[0] for n in (2, 4, 8)]
+    rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    # Measured: 2.92, 2.87 (errors 1.6e-1, 2.1e-2, 2.9e-3).
+    assert rates.min() > 2.75 and errors[-1] < 4e-3
+
+
+@pytest.mark.parallel
+def test_with_periodic_ends_the_corner_takes_the_value_of_the_origin(comm):
+    _, uh = _poisson_error(2, comm, periodic_ends=True)
+    V = uh.function_space
+    n = V.dofmap.index_map.size_local
+    x, u = V.tabulate_dof_coordinates()[:n], uh.x.array[:n]
+    values = {}
+    for corner, name in (((0.0, 0.0), "origin"), ((2.0, 1.0), "far"), ((2.0, 0.0), "x seam"),
+                         ((0.0, 1.0), "y seam")):
+        at = (np.abs(x[:, 0] - corner[0]) < 1e-12) & (np.abs(x[:, 1] - corner[1]) < 1e-12)
+        pairs = np.concatenate(comm.allgather(np.column_stack([x[at, 2], u[at]])))
+        values[name] = pairs[np.argsort(pairs[:, 0])]
+    assert np.ptp(values["origin"][:, 1]) > 0.1  # u varies along the edge: not vacuous
+    for name in ("far", "x seam", "y seam"):
+        assert np.max(np.abs(values[name] - values["origin"])) < 1e-14
+
+
+def test_ends_that_do_not_match_are_refused():
+    chute = build_chute(2.0, 1.0, 1.0, 2, 2, 1, comm=MPI.COMM_SELF)
+    V = fem.FunctionSpace(chute.msh, ("Lagrange", 1))
+    with pytest.raises(ValueError, match="periodic ends do not match"):
+        PeriodicMap(V, None, Lx=1.5)
+    with pytest.raises(ValueError, match="needs Ly, Lx or both"):
+        PeriodicMap(V, None)
 
 
 def test_periodic_case_refuses_odd_modes_in_one_message():

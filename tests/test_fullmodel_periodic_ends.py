@@ -1,9 +1,10 @@
 """Periodic ends (``mesh.ends = "periodic"``): x = Lx identified with x = 0 as well.
 
-The prolongation against a manufactured solution periodic in x and y; the case's
-refusals; the uniform flowing layer against its column state; and the temporal growth
-of the box's transverse mode against the exact linear theory
-(``fullmodel.stability.transverse_growth``), on one and two ranks.
+The case's refusals; the uniform flowing layer against its column state; the transverse
+damping's rates; and the temporal growth of the box's transverse mode against the exact
+linear theory (``fullmodel.stability.transverse_growth``), on one and two ranks.  The
+prolongation periodic in x and y against a manufactured solution:
+``tests/test_fullmodel_periodic.py``.
 
 Measured (serial; report point with Gn = 0.35, Ly = 19.76 = 2π/ky_max, Lx = 4, nx = 2,
 nz = 4, a = 1e-3, λ fitted over 20 ≤ t ≤ 60): exact λ = 0.0182553; ny = 8: 0.0181773
@@ -11,99 +12,16 @@ nz = 4, a = 1e-3, λ fitted over 20 ≤ t ≤ 60): exact λ = 0.0182553; ny = 8:
 errors, nz = 4 and the time step, below 1e-3 from ny = 16 on).
 """
 
-import math
-
 import numpy as np
 import pytest
-import ufl
-from dolfinx import fem
-from dolfinx.fem import petsc as fem_petsc
 from mpi4py import MPI
-from petsc4py import PETSc
 
 from common.records import ConfigError
 from fullmodel import stability
 from fullmodel.case import Case
 from fullmodel.simulation import Simulation
-from fullmodel.solvers.periodic import PeriodicMap
 from fullmodel.surface import ColumnGrid
-from geometry import Tags, build_chute
-
-
-def _poisson_error(n, comm):
-    """-∇²u = f with u = sin(2πy + 0.3) cos(πx + 0.7) sin(πz) on [0, 2] × [0, 1] × [0, 1]:
-    Dirichlet on the bottom and the top, periodic in x and in y (P2)."""
-    chute = build_chute(2.0, 1.0, 1.0, 2 * n, n, n, comm=comm)
-    V = fem.FunctionSpace(chute.msh, ("Lagrange", 2))
-    x = ufl.SpatialCoordinate(chute.msh)
-    exact = (ufl.sin(2 * math.pi * x[1] + 0.3) * ufl.cos(math.pi * x[0] + 0.7)
-             * ufl.sin(math.pi * x[2]))
-    u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
-    a = fem.form(ufl.inner(ufl.grad(u), ufl.grad(v)) * ufl.dx)
-    L = fem.form(-ufl.div(ufl.grad(exact)) * v * ufl.dx)
-    facets = np.concatenate([chute.facets(t) for t in (Tags.BOTTOM, Tags.SURFACE)])
-    bc = fem.dirichletbc(PETSc.ScalarType(0), fem.locate_dofs_topological(V, 2, facets), V)
-    A = fem_petsc.assemble_matrix(a, bcs=[bc])
-    A.assemble()
-    b = fem_petsc.assemble_vector(L)
-    fem_petsc.apply_lifting(b, [a], [[bc]])
-    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-    fem_petsc.set_bc(b, [bc])
-    periodic = PeriodicMap(V, 1.0, Lx=2.0)
-    A_hat = periodic.reduce(A)
-    b_hat, x_hat = periodic.fold(b, periodic.create_vector()), periodic.create_vector()
-    ksp = PETSc.KSP().create(comm)
-    ksp.setOperators(A_hat)
-    ksp.setType("preonly")
-    ksp.getPC().setType("lu")
-    ksp.getPC().setFactorSolverType("mumps")
-    ksp.solve(b_hat, x_hat)
-    uh = fem.Function(V)
-    periodic.expand(x_hat, uh)
-    # P2 nodes on a (4n+1) × (2n+1) × (2n+1) lattice; the images are those on x = Lx or
-    # y = Ly: (2n+1)[(4n+1)(2n+1) - 4n · 2n].
-    lattice = (4 * n + 1) * (2 * n + 1)
-    assert periodic.size_global == V.dofmap.index_map.size_global - (2 * n + 1) * (
-        lattice - 4 * n * 2 * n)
-    error = comm.allreduce(fem.assemble_scalar(fem.form((uh - exact) ** 2 * ufl.dx)),
-                           op=MPI.SUM)
-    for obj in (ksp, A, A_hat, b, b_hat, x_hat):
-        obj.destroy()
-    return math.sqrt(error), uh
-
-
-@pytest.mark.parallel
-def test_prolongation_periodic_in_x_and_y_converges_at_third_order_for_p2(comm):
-    errors = [_poisson_error(n, comm)[0] for n in (2, 4, 8)]
-    rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
-    # Measured: 2.92, 2.87 (errors 1.6e-1, 2.1e-2, 2.9e-3).
-    assert rates.min() > 2.75 and errors[-1] < 4e-3
-
-
-@pytest.mark.parallel
-def test_the_corner_takes_the_value_of_the_origin(comm):
-    _, uh = _poisson_error(2, comm)
-    V = uh.function_space
-    n = V.dofmap.index_map.size_local
-    x, u = V.tabulate_dof_coordinates()[:n], uh.x.array[:n]
-    values = {}
-    for corner, name in (((0.0, 0.0), "origin"), ((2.0, 1.0), "far"), ((2.0, 0.0), "x seam"),
-                         ((0.0, 1.0), "y seam")):
-        at = (np.abs(x[:, 0] - corner[0]) < 1e-12) & (np.abs(x[:, 1] - corner[1]) < 1e-12)
-        pairs = np.concatenate(comm.allgather(np.column_stack([x[at, 2], u[at]])))
-        values[name] = pairs[np.argsort(pairs[:, 0])]
-    assert np.ptp(values["origin"][:, 1]) > 0.1  # u varies along the edge: not vacuous
-    for name in ("far", "x seam", "y seam"):
-        assert np.max(np.abs(values[name] - values["origin"])) < 1e-14
-
-
-def test_ends_that_do_not_match_are_refused():
-    chute = build_chute(2.0, 1.0, 1.0, 2, 2, 1, comm=MPI.COMM_SELF)
-    V = fem.FunctionSpace(chute.msh, ("Lagrange", 1))
-    with pytest.raises(ValueError, match="periodic ends do not match"):
-        PeriodicMap(V, None, Lx=1.5)
-    with pytest.raises(ValueError, match="needs Ly, Lx or both"):
-        PeriodicMap(V, None)
+from geometry import build_chute
 
 
 def test_periodic_ends_refuse_odd_x_modes_and_one_cell_in_one_message():
