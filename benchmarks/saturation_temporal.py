@@ -86,13 +86,17 @@ def run_folder(out: pathlib.Path, Gn: float, ny: int, amplitude: float = DEFAULT
     return out / "_".join([f"gn{Gn:g}", *tags, f"ny{ny}"])
 
 
+def t_end_for(th: dict, args) -> float:
+    """--t-end, or E e-foldings of the fastest mode capped by --t-end-max."""
+    return args.t_end if args.t_end else min(args.t_end_max, args.e_foldings / th["growth_max"])
+
+
 def case_for(base: Case, th: dict, ny: int, amplitude: float, args, folder) -> Case:
     d = base.to_dict()
     d["physics"]["Gn"] = th["Gn"]
     d["mesh"] |= {"Ly": th["Ly"], "ny": ny}
     d["initial"]["amplitude"] = amplitude
-    d["time"]["t_end"] = args.t_end if args.t_end else min(
-        args.t_end_max, args.e_foldings / th["growth_max"])
+    d["time"]["t_end"] = t_end_for(th, args)
     d["output"]["directory"] = str(folder)
     return Case.from_dict(d)
 
@@ -138,8 +142,7 @@ def reduced(base: Case, th: dict, amplitude: float, args) -> dict:
     p = base.physics
     thin = thin_layer_params(delta0=p.delta0, beta=p.beta, G=p.G, eta=p.eta,
                              alpha_y=p.alpha_y, J0=base.inlet.J0)
-    t_end = args.t_end if args.t_end else min(args.t_end_max, args.e_foldings / th["growth_max"])
-    run = temporal.reduced_model_run(thin, th["Ly"], REDUCED_NY, amplitude, t_end)
+    run = temporal.reduced_model_run(thin, th["Ly"], REDUCED_NY, amplitude, t_end_for(th, args))
     amplitude_t = temporal.mode_amplitude(run["h_over_h0"])
     fit = temporal.landau_fit(temporal.amplitude_rates(run["t"], amplitude_t, 1.0))
     exact = float(thin_stability.growth_rates(

@@ -153,7 +153,8 @@ def history(rec: PatternRecord) -> dict:
     floor = float(rec.params.get("time.h_min_factor", 0.0))
     last = rec.t >= rec.t[0] + 0.75 * (rec.t[-1] - rec.t[0])
     change = float(np.ptp(rms[last]) / max(rms[last].mean(), 1e-300)) if last.sum() > 1 else None
-    h_min_end = float(rec.h.min(axis=(1, 2))[-1] / rec.h0)
+    hmin_all = rec.h.min(axis=(1, 2)) / rec.h0
+    h_min_end = float(hmin_all[-1])
     if status.get("status") == "failed" and floor > 0 and h_min_end < 1.5 * floor:
         fate = "ruptured"  # it stopped with the thinnest point at the floor
     elif rms[-1] < DECAYED * rms[0]:
@@ -164,7 +165,6 @@ def history(rec: PatternRecord) -> dict:
         fate = "growing"
     # The run stops a few steps after the last record; its summary has the final time.
     t_end = float(status["t"]) if status.get("t") is not None else float(rec.t[-1])
-    hmin_all = rec.h.min(axis=(1, 2)) / rec.h0
     below = {f"{level:g}": (float(rec.t[np.flatnonzero(hmin_all <= level)[0]])
                             if (hmin_all <= level).any() else None)
              for level in THINNING_LEVELS}

@@ -186,15 +186,13 @@ class SurfaceFluxForms:
     def fluxes(self) -> SurfaceFluxes:
         g = self.grid
         residual = g.column_sum(self._residual)
-        if g.periodic_x:  # x = Lx is a seam, not an outlet: nothing leaves
-            return SurfaceFluxes(residual=residual, Jx=g.lumped(g.column_sum(self._Jx)),
-                                 Jy=g.lumped(g.column_sum(self._Jy)), outlet=0.0,
-                                 inlet_face=0.0)
-        residual -= g.column_sum(self._outlet_weighted)
+        outlet = inlet_face = 0.0  # periodic ends: x = Lx is a seam, nothing leaves
+        if not g.periodic_x:
+            residual -= g.column_sum(self._outlet_weighted)
+            outlet, inlet_face = self._scalar(self._outlet), self._scalar(self._inlet)
         return SurfaceFluxes(residual=residual, Jx=g.lumped(g.column_sum(self._Jx)),
-                             Jy=g.lumped(g.column_sum(self._Jy)),
-                             outlet=self._scalar(self._outlet),
-                             inlet_face=self._scalar(self._inlet))
+                             Jy=g.lumped(g.column_sum(self._Jy)), outlet=outlet,
+                             inlet_face=inlet_face)
 
     def amplitude(self) -> np.ndarray:
         """A(x, y) at the columns (lumped projection of the per-column ansatz amplitude)."""
@@ -228,6 +226,28 @@ def base_mass_matrix(grid: ColumnGrid):
     if not np.allclose(np.asarray(M.sum(axis=1)).ravel(), grid.mass, rtol=1e-12, atol=0):
         raise RuntimeError("the base triangulation does not match the chute's columns")
     return M
+
+
+def squared_second_difference(H: np.ndarray, axis: int, periodic: bool) -> np.ndarray:
+    """L² H along ``axis`` of a column grid, L = DᵀD with D the differences between
+    neighbours: no flux past the two end lines, or (``periodic``) periodic differences on
+    the unique lines with the seam line (the last, an image) set to 0."""
+    V = np.moveaxis(H, axis, 0)
+    out = np.zeros_like(V)
+    if periodic:
+        U = V[:-1]
+        L1 = 2 * U - np.roll(U, 1, axis=0) - np.roll(U, -1, axis=0)
+        out[:-1] = 2 * L1 - np.roll(L1, 1, axis=0) - np.roll(L1, -1, axis=0)
+        return np.moveaxis(out, 0, axis)
+
+    def Dt(v):
+        r = np.zeros((v.shape[0] + 1,) + v.shape[1:])
+        r[:-1] -= v
+        r[1:] += v
+        return r
+
+    out = Dt(np.diff(Dt(np.diff(V, axis=0)), axis=0))
+    return np.moveaxis(out, 0, axis)
 
 
 class FreeSurface:
@@ -265,37 +285,19 @@ class FreeSurface:
         """The conservative fourth-order damping along x, -γ ΔxΔy w_j (Lₓ² h)_ij, added to R.
 
         Lₓ = DᵀD, D the differences between x-neighbours on each grid line (no flux past
-        the ends), so Σ_ij of the term is 0 exactly; w_j = 1/2 on the lines y = 0, Ly.
-        γ = ξ c/(16 Δx): the 2Δx mode decays at the rate ξ c/Δx, a long wave k at
-        ξ c k⁴ Δx³/16 (for k Δx = 0.2 that is 1e-4 of the 2Δx rate).  It removes the
-        odd-even (2Δx) mode that the central Galerkin fluxes leave undamped.
+        the ends; periodic with periodic ends), so Σ_ij of the term is 0 exactly;
+        w_j = 1/2 on the lines y = 0, Ly.  γ = ξ c/(16 Δx): the 2Δx mode decays at the
+        rate ξ c/Δx, a long wave k at ξ c k⁴ Δx³/16 (for k Δx = 0.2 that is 1e-4 of the
+        2Δx rate).  It removes the odd-even (2Δx) mode that the central Galerkin fluxes
+        leave undamped.
         """
         g = self.grid
         if xi == 0.0 or speed == 0.0 or g.nx < 2:
             return np.zeros(g.ncol)
-        H = g.as_grid(h)
         w = np.ones(g.ny + 1)
         w[[0, -1]] = 0.5
         gamma = xi * speed / (16 * g.dx)
-        if g.periodic_x:
-            # Periodic differences on the unique columns i < nx; the seam column i = nx
-            # gets 0, and folding adds nothing to its source (the images' rows are 0).
-            U = H[:, :-1]
-            L1 = 2 * U - np.roll(U, 1, axis=1) - np.roll(U, -1, axis=1)
-            L2 = np.zeros_like(H)
-            L2[:, :-1] = 2 * L1 - np.roll(L1, 1, axis=1) - np.roll(L1, -1, axis=1)
-            return (-gamma * g.dx * g.dy * w[:, None] * L2).ravel()
-
-        def D(a):
-            return np.diff(a, axis=1)
-
-        def Dt(v):
-            out = np.zeros((v.shape[0], v.shape[1] + 1))
-            out[:, :-1] -= v
-            out[:, 1:] += v
-            return out
-
-        L2 = Dt(D(Dt(D(H))))
+        L2 = squared_second_difference(g.as_grid(h), axis=1, periodic=g.periodic_x)
         return (-gamma * g.dx * g.dy * w[:, None] * L2).ravel()
 
     def hyperdiffusion_y(self, h: np.ndarray, speed: float, xi: float) -> np.ndarray:
@@ -309,29 +311,13 @@ class FreeSurface:
         g = self.grid
         if xi == 0.0 or speed == 0.0 or g.ny < 2:
             return np.zeros(g.ncol)
-        H = g.as_grid(h)
         w = np.ones(g.nx + 1)
         if g.periodic_x:
             w[-1] = 0.0
         else:
             w[[0, -1]] = 0.5
         gamma = xi * speed / (16 * g.dy)
-        L2 = np.zeros_like(H)
-        if g.periodic_y:
-            U = H[:-1]
-            L1 = 2 * U - np.roll(U, 1, axis=0) - np.roll(U, -1, axis=0)
-            L2[:-1] = 2 * L1 - np.roll(L1, 1, axis=0) - np.roll(L1, -1, axis=0)
-        else:
-            def D(a):
-                return np.diff(a, axis=0)
-
-            def Dt(v):
-                out = np.zeros((v.shape[0] + 1, v.shape[1]))
-                out[:-1] -= v
-                out[1:] += v
-                return out
-
-            L2 = Dt(D(Dt(D(H))))
+        L2 = squared_second_difference(g.as_grid(h), axis=0, periodic=g.periodic_y)
         return (-gamma * g.dx * g.dy * w[None, :] * L2).ravel()
 
     def rate(self, fluxes: SurfaceFluxes, damping: np.ndarray | None = None
