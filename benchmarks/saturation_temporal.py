@@ -103,11 +103,9 @@ def case_for(base: Case, th: dict, ny: int, amplitude: float, args, folder) -> C
 
 def analyse(folder: pathlib.Path, th: dict) -> dict:
     rec = saturation.load_fullmodel(folder)
-    p = temporal.profiles(rec)
-    amplitude = temporal.mode_amplitude(p["h"])
-    linear = temporal.linear_rate(rec.t, amplitude, rec.h0)
-    rates = temporal.amplitude_rates(rec.t, amplitude, rec.h0)
-    landau = temporal.landau_fit(rates)
+    growth = temporal.growth_statistics(rec)
+    linear, landau = growth["linear"], growth["landau"]
+    amplitude = growth["mode_amplitude_over_h0"] * rec.h0
     exact = float(stability.transverse_growth(
         stability.layer_for(Case.from_toml(folder / "case.toml").physics,
                             J0=float(rec.params["inlet.J0"])),
@@ -115,25 +113,24 @@ def analyse(folder: pathlib.Path, th: dict) -> dict:
     hist = temporal.history(rec)
     decay = None
     if hist["fate"] == "decayed":  # the linear decay of a linearly stable box, late on
-        late = rec.t >= 0.5 * rec.t[-1]
-        rate = float(np.polyfit(rec.t[late], np.log(amplitude[late]), 1)[0])
-        decay = {"rate": rate, "t_window": [float(rec.t[late][0]), float(rec.t[-1])],
-                 "relative_error": rate / exact - 1}
+        decay = temporal.late_decay(rec.t, amplitude)
+        decay["relative_error"] = decay["rate"] / exact - 1
     scale = saturation.grid_scale(rec)
-    ny = p["h"].shape[1]
-    nyquist = np.abs(np.fft.rfft(p["h"], axis=1)[:, ny // 2]) / ny / rec.h0 if ny % 2 == 0 \
+    h = rec.h[:, :, 0]
+    ny = h.shape[1]
+    nyquist = np.abs(np.fft.rfft(h, axis=1)[:, ny // 2]) / ny / rec.h0 if ny % 2 == 0 \
         else np.zeros(rec.t.size)
     return {"ny": ny, "dy": rec.Ly / ny, "exact_rate": exact,
             "linear": linear | {"relative_error": None if linear["rate"] is None
                                 else linear["rate"] / exact - 1},
-            "amplitude_rates": rates,
+            "amplitude_rates": growth["amplitude_rates"],
             "landau": landau | {"lambda0_relative_error": None if landau["lambda0"] is None
                                 else landau["lambda0"] / exact - 1},
             "history": hist, "decay": decay, "trough_end": temporal.trough(rec),
             "grid_scale": {"t": rec.t, "nyquist_amplitude_over_h0": nyquist,
                            "max_short_mode_amplitude": scale.get("max_short_mode_amplitude"),
                            "max_second_difference_y": scale["max_second_difference_y"]},
-            "mode_amplitude_over_h0": amplitude / rec.h0}
+            "mode_amplitude_over_h0": growth["mode_amplitude_over_h0"]}
 
 
 def reduced(base: Case, th: dict, amplitude: float, args) -> dict:

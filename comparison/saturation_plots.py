@@ -193,3 +193,32 @@ def plot_all(records: dict, results: dict, out) -> list[pathlib.Path]:
     if "a_priori_amplitude" in results["full"]:
         paths.append(amplitude_equation(results["full"]["a_priori_amplitude"], out))
     return paths
+
+
+def thinning(record: dict, out: pathlib.Path) -> pathlib.Path:
+    """A temporal record (``comparison.report.compute.temporal_record``): h_min/h0 against
+    t, one panel per study (Gn, initial amplitude), one line per mesh, with the levels
+    0.5 and 0.2 h0 and the floor."""
+    studies = record["studies"]
+    cols = min(4, len(studies))
+    rows = -(-len(studies) // cols)
+    fig = Figure(figsize=(3.4 * cols, 2.6 * rows))
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
+    for ax, st in zip(axes, studies, strict=False):
+        for run in st["runs"]:
+            ax.plot(run["t"], run["h_min_over_h0"], lw=1,
+                    label=f"ny {run['ny']}: {run['fate']} ({run['t_end']:.4g})")
+        for level in (0.5, 0.2):
+            ax.axhline(level, color="0.6", lw=0.5, ls="--")
+        ax.axhline(record["floor_over_h0"], color="k", lw=0.6, ls=":")
+        ax.set_ylim(0, 1.05)
+        ax.set_title(f"Gn = {st['Gn']:g}, a = {st['amplitude']:g}, Ly = {st['Ly']:.4g}: "
+                     f"λ = {st['box_rate']:.3g}", fontsize=8)
+        ax.set_xlabel("t", fontsize=8)
+        ax.set_ylabel("h_min / h0", fontsize=8)
+        ax.legend(fontsize=6)
+    for ax in axes[len(studies):]:
+        ax.set_visible(False)
+    fig.suptitle(f"{record['label']}: the thinnest point of x-uniform stripes grown in time",
+                 fontsize=9)
+    return _save(fig, out, f"temporal_{record['label']}.png")

@@ -14,13 +14,17 @@ each in one function, read a :class:`~comparison.saturation.PatternRecord`:
 * :func:`amplitude_rates` and :func:`landau_fit` — the growth rate against the mode's
   amplitude, and its fit λ0 + c a²: the linear rate as a → 0, and the sign of the
   Landau coefficient c (> 0: subcritical, the nonlinearity accelerates the growth);
+* :func:`growth_statistics` — those three together, what the mode's amplitude says, and
+  :func:`late_decay`, the rate of a mode that decays;
 * :func:`history` — h_min, h_max and rms_y(h - <h>_y) against t, and the run's fate:
   ``ruptured`` (the thinnest point reached the floor ``time.h_min_factor`` h0 and the
   run stopped there), ``decayed`` (rms below a tenth of its start), ``saturated`` (rms
   steady over the last quarter) or ``growing``,
-  and when h_min first falls to 0.5, 0.2 and 0.1 h0;
+  and when h_min first falls to 0.5, 0.2 and 0.1 h0 (:func:`thinning_times`);
 * :func:`trough` — the shape of the thinnest trough at the last record: its depth, its
   width at half depth and the pit's width, in grid cells and in units of h0;
+* :func:`record_from_fields` — a run of a study's stored fields (``NAME_fields.h5``) as a
+  record, for the statistics above without the run folders;
 * :func:`convergence` — a quantity on meshes refined by 2: the differences and the
   observed order;
 * :func:`reduced_model_run` — the reduced model (the paper's eqs. 14-16, which have no
@@ -128,6 +132,44 @@ def landau_fit(rates: dict, weakly_nonlinear: float = 0.08) -> dict:
             "subcritical": bool(c > 0)}
 
 
+def late_decay(t: np.ndarray, amplitude: np.ndarray) -> dict:
+    """The rate of a decaying mode over the second half of the run (its linear decay)."""
+    late = t >= 0.5 * t[-1]
+    return {"rate": float(np.polyfit(t[late], np.log(amplitude[late]), 1)[0]),
+            "t_window": [float(t[late][0]), float(t[-1])]}
+
+
+def growth_statistics(rec: PatternRecord) -> dict:
+    """What the box's mode says (line x = 0): its amplitude/h0 against t, the linear
+    rate, the rates against the amplitude and their fit λ0 + c a²."""
+    amplitude = mode_amplitude(profiles(rec)["h"])
+    rates = amplitude_rates(rec.t, amplitude, rec.h0)
+    return {"mode_amplitude_over_h0": amplitude / rec.h0,
+            "linear": linear_rate(rec.t, amplitude, rec.h0),
+            "amplitude_rates": rates, "landau": landau_fit(rates)}
+
+
+def thinning_times(rec: PatternRecord) -> dict:
+    """When the thinnest point of the record first falls to each of THINNING_LEVELS h0
+    (None: not reached)."""
+    h_min = rec.h.min(axis=(1, 2)) / rec.h0
+    return {f"{level:g}": (float(rec.t[np.flatnonzero(h_min <= level)[0]])
+                           if (h_min <= level).any() else None)
+            for level in THINNING_LEVELS}
+
+
+def record_from_fields(group) -> PatternRecord:
+    """One run of a study's ``NAME_fields.h5`` (``benchmarks/saturation_temporal.py
+    --store-fields``: h and A on the line x = 0 against t, the case's parameters as
+    attributes) as a record of one column line."""
+    attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in group.attrs.items()}
+    line = {name: np.asarray(group[name][()], dtype=float)[:, :, None] for name in ("h", "A")}
+    return PatternRecord(model="full", t=np.asarray(group["t"][()], dtype=float),
+                         x=np.zeros(1), y=np.asarray(group["y"][()], dtype=float),
+                         h=line["h"], A=line["A"], h0=float(attrs["h0"]),
+                         A0=float(attrs["A0"]), periodic=True, params=attrs)
+
+
 def run_status(rec: PatternRecord) -> dict:
     """The run's ``summary.json`` (status, error, t reached) if the folder has one; a
     summary with an ``exit_code`` (``fullmodel.runner.run_case``'s) gets its status."""
@@ -153,8 +195,7 @@ def history(rec: PatternRecord) -> dict:
     floor = float(rec.params.get("time.h_min_factor", 0.0))
     last = rec.t >= rec.t[0] + 0.75 * (rec.t[-1] - rec.t[0])
     change = float(np.ptp(rms[last]) / max(rms[last].mean(), 1e-300)) if last.sum() > 1 else None
-    hmin_all = rec.h.min(axis=(1, 2)) / rec.h0
-    h_min_end = float(hmin_all[-1])
+    h_min_end = float(rec.h[-1].min() / rec.h0)
     if status.get("status") == "failed" and floor > 0 and h_min_end < 1.5 * floor:
         fate = "ruptured"  # it stopped with the thinnest point at the floor
     elif rms[-1] < DECAYED * rms[0]:
@@ -165,10 +206,7 @@ def history(rec: PatternRecord) -> dict:
         fate = "growing"
     # The run stops a few steps after the last record; its summary has the final time.
     t_end = float(status["t"]) if status.get("t") is not None else float(rec.t[-1])
-    below = {f"{level:g}": (float(rec.t[np.flatnonzero(hmin_all <= level)[0]])
-                            if (hmin_all <= level).any() else None)
-             for level in THINNING_LEVELS}
-    out |= {"fate": fate, "t_end": t_end, "t_first_below": below,
+    out |= {"fate": fate, "t_end": t_end, "t_first_below": thinning_times(rec),
             "steps": status.get("steps"), "run_wall_s": status.get("wall"),
             "status": status.get("status"),
             "rms_change_last_quarter": change, "floor_over_h0": floor,

@@ -180,3 +180,18 @@ for st in inp["data"]["saturation"]["result"]["studies"]:
         ax.imshow(plt.imread(out / "saturation" / st["label"] / name))
         ax.axis("off")
     plt.show()
+
+# %% [markdown]
+# The temporal records (`benchmarks/saturation_temporal.py`): x-uniform stripes grown in
+# time in a layer periodic in x and y, each study's finest mesh — the linear rate λ0
+# against the exact one, the Landau coefficient c (> 0: subcritical), when the thinnest
+# point reached 0.5 h0, and the fate.
+
+# %%
+for rec in inp["data"]["saturation"]["result"].get("temporal", []):
+    for st in rec["studies"]:
+        run = st["runs"][-1]
+        err = "—" if run["lambda0_error"] is None else f"{run['lambda0_error']:+.2%}"
+        print(f"{rec['label']}: Gn = {st['Gn']:g}, a = {st['amplitude']:g}, ny = {run['ny']}: "
+              f"λ exact {run['exact_rate']:.4g}, λ0 error {err}, c = {run['landau_c']}, "
+              f"t(0.5 h0) = {run['t_first_below']['0.5']}, {run['fate']} at {run['t_end']:.4g}")

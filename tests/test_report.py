@@ -45,6 +45,15 @@ def test_report_compares_the_models(report_dir, comm):
         for name in names:
             assert (out / name).stat().st_size > 10_000 and f"]({name})" in text
 
+    # ... and the stored temporal records, with one figure each
+    records = numbers["saturation"]["temporal"]
+    assert [r["record"] for r in records] == numbers["config"]["saturation"]["temporal"]
+    assert "### x-uniform stripes grown in time" in text
+    for r in records:
+        assert r["consistency"]["largest_relative_difference"] < 1e-3
+        for name in numbers["saturation_figures"][f"temporal:{r['label']}"]:
+            assert (out / name).stat().st_size > 10_000 and f"]({name})" in text
+
     co = numbers["sections"]["coefficients"]
     # μ of the exact ansatz on 2 layers: error 1.9e-4 relative (4.7e-5 absolute at nz = 4).
     assert abs(co["mu"]["value"] / co["mu"]["thin_layer"] - 1) < 3e-3
@@ -128,9 +137,15 @@ def test_render_refuses_inconsistent_inputs(report_dir, comm, tmp_path):
     shutil.copytree(good, stale)
     path = stale / "data" / "saturation.json"
     d = json.loads(path.read_text())
+    good_digest = d["result"]["studies"][0]["sha256"]["pattern_full.h5"]
     d["result"]["studies"][0]["sha256"]["pattern_full.h5"] = "0" * 64
     path.write_text(json.dumps(d))
     with pytest.raises(ReportInputError, match="changed since the saturation section"):
+        load_inputs(stale)
+    d["result"]["studies"][0]["sha256"]["pattern_full.h5"] = good_digest
+    d["result"]["temporal"][0]["sha256"]["temporal_fields.h5"] = "0" * 64
+    path.write_text(json.dumps(d))
+    with pytest.raises(ReportInputError, match="temporal_fields.h5 changed since"):
         load_inputs(stale)
 
 

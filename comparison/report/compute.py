@@ -397,11 +397,140 @@ def saturation_study(path) -> dict:
             "thin_run": record.get("thin_run")}
 
 
+# The numbers of a temporal run that follow from its stored fields (h on the line x = 0).
+TEMPORAL_COMPARED = ("linear.rate", "landau.lambda0", "landau.c", "t_first_below.0.5",
+                     "t_first_below.0.2", "t_first_below.0.1")
+
+
+def _temporal_numbers(run: dict) -> dict:
+    return {"linear.rate": run["linear"]["rate"], "landau.lambda0": run["landau"]["lambda0"],
+            "landau.c": run["landau"]["c"],
+            **{f"t_first_below.{k}": v for k, v in run["history"]["t_first_below"].items()}}
+
+
+def _box_rate(attrs: dict, Ly: float, cache: dict) -> float:
+    """The exact λ of the box's mode (``fullmodel.stability``) for a run's parameters."""
+    physics = Physics.from_dict({k.split(".", 1)[1]: v for k, v in attrs.items()
+                                 if k.startswith("physics.")})
+    key = (json.dumps(physics.to_dict(), sort_keys=True), float(attrs["inlet.J0"]), Ly)
+    if key not in cache:
+        layer = exact_stability.layer_for(physics, J0=float(attrs["inlet.J0"]))
+        cache[key] = float(exact_stability.transverse_growth(layer, [2 * np.pi / Ly])[0])
+    return cache[key]
+
+
+def temporal_record(path, cache: dict | None = None) -> dict:
+    """One stored temporal record (``benchmarks/saturation_temporal.py --store-fields``):
+    per run, the mode's growth (linear rate, λ0 + c a²) and the thinning times recomputed
+    from ``NAME_fields.h5`` and checked against ``NAME.json``, the box's exact λ
+    recomputed (``fullmodel.stability``).  The fates and end times are the record's (the
+    runs' summaries are not in the fields file), as is the reduced model's run.  Raises
+    ValueError for a file that is not such a record, or whose numbers do not follow from
+    its fields."""
+    import h5py
+
+    from comparison import temporal
+
+    cache = {} if cache is None else cache
+    record_path = study_folder(path)
+    if not record_path.is_file():
+        raise ValueError(f"{record_path}: missing (made by benchmarks/saturation_temporal.py "
+                         f"--store-fields --record NAME)")
+    record = json.loads(record_path.read_text())
+    if record.get("benchmark") != "saturation_temporal" or not record.get("fields"):
+        raise ValueError(f"{record_path}: not a temporal record with stored fields (made by "
+                         f"benchmarks/saturation_temporal.py --store-fields)")
+    fields_path = record_path.parent / record["fields"]
+    if not fields_path.is_file():
+        raise ValueError(f"{fields_path}: missing (the fields of {record_path.name})")
+    worst, where, compared, studies = 0.0, None, 0, []
+    with h5py.File(fields_path, "r") as f:
+        for st in record["studies"]:
+            if not st["runs"]:
+                continue
+            runs = []
+            for run in st["runs"]:
+                if run["folder"] not in f:
+                    raise ValueError(f"{fields_path}: no run {run['folder']!r}, which "
+                                     f"{record_path.name} lists")
+                rec = temporal.record_from_fields(f[run["folder"]])
+                growth = temporal.growth_statistics(rec)
+                now = _temporal_numbers({"linear": growth["linear"], "landau": growth["landau"],
+                                         "history": {"t_first_below":
+                                                     temporal.thinning_times(rec)}})
+                stored = _temporal_numbers(run)
+                # c against its part of the rate, c a² at the fit's largest amplitude vs λ0: a
+                # small c (Gn = 0) moves by 2e-3 of itself with the float32 fields
+                fit = growth["landau"]
+                c_scale = (abs(fit["lambda0"]) / fit["amplitude_range"][1] ** 2
+                           if fit.get("lambda0") is not None else 0.0)
+                for key in TEMPORAL_COMPARED:
+                    a, b = now[key], stored[key]
+                    floor = c_scale if key == "landau.c" else 1e-12
+                    rel = (0.0 if a is None and b is None else math.inf if a is None or b is None
+                           else abs(a - b) / max(abs(a), abs(b), floor))
+                    compared += 1
+                    if rel > worst:
+                        worst, where = rel, f"{run['folder']}: {key}"
+                exact = _box_rate(rec.params, rec.Ly, cache)
+                hist = run["history"]
+                decay = None
+                if run.get("decay"):  # a decayed run: its late rate, recomputed and compared
+                    decay = temporal.late_decay(rec.t, growth["mode_amplitude_over_h0"])["rate"]
+                    rel = abs(decay - run["decay"]["rate"]) / abs(run["decay"]["rate"])
+                    compared += 1
+                    if rel > worst:
+                        worst, where = rel, f"{run['folder']}: decay.rate"
+                h_min = rec.h.min(axis=(1, 2)) / rec.h0
+                runs.append({
+                    "folder": run["folder"], "ny": run["ny"], "dy": run["dy"],
+                    "exact_rate": exact, "exact_rate_stored": run["exact_rate"],
+                    "linear_rate": now["linear.rate"], "lambda0": now["landau.lambda0"],
+                    "landau_c": now["landau.c"],
+                    "a_nonlinear": growth["landau"].get("a_nonlinear"),
+                    "linear_rate_error": None if now["linear.rate"] is None
+                    else now["linear.rate"] / exact - 1,
+                    "lambda0_error": None if now["landau.lambda0"] is None
+                    else now["landau.lambda0"] / exact - 1,
+                    "decay_rate": decay,
+                    "decay_rate_error": None if decay is None else decay / exact - 1,
+                    "t_first_below": {k.removeprefix("t_first_below."): v
+                                      for k, v in now.items() if k.startswith("t_first")},
+                    "fate": hist["fate"], "t_end": hist["t_end"], "status": hist["status"],
+                    "h_max_over_h0_end": hist["h_max_over_h0_end"],
+                    "t": rec.t, "h_min_over_h0": h_min})
+            levels = list(runs[0]["t_first_below"])
+            attrs = f[st["runs"][0]["folder"]].attrs
+            red = st.get("reduced_model") or {}
+            studies.append({
+                "Gn": st["theory"]["Gn"], "J0": float(attrs["inlet.J0"]),
+                "amplitude": st["amplitude"], "Ly": float(attrs["mesh.Ly"]),
+                "h0": float(attrs["h0"]), "box_rate": runs[0]["exact_rate"], "runs": runs,
+                "convergence": {level: temporal.convergence(
+                    [r["dy"] for r in runs], [r["t_first_below"][level] for r in runs])
+                    for level in levels},
+                "reduced_model": {k: red.get(k) for k in ("fate", "t_fate", "exact_rate")}
+                | {"landau_c": (red.get("landau") or {}).get("c")}})
+    if worst > STUDY_CONSISTENCY:
+        raise ValueError(f"{record_path}: does not follow from its {fields_path.name} "
+                         f"({where}: relative difference {worst:.2g}); remake the record")
+    return {"record": str(path), "label": record_path.stem,
+            "sha256": {record_path.name: sha256(record_path), fields_path.name:
+                       sha256(fields_path)},
+            "fields": str(fields_path.relative_to(record_path.parent)),
+            "case": record["case"], "floor_over_h0": record["floor_over_h0"],
+            "consistency": {"largest_relative_difference": worst, "where": where,
+                            "compared": compared},
+            "studies": studies}
+
+
 def saturation(cfg: ReportConfig, comm=MPI.COMM_WORLD) -> dict:
     result, error = None, None
     if comm.rank == 0:  # reading files: one process
         try:
-            result = {"studies": [saturation_study(p) for p in cfg.saturation.studies]}
+            cache = {}
+            result = {"studies": [saturation_study(p) for p in cfg.saturation.studies],
+                      "temporal": [temporal_record(p, cache) for p in cfg.saturation.temporal]}
         except (OSError, ValueError, KeyError) as exc:
             error = f"{type(exc).__name__}: {exc}"
     result, error = comm.bcast((result, error), root=0)

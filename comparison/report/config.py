@@ -118,17 +118,25 @@ class Chute(Record):
 
 STORED_STUDIES = ("benchmarks/results/saturation/report_point_dx1.5",
                   "benchmarks/results/saturation/gn0.35_stationary")
+STORED_TEMPORAL = ("benchmarks/results/saturation/temporal/temporal.json",
+                   "benchmarks/results/saturation/temporal/beyond_edge.json")
 
 
 @dataclasses.dataclass(frozen=True)
 class Saturation(Record):
-    """The nonlinear stage (section 7), from stored saturation studies."""
+    """The nonlinear stage (section 7), from stored saturation studies and temporal
+    records."""
 
     studies: tuple[str, ...] = param(
         STORED_STUDIES, "folders made by benchmarks/saturation_study.py (saturation.json and "
         "pattern_full.h5), relative to the repository or absolute; their runs take hours, "
         "so the report reads them, recomputes their statistics from the stored fields and "
         "refuses a study whose stored numbers do not follow from its fields")
+    temporal: tuple[str, ...] = param(
+        STORED_TEMPORAL, "records made by benchmarks/saturation_temporal.py --store-fields "
+        "(NAME.json beside NAME_fields.h5: x-uniform stripes grown in time), relative to "
+        "the repository or absolute; the report recomputes each run's growth and thinning "
+        "from the stored fields and refuses a record that does not follow from them")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -143,6 +143,14 @@ def load_inputs(out_dir) -> dict:
                             f"recompute it")
         else:
             studies.append((st, path))
+    for rec in data.get("saturation", {}).get("result", {}).get("temporal", []):
+        folder = study_folder(rec["record"]).parent
+        for name, digest in rec["sha256"].items():
+            if not (folder / name).exists():
+                problems.append(f"missing temporal record: {folder / name}")
+            elif sha256(folder / name) != digest:
+                problems.append(f"{folder / name} changed since the saturation section was "
+                                f"computed: recompute it")
     if problems:
         raise ReportInputError("cannot make the report:\n  " + "\n  ".join(problems))
     return {"config": cfg, "data": data, "full": full, "thin": thin, "studies": studies}
@@ -503,6 +511,10 @@ def _g(v, digits=5):
     return f"{v:.{digits}g}"
 
 
+def _percent(v):
+    return "—" if v is None else f"{v:+.2%}"
+
+
 def _two(k):
     return "failed" if k is None else f"κ1 = {k[0]:.5g}, κ2 = {k[1]:.3g}"
 
@@ -538,7 +550,7 @@ def _saturation_lines(inp, out: pathlib.Path) -> tuple[list[str], dict]:
          "is listed: the fields are stored in single precision).  Far station x = 0.9 Lx; "
          "analysis window t ≥ t_from.", ""]
     if not studies:
-        return L + ["No study is configured (`saturation.studies`).", ""], {}
+        return L + ["No pattern study is configured (`saturation.studies`).", ""], {}
     L += ["| study | Gn | chute, cells | ε | t reached | far rms δh/h0 | steady in t | "
           "saturated in x | dominant ky (exact ky_max; reduced) | onset x (wavelengths) | "
           "corr(h, A) | speed crests / troughs | min h/h0 at the end (floor) | reduced "
@@ -593,6 +605,60 @@ def _saturation_lines(inp, out: pathlib.Path) -> tuple[list[str], dict]:
                   f"measured Jy takes {ap['Jy_best_fit_factors']['alpha1_term']:.3g} × the α1 "
                   f"term and {ap['Jy_best_fit_factors']['alpha2_term']:.3g} × the α2 term.", ""]
         L += [f"![{st['label']}: {pathlib.Path(n).stem}]({n})" for n in names] + [""]
+    return L, figures
+
+
+def _temporal_lines(inp, out: pathlib.Path) -> tuple[list[str], dict]:
+    records = inp["data"]["saturation"]["result"].get("temporal", [])
+    if not records:
+        return [], {}
+    L = ["### x-uniform stripes grown in time (the temporal problem)", "",
+         "The far field of every pattern chute is a set of x-uniform stripes; the same "
+         "stripes grow in time, without an inlet, in a layer periodic in x and y "
+         "(`benchmarks/saturation_temporal.py`, one most-unstable wavelength wide unless Ly "
+         "is given; h0 (1 + a cos 2πy/Ly) at t = 0).  The report reads each record's stored "
+         "fields (`NAME_fields.h5`), recomputes the mode's growth and the thinning times from "
+         "them and checks them against the record (`comparison.temporal`); λ exact is the "
+         "box mode's rate of `fullmodel.stability`, recomputed.  λ fit: the rate of the "
+         "linear stage; λ0, c: the fit λ0 + c a² of the rate against the amplitude a/h0 "
+         "(c > 0: the growth speeds up with the amplitude, subcritical).  λ fit spans "
+         "a = 2–20 a0 (at most 0.05 h0) and so carries c a²: where that is not small against "
+         "λ (Gn ≥ 0.6 from a = 0.01), λ0 is the linear rate.  A run that decayed shows its "
+         "late rate's error in that column instead.  The fate and its time are the record's "
+         "(ruptured: the thinnest point reached the floor and the run stopped).  The reduced "
+         "model (the paper's eqs. 14-16) has no Gn term: at Gn > 0 it is the Gn = 0 model in "
+         "the same box.", ""]
+    figures = {}
+    for rec in records:
+        L += ["| record | Gn | J0 | a | Ly | ny | λ exact | λ fit − exact | λ0 − exact | c | "
+              "t(h_min = 0.5 h0) | t(0.2 h0) | t(0.1 h0) | fate, t | reduced model |",
+              "|" + "---|" * 15]
+        for st in rec["studies"]:
+            red = st["reduced_model"]
+            red_text = ("—" if red.get("fate") is None else
+                        f"{red['fate']}" + (f" at {red['t_fate']:.4g}" if red.get("t_fate")
+                                            else ""))
+            for run in st["runs"]:
+                tb = run["t_first_below"]
+                fit_error = (_percent(run["linear_rate_error"]) if run["decay_rate"] is None
+                             else f"{_percent(run['decay_rate_error'])} (decay)")
+                L.append(f"| {rec['label']} | {st['Gn']:g} | {st['J0']:g} | "
+                         f"{st['amplitude']:g} | {st['Ly']:.4g} | {run['ny']} | "
+                         f"{run['exact_rate']:.4g} | {fit_error} | "
+                         f"{_percent(run['lambda0_error'])} | {_g(run['landau_c'], 3)} | "
+                         f"{_g(tb.get('0.5'), 4)} | {_g(tb.get('0.2'), 4)} | "
+                         f"{_g(tb.get('0.1'), 4)} | {run['fate']}, {run['t_end']:.4g} | "
+                         f"{red_text} |")
+        c = rec["consistency"]
+        L += ["", f"`{rec['record']}`: {c['compared']} numbers recomputed from "
+              f"`{rec['fields']}`, largest relative difference "
+              f"{c['largest_relative_difference']:.1g}.", ""]
+        name = saturation_plots.thinning(rec, out)
+        figures[f"temporal:{rec['label']}"] = [str(name.relative_to(out))]
+        L += [f"![{rec['label']}: h_min against t]({name.relative_to(out)})", ""]
+    L += ["Over the meshes (ny refined by 2), the times to 0.5 h0 and 0.2 h0 converge; the "
+          "last descent to the floor, a pit one or two cells wide at the trough's rim, does "
+          "not (`benchmarks/results/saturation/temporal/README.md`).", ""]
     return L, figures
 
 
@@ -758,6 +824,9 @@ def render(out_dir) -> pathlib.Path:
                  f"{_g(r.get('difference'), 3)} | {r['evidence']} |")
     lines, saturation_figures = _saturation_lines(inp, out)
     L += lines
+    lines, temporal_figures = _temporal_lines(inp, out)
+    L += lines
+    saturation_figures |= temporal_figures
     (out / "report.md").write_text("\n".join(L) + "\n")
     numbers = {"config": cfg.to_dict(), "figures": figs,
                "saturation_figures": saturation_figures,
