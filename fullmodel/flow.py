@@ -53,7 +53,8 @@ def solver_settings(solver: Solver) -> dict:
             "memory_fraction": solver.memory_fraction,
             "memory_limit_mb": solver.memory_limit_mb,
             "blr_fallback": solver.blr_fallback,
-            "operator_assembly": solver.operator_assembly}
+            "operator_assembly": solver.operator_assembly,
+            "step_rtol": solver.step_rtol}
 
 
 def wall_bcs(V, chute: Chute, walls=("sides",)):

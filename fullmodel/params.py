@@ -24,6 +24,13 @@ CLOSURES = ("paper", "traction_free")
 # The rule's optimum is flat: a factor of 2 off moves the rebuild period by sqrt(2) and
 # the mean cost by a few per cent.
 SOLVE_TO_FACTOR_FLOP_RATE = 0.055
+# Solver.step_rtol: a warm Stokes solve stops at this fraction of the flow's change over
+# the step (see the parameter).  On the report's full chute (t = 0-160, 2 ranks;
+# benchmarks/results/solver_tolerance.json): GMRES 3.8 -> 2.1 iterations per step, 6 -> 3
+# factorizations, 184-196 -> 159-176 s; the end state moves by 1.7e-5 of the modulation
+# and the chute's numbers by <= 1.3e-5, against the time step's own error (all limits
+# halved): 1.5e-2 of the modulation, -1.0 % in the far-end rms, -0.5 % in the rate.
+STEP_RTOL = 1e-4
 
 @dataclasses.dataclass(frozen=True)
 class Physics(Record):
@@ -66,6 +73,12 @@ class Solver(Record):
                         "factorization every step)", choices=("factored", "iterative", "direct"))
     rtol: float = param(1e-10, "relative tolerance of the Stokes Krylov solve (true residual "
                         "against the right-hand side)", range=(1e-16, 1e-2))
+    step_rtol: float = param(STEP_RTOL, "with warm_start: a step's Stokes solve may also "
+                             "stop once its residual is this fraction of its initial "
+                             "residual, the flow's change since the last step (the time "
+                             "step's error is a fraction Δt·rate of that change; never "
+                             "below rtol·‖b‖); 0 = rtol alone, as before 2026-12-17",
+                             range=(0.0, 0.1))
     blr_tolerance: float = param(0.0, "'factored': MUMPS block low-rank compression of the "
                                  "factors with this dropping tolerance (ICNTL(35), "
                                  "CNTL(7)); the factors are only GMRES's preconditioner, "
@@ -146,8 +159,10 @@ class Solver(Record):
 # baseline), selectable in a case file with these five keys (dolfinx's assembly of the
 # operator: the vectorized refill came on 2026-12-17).
 BASELINE_SOLVER = {"stokes": "iterative", "warm_start": False, "reuse_preconditioner": False,
-                   "newton_jacobian": "every", "operator_assembly": "dolfinx"}
+                   "newton_jacobian": "every", "operator_assembly": "dolfinx",
+                   "step_rtol": 0.0}
 # The reused factorization's rules before 2026-12-16 (refactorized every 2-3 steps once
 # the stripes had grown; benchmarks/results/saturation/report_point_dx1.5/README.md).
 FACTORED_BEFORE_AMORTIZED = {"stokes": "factored", "rebuild_rule": "iterations",
-                             "rebuild_iterations": 5, "rebuild_surface_change": 0.05}
+                             "rebuild_iterations": 5, "rebuild_surface_change": 0.05,
+                             "step_rtol": 0.0}

@@ -230,3 +230,35 @@ def test_saturation_temporal_short(tmp_path):
                            capture_output=True, text=True, timeout=120)
     assert chute.returncode == 2 and "mesh.ends = 'periodic'" in chute.stderr
     assert not (tmp_path / "bad").exists()
+
+
+def test_solver_tolerance_short(tmp_path):
+    """The tolerance study's pipeline on a tiny chute: the reference, the step tolerance
+    and the half time step, their numbers and end-state differences; again from the
+    stored runs; bad input (not the numbers: those are the research chute's)."""
+    script = str(ROOT / "benchmarks" / "solver_tolerance.py")
+    out = tmp_path / "tol"
+    res = subprocess.run([sys.executable, script, "--short", "--output", str(out)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    data = json.loads((out / "solver_tolerance.json").read_text())
+    runs = {r["variant"]: r for r in data["runs"]}
+    assert list(runs) == ["rtol1e-10", "step_rtol1e-4", "half_dt"]
+    ref = runs["rtol1e-10"]
+    assert ref["end_state_difference"]["h_over_h0"] == 0.0
+    assert all(v == 0.0 for v in ref["numbers_relative_change"].values())
+    assert runs["half_dt"]["steps"] > ref["steps"]  # half the step: more of them
+    assert runs["half_dt"]["end_state_difference"]["h_over_h0"] > 0
+    for r in runs.values():
+        assert r["numbers"]["t"] == pytest.approx(6.0) and r["stokes_factorizations"] >= 1
+        assert r["seconds"]["newton"] > 0 and r["stokes_iterations_per_step"] >= 1
+    again = subprocess.run([sys.executable, script, "--short", "--from-runs", "--output",
+                            str(out)], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-3000:]
+    redone = json.loads((out / "solver_tolerance.json").read_text())
+    assert [r["numbers"] for r in redone["runs"]] == [r["numbers"] for r in data["runs"]]
+    bad = subprocess.run([sys.executable, script, "--short", "--output", str(tmp_path / "bad"),
+                          "--repeat", "0"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    assert bad.returncode == 2 and "--repeat" in bad.stderr
+    assert not (tmp_path / "bad").exists()

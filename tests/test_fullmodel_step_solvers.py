@@ -16,7 +16,7 @@ from petsc4py import PETSc
 
 from common.memory import resident_mb
 from fullmodel.case import Case
-from fullmodel.params import BASELINE_SOLVER, FACTORED_BEFORE_AMORTIZED
+from fullmodel.params import BASELINE_SOLVER, FACTORED_BEFORE_AMORTIZED, STEP_RTOL
 from fullmodel.simulation import Simulation
 from fullmodel.solvers.stokes_solver import (
     AMORTIZED_MAX_ITERATIONS,
@@ -50,9 +50,19 @@ def _agree(a: Simulation, b: Simulation, tol=1e-8):
 def test_reused_factorizations_reproduce_fresh_ones(sides):
     fresh = Simulation(_case(FRESH, sides), comm=MPI.COMM_SELF)
     fresh.run()
-    new = Simulation(_case({}, sides), comm=MPI.COMM_SELF)  # the defaults: factored, chord
+    # the defaults (factored, chord Newton) at the fresh solves' tolerances: step_rtol
+    # stops a warm solve earlier by design (tests/test_stokes_solver.py)
+    new = Simulation(_case({"step_rtol": 0.0}, sides), comm=MPI.COMM_SELF)
     new.run()
     _agree(new, fresh)
+    # ... and with it: 1.2e-7 h0 from the fresh solves (walls), by design; the report's
+    # chute moves by 1.7e-5 of its modulation (benchmarks/results/solver_tolerance.json)
+    default = Simulation(_case({}, sides), comm=MPI.COMM_SELF)
+    default.run()
+    assert default.case.solver.step_rtol == STEP_RTOL > 0
+    _agree(default, fresh, tol=0.1 * STEP_RTOL)
+    assert sum(r.stokes_iterations for r in default.records) < sum(
+        r.stokes_iterations for r in new.records)
     steps = new.step_count
     # Far fewer Jacobians than Newton iterations; refactorized only when a step cost the
     # mean or the surface had moved, and before the iterations reached the cap.
@@ -72,11 +82,13 @@ def test_reused_factorizations_reproduce_fresh_ones(sides):
 
 @pytest.mark.slow  # 6-50 s: out of the quick subset
 def test_the_factorization_is_rebuilt_by_its_rules():
-    moved = Simulation(_case({"rebuild_surface_change": 1e-9}), comm=MPI.COMM_SELF)
+    # at the fresh solves' tolerance (step_rtol = 0), so that the answers agree to 1e-8
+    moved = Simulation(_case({"rebuild_surface_change": 1e-9, "step_rtol": 0.0}),
+                       comm=MPI.COMM_SELF)
     moved.run(1.0)
     assert moved.stokes.factorizations == moved.step_count  # every step: the surface moved
-    slow = Simulation(_case({"rebuild_rule": "iterations", "rebuild_iterations": 1}),
-                      comm=MPI.COMM_SELF)
+    slow = Simulation(_case({"rebuild_rule": "iterations", "rebuild_iterations": 1,
+                             "step_rtol": 0.0}), comm=MPI.COMM_SELF)
     slow.run(1.0)
     # A solve with the kept factorization needs 2+ iterations: the next one refactorizes.
     assert slow.stokes.factorizations >= 2
@@ -286,7 +298,11 @@ _SCRIPT = textwrap.dedent("""
 
 
 @pytest.mark.serial  # launches its own mpirun
-@pytest.mark.parametrize("solver", [{}, {"stokes": "iterative"}], ids=["factored", "iterative"])
+# The defaults (factored, with the step tolerance: kept factors give the same iterates on
+# every rank count) and the iterative solver at rtol alone (AMG differs with the rank count,
+# so with the step tolerance its solves stop at different iterates: 3e-7 of h apart).
+@pytest.mark.parametrize("solver", [{}, {"stokes": "iterative", "step_rtol": 0.0}],
+                         ids=["factored", "iterative"])
 @pytest.mark.slow  # 6-50 s: out of the quick subset
 def test_three_and_four_ranks_give_the_one_rank_results(tmp_path, solver):
     case = _case(solver, time={"t_end": 1.5}).to_dict()

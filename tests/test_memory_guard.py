@@ -38,9 +38,10 @@ def _case(solver, output=None, **mesh):
 
 
 def test_the_guard_is_on_by_default_and_leaves_the_answer_unchanged():
-    guarded = Simulation(_case({}), comm=MPI.COMM_SELF)
+    # step_rtol = 0: the solves to rtol make this short run refactorize (checked below)
+    guarded = Simulation(_case({"step_rtol": 0.0}), comm=MPI.COMM_SELF)
     guarded.run()
-    free = Simulation(_case({"memory_fraction": 0.0}), comm=MPI.COMM_SELF)
+    free = Simulation(_case({"memory_fraction": 0.0, "step_rtol": 0.0}), comm=MPI.COMM_SELF)
     free.run()
     assert guarded.stokes.factor_memory_limit_mb > 0 and free.stokes.factor_memory_limit_mb is None
     assert guarded.stokes.factorizations == free.stokes.factorizations

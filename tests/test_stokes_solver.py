@@ -191,6 +191,44 @@ def test_a_stale_factorization_that_gives_up_is_rebuilt_and_the_solve_made_again
         assert record.iterations >= cap + 1 and record.setup_time > 0
 
 
+@pytest.mark.parallel
+def test_a_warm_solve_stops_at_step_rtol_of_the_flows_change(comm):
+    """With step_rtol, a warm solve stops once its residual is step_rtol times its initial
+    residual (the change of the flow since the last solve), never below rtol: the first
+    solve (no previous solution) is made to rtol, the next one after a mesh motion stops
+    early with an error that is a fraction ~step_rtol of the change; step_rtol = 0 solves
+    that one to rtol."""
+    step_rtol, rtol = 1e-3, 1e-12
+    results = {}
+    for s in (step_rtol, 0.0):
+        msh = _box(comm, (2.0, 1.0, 0.5), (4, 2, 2))
+        V, Q = _spaces(msh)
+        eta = fem.Constant(msh, PETSc.ScalarType(1.0))
+        v_ex, p_ex = _quadratic_solution(msh)
+        a, L = _manufactured_problem(V, Q, eta, v_ex, p_ex)
+        solver = StokesSolver(V, Q, a, L, _bcs(V), eta, method="factored",
+                              options={"ksp_rtol": rtol}, prefix=f"t_step_{s:g}_",
+                              warm_start=True, step_rtol=s)
+        u, p = fem.Function(V), fem.Function(Q)
+        first = solver.solve(u, p)
+        assert first.rtol == pytest.approx(rtol)  # no previous solution: rtol
+        assert _l2_error(u, v_ex)[0] / _l2_error(u, v_ex)[1] < 1e-9
+        msh.geometry.x[:, 2] *= 1.1  # the exact solution's nodal values change by ~10 %
+        solver.update_operator()
+        record = solver.solve(u, p)
+        err, nrm = _l2_error(u, v_ex)
+        results[s] = (record, err / nrm)
+        solver.destroy()
+    loose, strict = results[step_rtol][0], results[0.0][0]
+    assert loose.converged and strict.converged
+    assert loose.rtol > 100 * rtol and strict.rtol == pytest.approx(rtol)
+    assert loose.info["true_relative_residual"] <= loose.rtol
+    assert loose.iterations < strict.iterations
+    assert results[0.0][1] < 1e-9
+    # measured: 3 iterations against 10, an error of 2.8e-5 against 3.5e-13
+    assert 1e-9 < results[step_rtol][1] < step_rtol
+
+
 @pytest.mark.parametrize("method", ["gmres", "mumps"])
 def test_reassembling_the_operator_does_not_grow_memory(comm, method):
     """petsc4py 3.18 queues dropped objects for a collective clean-up instead of freeing

@@ -488,6 +488,7 @@ class StokesSolver:
         memory_limit_mb: float = 0.0,
         blr_fallback: float = 0.0,
         operator_assembly: str = "vectorized",
+        step_rtol: float = 0.0,
     ):
         if method not in METHODS:
             raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
@@ -502,6 +503,8 @@ class StokesSolver:
         if operator_assembly not in OPERATOR_ASSEMBLIES:
             raise ValueError(f"unknown operator assembly {operator_assembly!r}; expected one "
                              f"of {OPERATOR_ASSEMBLIES}")
+        if not 0.0 <= step_rtol < 1.0:
+            raise ValueError(f"step_rtol must be in [0, 1), got {step_rtol!r}")
         if rebuild_rule not in REBUILD_RULES:
             raise ValueError(f"unknown rebuild rule {rebuild_rule!r}; expected one of "
                              f"{REBUILD_RULES}")
@@ -516,6 +519,13 @@ class StokesSolver:
         self.direct_residual_tol = float(direct_residual_tol)
         self.periodic = periodic
         self.warm_start = bool(warm_start)
+        # A warm solve may stop at step_rtol times its initial residual, the flow's change
+        # since the last solve (never below rtol·‖b‖); see _set_tolerance.
+        self.step_rtol = float(step_rtol) if method != "mumps" else 0.0
+        self._solution = None  # (u, p) that the last converged solve wrote its solution into
+        self._warm_from_solution = False  # this solve's initial guess is that solution
+        self._rtol = None  # the configured relative tolerance (after the set-up)
+        self._rtol_now = None  # this solve's
         self.rebuild_iterations = int(rebuild_iterations)
         self.rebuild_rule = rebuild_rule
         self.rebuild_reasons: collections.Counter = collections.Counter()
@@ -848,6 +858,7 @@ class StokesSolver:
         if self.warm_start and self.method != "mumps":
             ksp.setInitialGuessNonzero(True)
         self._max_iterations = ksp.getTolerances()[3]  # the method's own limit
+        self._rtol = ksp.getTolerances()[0]
         self.ksp = ksp
         self.factorizations += 1
         self.solves_since_setup = 0
@@ -931,6 +942,9 @@ class StokesSolver:
             self.assemble_operator()
         stale = self.reuse and self.solves_since_setup > 0
         cap = STALE_MAX_ITERATIONS if stale and self.method == "factored" else None
+        self._rtol_now = None  # set from this solve's initial guess, kept for a retry
+        self._warm_from_solution = (self._solution is not None and self._solution[0] is u
+                                    and self._solution[1] is p)
         record = self._solve_once(u, p, max_iterations=cap)
         if stale and not record.converged:
             log.warning("%s on the preconditioner of an operator %d solve(s) old; rebuilding "
@@ -943,7 +957,30 @@ class StokesSolver:
                 setup_time=record.setup_time + retry.setup_time,
                 solve_time=record.solve_time + retry.solve_time,
                 info={**retry.info, "stale_attempt": record.summary()})
+        self._solution = (u, p) if record.converged and self.warm_start else None
         return self._checked(record)
+
+    def _set_tolerance(self, b: PETSc.Vec, x: PETSc.Vec) -> None:
+        """This solve's relative tolerance (against ‖b‖): rtol, or with ``step_rtol`` and
+        the last solve's solution as the initial guess x0 (the same u and p it was written
+        into), max(rtol, step_rtol ‖b - A x0‖/‖b‖).
+        In a time step ‖b - A x0‖ is the flow's change over the step, and its time
+        discretization error a fraction Δt·rate of that change; a fraction step_rtol of
+        it keeps the solver's error below that, in the linear regime (small changes) as
+        in the nonlinear one.  Computed once per solve: a retry keeps it."""
+        if self._rtol_now is None:
+            rtol = self._rtol
+            if self.step_rtol > 0 and self._warm_from_solution and \
+                    self.ksp.getInitialGuessNonzero():
+                r = b.duplicate()
+                self.ksp.getOperators()[0].mult(x, r)
+                r.aypx(-1.0, b)  # r = b - A x0
+                b_norm = b.norm()
+                if b_norm > 0:
+                    rtol = max(rtol, self.step_rtol * r.norm() / b_norm)
+                r.destroy()
+            self._rtol_now = rtol
+        self.ksp.setTolerances(rtol=self._rtol_now)
 
     def _solve_once(self, u: fem.Function, p: fem.Function,
                     max_iterations: int | None = None) -> SolveRecord:
@@ -963,6 +1000,7 @@ class StokesSolver:
                 x.array[self._n_u_local :] = p.x.array[: self._n_p_local]
         else:
             x = PETSc.Vec().createNest([u.vector, p.vector], comm=self.comm)
+        self._set_tolerance(b, x)
         t0 = time.perf_counter()
         self.ksp.solve(b, x)
         solve_time = time.perf_counter() - t0
@@ -1027,6 +1065,7 @@ class StokesSolver:
         else:
             b_hat = PETSc.Vec().createNest(folded, comm=self.comm)
             x_hat = PETSc.Vec().createNest(guess, comm=self.comm)
+        self._set_tolerance(b_hat, x_hat)
         t0 = time.perf_counter()
         self.ksp.solve(b_hat, x_hat)
         solve_time = time.perf_counter() - t0

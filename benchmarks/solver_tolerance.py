@@ -1,0 +1,195 @@
+r"""How tight must a time step's solves be?  The solver tolerances against the time
+step's own error, on the validation report's full chute (#11).
+
+    mpirun -n 2 python benchmarks/solver_tolerance.py [--variants NAME ...] \
+        [--repeat N] [--output DIR] [--note TEXT] [--from-runs] [--short]
+
+Each variant is the report's full chute (``comparison/report/full.toml``: 64 × 20 × 4
+cells, 1.5e5 Stokes DOFs, t = 0 … 160, inlet noise ε = 0.02) with a few solver or time
+keys changed (:data:`VARIANTS`); the first one named is the reference.  ``half_dt``
+halves all three time-step limits (CFL, reaction, lateral diffusion): its difference
+from the reference is the time-discretization error the tolerances are set against.
+Per run: its wall time and where it went (Stokes solve, Stokes set-up with the
+factorizations, Newton), Stokes and Newton iterations, the factorizations; the chute's
+numbers at t = 160 that the report states (far-end rms_y(h), corr(h, A) there, the h
+range, the downstream amplification rate over 0.25–0.9 Lx); and the end state's largest
+difference from the reference, in h0 and relative to the modulation.  Writes
+``solver_tolerance.json``; run folders go to DIR/<variant>[_<k>] (``--repeat``: the
+variants run in turn N times, so that the machine's drift falls on all of them).
+``--from-runs`` analyses the folders DIR/<variant>[_<k>] of earlier calls (their cases
+must be the variants'); ``--short``: a tiny chute (seconds, CI): the pipeline, not the numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import pathlib
+import sys
+import time
+
+import numpy as np
+from mpi4py import MPI
+
+from common.cli import add_output_option
+from common.serialize import json_dumps
+from comparison.report.compute import full_chute_case
+from comparison.report.config import load as load_report_config
+from fullmodel.case import Case
+from fullmodel.output import read_series, write_atomic
+from fullmodel.runner import run_case
+
+# name: (solver keys, time keys) over the report's full chute
+VARIANTS = {
+    "rtol1e-10": ({"step_rtol": 0.0}, {}),  # the tolerances before 2026-12-17
+    "step_rtol1e-4": ({"step_rtol": 1e-4}, {}),  # the default since
+    "step_rtol1e-3": ({"step_rtol": 1e-3}, {}),
+    "rtol1e-8": ({"step_rtol": 0.0, "rtol": 1e-8, "newton_rtol": 1e-8}, {}),
+    "rtol1e-6": ({"step_rtol": 0.0, "rtol": 1e-6, "newton_rtol": 1e-6}, {}),
+    "half_dt": ({"step_rtol": 0.0}, {"cfl": 0.25, "reaction_safety": 0.25,
+                                     "diffusion_safety": 0.2}),
+}
+DEFAULT_VARIANTS = ("rtol1e-10", "step_rtol1e-4", "half_dt")
+SHORT = {"mesh": {"Lx": 16.0, "Ly": 6.0, "nx": 8, "ny": 4, "nz": 3},
+         "time": {"t_end": 6.0}, "output": {"series_interval": 1.0}}
+FIT_WINDOW = (0.25, 0.9)  # of Lx: the report's window of the downstream rate
+
+
+def case_for(name: str, folder: pathlib.Path, short: bool) -> Case:
+    d = full_chute_case(load_report_config("full"), folder)
+    solver, time_keys = VARIANTS[name]
+    d["solver"] |= solver
+    d["time"] |= time_keys
+    d["output"]["xdmf_interval"] = 0.0  # the series holds what is compared
+    if short:
+        for table, keys in SHORT.items():
+            d[table] |= keys
+    return Case.from_dict(d)
+
+
+def _rms_across(h: np.ndarray, w: np.ndarray) -> np.ndarray:
+    mean = (w @ h) / w.sum()
+    return np.sqrt((w @ (h - mean) ** 2) / w.sum())
+
+
+def chute_numbers(series: dict) -> dict:
+    """The report's numbers of the chute at the last record (walls: trapezoidal weights)."""
+    h, A, x, y = series["h"][-1], series["A"][-1], series["x"], series["y"]
+    w = np.full(y.size, y[1] - y[0])
+    w[[0, -1]] /= 2
+    rms = _rms_across(h, w)
+    sel = (x >= FIT_WINDOW[0] * x[-1]) & (x <= FIT_WINDOW[1] * x[-1])
+    da, db = h[:, -1] - h[:, -1].mean(), A[:, -1] - A[:, -1].mean()
+    return {"t": float(series["time"][-1]), "rms_h_far_end": float(rms[-1]),
+            "crest_correlation_far_end": float((da * db).sum() / math.sqrt(
+                float((da * da).sum() * (db * db).sum()))),
+            "h_min": float(h.min()), "h_max": float(h.max()),
+            "amplification_rate": float(np.polyfit(x[sel], np.log(rms[sel]), 1)[0])}
+
+
+def analyse(folder: pathlib.Path) -> dict:
+    series = read_series(folder)
+    steps = np.asarray(series["steps"])
+    col = {n: steps[:, i] for i, n in enumerate(series["columns"])}
+    summary = json.loads((folder / "summary.json").read_text())
+    parts = {"stokes_solve": float(col["stokes_time"].sum()),
+             "stokes_setup": float(col["stokes_setup_time"].sum()),
+             "newton": float(col["newton_time"].sum())}
+    wall = float(col["wall"].sum())
+    return {"steps": int(steps.shape[0]), "wall_s": wall,
+            "seconds": parts | {"other": wall - sum(parts.values())},
+            "stokes_iterations_per_step": float(col["stokes_iterations"].mean()),
+            "newton_iterations_per_step": float(col["newton_iterations"].mean()),
+            "stokes_factorizations": summary.get("stokes_factorizations"),
+            "mean_dt": float(col["t"][-1] / steps.shape[0]),
+            "numbers": chute_numbers(series), "_h": series["h"][-1], "_A": series["A"][-1],
+            "_h0": float(series["attrs"]["h0"])}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS),
+                    choices=sorted(VARIANTS), help="the first is the reference")
+    ap.add_argument("--repeat", type=int, default=1)
+    add_output_option(ap, "folder of the runs and the record", default="solver-tolerance")
+    ap.add_argument("--note", default="", help="what else ran on the machine (recorded)")
+    ap.add_argument("--from-runs", action="store_true")
+    ap.add_argument("--short", action="store_true")
+    args = ap.parse_args(argv)
+    if args.repeat < 1:
+        print("error: --repeat must be ≥ 1", file=sys.stderr)
+        return 2
+    comm = MPI.COMM_WORLD
+    out = pathlib.Path(args.output)
+    record = {"benchmark": "solver_tolerance", "short": args.short, "note": args.note,
+              "ranks": comm.size, "from_runs": args.from_runs,
+              "load_average_at_start": [round(v, 2) for v in os.getloadavg()],
+              "variants": {n: {"solver": VARIANTS[n][0], "time": VARIANTS[n][1]}
+                           for n in args.variants}, "runs": []}
+    t0 = time.perf_counter()
+    if args.from_runs:  # every folder <variant> or <variant>_<k> there
+        plan = [(name, f) for name in args.variants
+                for f in sorted(out.glob(f"{name}*")) if f.name == name
+                or (f.name[len(name):len(name) + 1] == "_" and f.name[len(name) + 1:].isdigit())]
+    else:
+        plan = [(name, out / (name if args.repeat == 1 else f"{name}_{k}"))
+                for k in range(args.repeat) for name in args.variants]
+    if not any(name == args.variants[0] for name, _ in plan):
+        print(f"error: no run of the reference {args.variants[0]!r} in {out}", file=sys.stderr)
+        return 2
+    for name, folder in plan:
+        case = case_for(name, folder, args.short)
+        if args.from_runs:
+            stored = Case.from_toml(folder / "case.toml").to_dict()
+            want = case.to_dict()
+            stored["output"]["directory"] = want["output"]["directory"]
+            if stored != want:
+                print(f"error: {folder}: its case is not the variant {name!r}",
+                      file=sys.stderr)
+                return 2
+        else:
+            code, summary, error = run_case(case, overwrite=True, comm=comm)
+            if comm.rank == 0:
+                write_atomic(folder / "summary.json", json_dumps(
+                    (summary or {}) | {"exit_code": code, "error": error}, indent=1))
+            if code != 0:
+                print(f"error: {name}: the run failed: {error}", file=sys.stderr)
+                return 1
+        if comm.rank == 0:
+            record["runs"].append({"variant": name, "folder": folder.name,
+                                   **analyse(folder)})
+    if comm.rank == 0:
+        ref = next(r for r in record["runs"] if r["variant"] == args.variants[0])
+        modulation = float(np.abs(ref["_h"] - ref["_h"].mean(axis=0)).max())  # over y
+        h_ref, A_ref = ref["_h"], ref["_A"]
+        for r in record["runs"]:
+            dh = float(np.abs(r.pop("_h") - h_ref).max())
+            dA = float(np.abs(r.pop("_A") - A_ref).max())
+            r["end_state_difference"] = {"h_over_h0": dh / r.pop("_h0"), "A": dA,
+                                         "h_over_modulation": dh / modulation}
+            r["numbers_relative_change"] = {
+                k: (v - ref["numbers"][k]) / abs(ref["numbers"][k])
+                for k, v in r["numbers"].items() if k != "t"}
+        by = {}
+        for r in record["runs"]:
+            by.setdefault(r["variant"], []).append(r["wall_s"])
+        record["wall_s_by_variant"] = {n: {"runs": w, "median": float(np.median(w))}
+                                       for n, w in by.items()}
+        record["wall_s"] = time.perf_counter() - t0
+        record["load_average_at_end"] = [round(v, 2) for v in os.getloadavg()]
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / "solver_tolerance.json", json_dumps(record, indent=1))
+        for r in record["runs"]:
+            rel = r["numbers_relative_change"]
+            print(f"{r['folder']}: {r['wall_s']:.4g} s, GMRES {r['stokes_iterations_per_step']:.3g}"
+                  f"/step, {r['stokes_factorizations']} factorizations; far rms "
+                  f"{rel['rms_h_far_end']:+.2e}, rate {rel['amplification_rate']:+.2e}, end "
+                  f"state {r['end_state_difference']['h_over_modulation']:.2e} of the "
+                  f"modulation", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
