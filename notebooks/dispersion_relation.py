@@ -33,7 +33,8 @@
 # **Reads:** computes everything here except the 3D points of section 1, which it reads
 # from the committed `benchmarks/results/report_full/data/growth.json` (the `--full`
 # validation report); if that file is missing it says so and draws the theory alone —
-# run `bash .ci/main benchmarks/results/report_full --full` (about 8 minutes on 2 cores) to remake it.
+# run `bash .ci/main benchmarks/results/report_full --full` (about 8 minutes on 2 cores)
+# to remake it.
 #
 # **Run:** open it with `bash .ci/lab`; execute every notebook into `results/notebooks/`
 # with `bash .ci/notebooks` (`--short` for the short mode).
