@@ -47,8 +47,9 @@ DECAYED = 0.1  # a run whose rms fell below this fraction of its initial rms dec
 LINEAR_WINDOW = (2.0, 20.0)  # the fit's amplitudes, in units of the initial amplitude …
 LINEAR_CEILING = 0.05  # … and at most this fraction of h0 (the linear regime)
 # h_min/h0 levels whose first crossing times are recorded: the thinning's course is
-# mesh-converged down to about 0.2 h0, the last descent to the floor is not (a pit one
-# or two cells wide at the trough's rim; benchmarks/results/saturation/temporal).
+# mesh-converged down to about 0.4 h0 (ny = 10 … 80); below, the rims of the trough
+# steepen into fronts that carry oscillations one or two cells wide, and when h_min
+# reaches 0.2 h0 and the floor moves with dy (benchmarks/results/saturation/temporal).
 THINNING_LEVELS = (0.5, 0.2, 0.1)
 EXIT_STATUS = {0: "done", 1: "failed", 2: "invalid", 75: "checkpointed"}  # fullmodel.batch
 

@@ -119,6 +119,7 @@ class Chute(Record):
 STORED_STUDIES = ("benchmarks/results/saturation/report_point_dx1.5",
                   "benchmarks/results/saturation/gn0.35_stationary")
 STORED_TEMPORAL = ("benchmarks/results/saturation/temporal/temporal.json",
+                   "benchmarks/results/saturation/temporal/gn0.35_ny10-80.json",
                    "benchmarks/results/saturation/temporal/beyond_edge.json")
 
 

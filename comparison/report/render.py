@@ -656,9 +656,11 @@ def _temporal_lines(inp, out: pathlib.Path) -> tuple[list[str], dict]:
         name = saturation_plots.thinning(rec, out)
         figures[f"temporal:{rec['label']}"] = [str(name.relative_to(out))]
         L += [f"![{rec['label']}: h_min against t]({name.relative_to(out)})", ""]
-    L += ["Over the meshes (ny refined by 2), the times to 0.5 h0 and 0.2 h0 converge; the "
-          "last descent to the floor, a pit one or two cells wide at the trough's rim, does "
-          "not (`benchmarks/results/saturation/temporal/README.md`).", ""]
+    L += ["Over the meshes (ny refined by 2) the thinning converges down to about 0.4 h0 "
+          "(the time to 0.5 h0 to 0.7 %, at Gn = 0.35 on ny = 10 … 80 to 0.9 %); below, the "
+          "trough's rims steepen into fronts with oscillations one or two cells wide on every "
+          "mesh, and the times to 0.2 h0 and to the floor move with dy "
+          "(`benchmarks/results/saturation/temporal/README.md`).", ""]
     return L, figures
 
 
