@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 import ufl
+import ufl.algorithms
 from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
@@ -47,14 +48,24 @@ def control_parameter(delta0, beta, h=None):
     return delta0 - beta * h.dx(0)
 
 
+def exact_dx(integrand):
+    """``integrand * dx`` at the integrand's own polynomial degree (UFL's estimate, the one
+    FFCx would take for it alone): exact on the affine cells, as the one rule of the sum
+    was, so the answer is the same to round-off; but the cubic reaction's degree-8 rule
+    no longer serves the terms of degree 2 to 5."""
+    degree = ufl.algorithms.estimate_total_polynomial_degree(integrand)
+    return integrand * ufl.dx(metadata={"quadrature_degree": degree})
+
+
 def steady_residual(rho, phi, delta, velocity=None, source=None):
     """∫ u·∇ρ φ + ∇ρ·∇φ - R(ρ, δ) φ - f φ dx, u = v - w the advecting velocity.
 
-    ``source`` f is zero in the model; manufactured-solution tests set it.
+    ``source`` f is zero in the model; manufactured-solution tests set it.  Each term is
+    integrated at its own degree (:func:`exact_dx`).
     """
-    F = ufl.inner(ufl.grad(rho), ufl.grad(phi)) * ufl.dx - reaction(rho, delta) * phi * ufl.dx
+    F = exact_dx(ufl.inner(ufl.grad(rho), ufl.grad(phi))) - exact_dx(reaction(rho, delta) * phi)
     if velocity is not None:
-        F += ufl.dot(velocity, ufl.grad(rho)) * phi * ufl.dx
+        F += exact_dx(ufl.dot(velocity, ufl.grad(rho)) * phi)
     if source is not None:
         F -= source * phi * ufl.dx
     return F
@@ -87,7 +98,7 @@ def supg_term(rho, rho_old, phi, delta, velocity, dt=None, theta=1.0, source=Non
 def transient_residual(rho, rho_old, phi, dt, delta, velocity=None, theta=1.0,
                        source=None, source_old=None):
     """θ-scheme residual of one step Δt from ρⁿ = ``rho_old`` (sources at tⁿ⁺¹ and tⁿ)."""
-    F = (rho - rho_old) / dt * phi * ufl.dx
+    F = exact_dx((rho - rho_old) / dt * phi)
     F += theta * steady_residual(rho, phi, delta, velocity, source)
     if theta != 1.0:
         F += (1 - theta) * steady_residual(rho_old, phi, delta, velocity, source_old)
