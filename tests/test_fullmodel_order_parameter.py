@@ -114,3 +114,44 @@ def test_steady_manufactured_solution_converges_at_third_order_in_space(supg):
         sizes.append(1.0 / n)
     rates = np.log(np.array(errors[:-1]) / errors[1:]) / np.log(np.array(sizes[:-1]) / sizes[1:])
     assert rates[-1] > 2.7, (errors, rates)
+
+
+@pytest.mark.parallel
+def test_each_term_at_its_own_degree_gives_the_one_rules_residual():
+    """The step residual integrates each term at its own exact degree (fewer points for
+    the terms of degree 2-5 than the cubic reaction's degree 8): on affine cells that is
+    the one degree-8 rule's residual to round-off, and its Jacobian too."""
+    from fullmodel.order_parameter import control_parameter, transient_residual
+
+    chute = build_chute(4.0, 2.0, 1.3, 4, 2, 3)
+    msh = chute.msh
+    V = fem.FunctionSpace(msh, ("Lagrange", 2))
+    rho, rho_old = fem.Function(V), fem.Function(V)
+    rho.interpolate(lambda x: 1 - 0.6 * np.sin(x[2]) * (1 + 0.2 * np.cos(x[0] + x[1])))
+    rho_old.interpolate(lambda x: 1 - 0.5 * np.sin(x[2]) * (1 + 0.1 * np.sin(x[0])))
+    W = fem.VectorFunctionSpace(msh, ("Lagrange", 2))
+    u = fem.Function(W)
+    u.interpolate(lambda x: np.stack([x[2] * (2 - x[2]), 0.1 * x[2] * np.sin(x[1]), 0 * x[0]]))
+    H = fem.FunctionSpace(msh, ("Lagrange", 1))
+    h = fem.Function(H)
+    h.interpolate(lambda x: 1.3 + 0.05 * np.cos(x[0]))
+    delta = control_parameter(fem.Constant(msh, 1.5), fem.Constant(msh, 3.14), h)
+    phi = ufl.TestFunction(V)
+    dt = fem.Constant(msh, 0.7)
+    split = transient_residual(rho, rho_old, phi, dt, delta, u)
+    one = ((rho - rho_old) / dt * phi + ufl.inner(ufl.grad(rho), ufl.grad(phi))
+           - reaction(rho, delta) * phi + ufl.dot(u, ufl.grad(rho)) * phi) * ufl.dx(
+               metadata={"quadrature_degree": 8})
+    degrees = {i.metadata()["quadrature_degree"] for i in split.integrals()}
+    assert max(degrees) == 8 and min(degrees) <= 5, degrees
+    vectors = [fem.petsc.assemble_vector(fem.form(F)) for F in (split, one)]
+    for b in vectors:
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    diff = vectors[0].copy()
+    diff.axpy(-1.0, vectors[1])
+    assert diff.norm() < 1e-12 * vectors[1].norm()  # 7.5e-14; degree 4 for all: 9e-6
+    mats = [fem.petsc.assemble_matrix(fem.form(ufl.derivative(F, rho))) for F in (split, one)]
+    for A in mats:
+        A.assemble()
+    mats[0].axpy(-1.0, mats[1])
+    assert mats[0].norm() < 1e-12 * mats[1].norm()
