@@ -32,12 +32,14 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
 - ``new``: the ``Solver`` defaults: ``factored`` Stokes (a MUMPS factorization kept as
   the GMRES preconditioner across steps), warm start, chord Newton (``reuse``), the
   operator refilled by the vectorized assembly (``operator_assembly``);
+- ``new-step_rtol0``: ``new`` with every Stokes solve to ``rtol`` (``step_rtol = 0``, as
+  before 2026-12-17);
 - ``new-dolfinx-assembly``: ``new`` as it was before 2026-12-17, with dolfinx's block
-  assembly of the operator on every step;
+  assembly of the operator on every step (and no step tolerance);
 - ``iterative-warm``: ``iterative`` (block AMG) with warm start, the AMG set-up kept
   across steps and the chord Newton;
-- ``new-rtol1e-8``: ``new`` with both tolerances 1e-8 instead of 1e-10 (what a looser
-  tolerance would buy, and how far the state moves).
+- ``new-rtol1e-8``: ``new`` with both tolerances 1e-8 instead of 1e-10 and no step
+  tolerance (what a fixed looser tolerance would buy, and how far the state moves).
 
 - ``factored-before-amortized``: ``new`` with the kept factorization's rebuild rules of
   before 2026-12-16, :data:`fullmodel.params.FACTORED_BEFORE_AMORTIZED` (after a solve
@@ -102,11 +104,14 @@ CONFIGS = {
     "baseline": lambda chute: BASELINE_SOLVER | {"stokes": BASELINE_STOKES.get(chute,
                                                                              "iterative")},
     "new": lambda chute: dict(NEW),
+    # 'new' before the step tolerance (2026-12-17): every solve to rtol.
+    "new-step_rtol0": lambda chute: NEW | {"step_rtol": 0.0},
     # 'new' before 2026-12-17: dolfinx's block assembly of the operator on every step.
-    "new-dolfinx-assembly": lambda chute: NEW | {"operator_assembly": "dolfinx"},
+    "new-dolfinx-assembly": lambda chute: NEW | {"operator_assembly": "dolfinx",
+                                                 "step_rtol": 0.0},
     "iterative-warm": lambda chute: NEW | {"stokes": "iterative", "reuse_preconditioner": True},
     # The tolerance lever alone: 'new' with Stokes and Newton tolerances 1e-8, not 1e-10.
-    "new-rtol1e-8": lambda chute: NEW | {"rtol": 1e-8, "newton_rtol": 1e-8},
+    "new-rtol1e-8": lambda chute: NEW | {"rtol": 1e-8, "newton_rtol": 1e-8, "step_rtol": 0.0},
     # The kept factorization's rules before 2026-12-16 (iterations > 5, surface 5 % of h0).
     "factored-before-amortized": lambda chute: NEW | FACTORED_BEFORE_AMORTIZED,
     # 'new' with the amortized rule on measured seconds (the default of 2026-12-16).
