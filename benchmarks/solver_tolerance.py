@@ -137,7 +137,9 @@ def main(argv=None) -> int:
         plan = [(name, out / (name if args.repeat == 1 else f"{name}_{k}"))
                 for k in range(args.repeat) for name in args.variants]
     if not any(name == args.variants[0] for name, _ in plan):
-        print(f"error: no run of the reference {args.variants[0]!r} in {out}", file=sys.stderr)
+        if comm.rank == 0:
+            print(f"error: no run of the reference {args.variants[0]!r} in {out}",
+                  file=sys.stderr)
         return 2
     for name, folder in plan:
         case = case_for(name, folder, args.short)
@@ -146,8 +148,9 @@ def main(argv=None) -> int:
             want = case.to_dict()
             stored["output"]["directory"] = want["output"]["directory"]
             if stored != want:
-                print(f"error: {folder}: its case is not the variant {name!r}",
-                      file=sys.stderr)
+                if comm.rank == 0:
+                    print(f"error: {folder}: its case is not the variant {name!r}",
+                          file=sys.stderr)
                 return 2
         else:
             code, summary, error = run_case(case, overwrite=True, comm=comm)
@@ -155,7 +158,8 @@ def main(argv=None) -> int:
                 write_atomic(folder / "summary.json", json_dumps(
                     (summary or {}) | {"exit_code": code, "error": error}, indent=1))
             if code != 0:
-                print(f"error: {name}: the run failed: {error}", file=sys.stderr)
+                if comm.rank == 0:
+                    print(f"error: {name}: the run failed: {error}", file=sys.stderr)
                 return 1
         if comm.rank == 0:
             record["runs"].append({"variant": name, "folder": folder.name,
