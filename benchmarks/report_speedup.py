@@ -54,21 +54,19 @@ def chute_steps(folder: pathlib.Path) -> dict | None:
     series = folder / "fullmodel" / "series.h5"
     if not series.exists():
         return None
-    from fullmodel.output import read_series  # reading a record needs no dolfinx
+    from fullmodel.output import read_series, step_costs
 
     d = read_series(folder / "fullmodel")
     steps = np.asarray(d["steps"])
+    costs = step_costs(steps, list(d["columns"]))
     col = {name: steps[:, i] for i, name in enumerate(d["columns"])}
-    wall = float(col["wall"].sum())
-    parts = {"stokes_solve": float(col["stokes_time"].sum()),
-             "stokes_setup": float(col["stokes_setup_time"].sum()),
-             "newton": float(col["newton_time"].sum())}
-    parts["other"] = wall - sum(parts.values())
-    return {"steps": int(steps.shape[0]), "t_end": float(col["t"][-1]), "wall_s": wall,
-            "simulated_time_per_wall_second": float(col["t"][-1]) / wall,
-            "mean_dt": float(col["t"][-1]) / steps.shape[0],
-            "seconds": parts, "stokes_iterations_mean": float(col["stokes_iterations"].mean()),
-            "newton_iterations_mean": float(col["newton_iterations"].mean()),
+    n = costs["count"]
+    return {"steps": n, "t_end": costs["t"][1], "wall_s": costs["seconds_per_step"] * n,
+            "simulated_time_per_wall_second": costs["simulated_time_per_wall_second"],
+            "mean_dt": costs["mean_dt"],
+            "seconds": {k: v * n for k, v in costs["timers_per_step"].items()},
+            "stokes_iterations_mean": costs["stokes_iterations_mean"],
+            "newton_iterations_mean": costs["newton_iterations_mean"],
             "steps_over_2_s": int((col["wall"] > 2.0).sum()),  # the refactorizations
             "retried_steps": int((col["attempts"] > 1).sum())}
 

@@ -21,45 +21,9 @@ import argparse
 import pathlib
 import sys
 
-import numpy as np
-
 from common.cli import add_output_option
 from common.serialize import emit_json
-from fullmodel.output import read_series
-
-
-def window_costs(steps: np.ndarray, columns: list[str], first: int, last: int) -> dict:
-    """Cost statistics of the steps numbered first..last (inclusive)."""
-    col = {name: steps[:, i] for i, name in enumerate(columns)}
-    sel = (col["step"] >= first) & (col["step"] <= last)
-    if not sel.any():
-        raise ValueError(f"no steps numbered {first}..{last} in this run")
-    wall, dt = col["wall"][sel], col["dt"][sel]
-    setup, solve = col["stokes_setup_time"][sel], col["stokes_time"][sel]
-    newton = col["newton_time"][sel]
-    refactorized = setup > 3 * np.median(setup)
-    n = int(sel.sum())
-    return {
-        "steps": [int(col["step"][sel][0]), int(col["step"][sel][-1])], "count": n,
-        "t": [float(col["t"][sel][0] - dt[0]), float(col["t"][sel][-1])],
-        "simulated_time": float(dt.sum()), "mean_dt": float(dt.mean()),
-        "seconds_per_step": float(wall.mean()),
-        "seconds_per_simulated_time": float(wall.sum() / dt.sum()),
-        "simulated_time_per_wall_second": float(dt.sum() / wall.sum()),
-        "timers_per_step": {"stokes_setup": float(setup.mean()),
-                            "stokes_solve": float(solve.mean()),
-                            "newton": float(newton.mean()),
-                            "other": float((wall - setup - solve - newton).mean())},
-        "factorizations": int(refactorized.sum()),
-        "steps_per_factorization": float(n / max(refactorized.sum(), 1)),
-        "factorization_step_setup_mean": float(setup[refactorized].mean())
-        if refactorized.any() else None,
-        "refill_step_setup_mean": float(setup[~refactorized].mean())
-        if (~refactorized).any() else None,
-        "stokes_iterations_mean": float(col["stokes_iterations"][sel].mean()),
-        "stokes_iterations_max": int(col["stokes_iterations"][sel].max()),
-        "newton_iterations_mean": float(col["newton_iterations"][sel].mean()),
-    }
+from fullmodel.output import read_series, step_costs
 
 
 def main(argv=None) -> int:
@@ -83,7 +47,7 @@ def main(argv=None) -> int:
     try:
         series = read_series(args.run)
         result = {"run": str(pathlib.Path(args.run).resolve()), "note": args.note,
-                  "windows": {label: window_costs(series["steps"], list(series["columns"]),
+                  "windows": {label: step_costs(series["steps"], list(series["columns"]),
                                                   *w) for label, w in zip(labels, windows,
                                                                           strict=True)}}
     except (OSError, ValueError, KeyError) as exc:

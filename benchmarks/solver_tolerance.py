@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import pathlib
 import sys
@@ -37,8 +36,9 @@ from common.cli import add_output_option
 from common.serialize import json_dumps
 from comparison.report.compute import full_chute_case
 from comparison.report.config import load as load_report_config
+from comparison.report.render import _corr, _fit_rate, _rms_across
 from fullmodel.case import Case
-from fullmodel.output import read_series, write_atomic
+from fullmodel.output import read_series, step_costs, write_atomic
 from fullmodel.runner import run_case
 
 # name: (solver keys, time keys) over the report's full chute
@@ -69,41 +69,31 @@ def case_for(name: str, folder: pathlib.Path, short: bool) -> Case:
     return Case.from_dict(d)
 
 
-def _rms_across(h: np.ndarray, w: np.ndarray) -> np.ndarray:
-    mean = (w @ h) / w.sum()
-    return np.sqrt((w @ (h - mean) ** 2) / w.sum())
-
-
 def chute_numbers(series: dict) -> dict:
-    """The report's numbers of the chute at the last record (walls: trapezoidal weights)."""
+    """The report's numbers of the chute at the last record (``comparison.report.render``:
+    walls, trapezoidal weights across y)."""
     h, A, x, y = series["h"][-1], series["A"][-1], series["x"], series["y"]
     w = np.full(y.size, y[1] - y[0])
     w[[0, -1]] /= 2
     rms = _rms_across(h, w)
-    sel = (x >= FIT_WINDOW[0] * x[-1]) & (x <= FIT_WINDOW[1] * x[-1])
-    da, db = h[:, -1] - h[:, -1].mean(), A[:, -1] - A[:, -1].mean()
     return {"t": float(series["time"][-1]), "rms_h_far_end": float(rms[-1]),
-            "crest_correlation_far_end": float((da * db).sum() / math.sqrt(
-                float((da * da).sum() * (db * db).sum()))),
+            "crest_correlation_far_end": _corr(h[:, -1], A[:, -1]),
             "h_min": float(h.min()), "h_max": float(h.max()),
-            "amplification_rate": float(np.polyfit(x[sel], np.log(rms[sel]), 1)[0])}
+            "amplification_rate": _fit_rate(x, rms, (FIT_WINDOW[0] * x[-1],
+                                                     FIT_WINDOW[1] * x[-1]))}
 
 
 def analyse(folder: pathlib.Path) -> dict:
     series = read_series(folder)
-    steps = np.asarray(series["steps"])
-    col = {n: steps[:, i] for i, n in enumerate(series["columns"])}
+    costs = step_costs(np.asarray(series["steps"]), list(series["columns"]))
     summary = json.loads((folder / "summary.json").read_text())
-    parts = {"stokes_solve": float(col["stokes_time"].sum()),
-             "stokes_setup": float(col["stokes_setup_time"].sum()),
-             "newton": float(col["newton_time"].sum())}
-    wall = float(col["wall"].sum())
-    return {"steps": int(steps.shape[0]), "wall_s": wall,
-            "seconds": parts | {"other": wall - sum(parts.values())},
-            "stokes_iterations_per_step": float(col["stokes_iterations"].mean()),
-            "newton_iterations_per_step": float(col["newton_iterations"].mean()),
+    n = costs["count"]
+    return {"steps": n, "wall_s": costs["seconds_per_step"] * n,
+            "seconds": {k: v * n for k, v in costs["timers_per_step"].items()},
+            "stokes_iterations_per_step": costs["stokes_iterations_mean"],
+            "newton_iterations_per_step": costs["newton_iterations_mean"],
             "stokes_factorizations": summary.get("stokes_factorizations"),
-            "mean_dt": float(col["t"][-1] / steps.shape[0]),
+            "mean_dt": costs["mean_dt"],
             "numbers": chute_numbers(series), "_h": series["h"][-1], "_A": series["A"][-1],
             "_h0": float(series["attrs"]["h0"])}
 

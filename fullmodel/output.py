@@ -242,6 +242,46 @@ def read_series(directory) -> dict:
     return out
 
 
+def step_costs(steps: np.ndarray, columns: list[str], first: int | None = None,
+               last: int | None = None) -> dict:
+    """Cost statistics of a run's steps numbered first..last (inclusive; default all) from
+    its step records (``read_series``: ``steps``, ``columns``): wall time and the timer
+    regions per step, the refactorizations (steps whose Stokes set-up exceeded 3x the
+    window's median), Stokes and Newton iterations."""
+    col = {name: steps[:, i] for i, name in enumerate(columns)}
+    first = int(col["step"].min()) if first is None else first
+    last = int(col["step"].max()) if last is None else last
+    sel = (col["step"] >= first) & (col["step"] <= last)
+    if not sel.any():
+        raise ValueError(f"no steps numbered {first}..{last} in this run")
+    wall, dt = col["wall"][sel], col["dt"][sel]
+    setup, solve = col["stokes_setup_time"][sel], col["stokes_time"][sel]
+    newton = col["newton_time"][sel]
+    refactorized = setup > 3 * np.median(setup)
+    n = int(sel.sum())
+    return {
+        "steps": [int(col["step"][sel][0]), int(col["step"][sel][-1])], "count": n,
+        "t": [float(col["t"][sel][0] - dt[0]), float(col["t"][sel][-1])],
+        "simulated_time": float(dt.sum()), "mean_dt": float(dt.mean()),
+        "seconds_per_step": float(wall.mean()),
+        "seconds_per_simulated_time": float(wall.sum() / dt.sum()),
+        "simulated_time_per_wall_second": float(dt.sum() / wall.sum()),
+        "timers_per_step": {"stokes_setup": float(setup.mean()),
+                            "stokes_solve": float(solve.mean()),
+                            "newton": float(newton.mean()),
+                            "other": float((wall - setup - solve - newton).mean())},
+        "factorizations": int(refactorized.sum()),
+        "steps_per_factorization": float(n / max(refactorized.sum(), 1)),
+        "factorization_step_setup_mean": float(setup[refactorized].mean())
+        if refactorized.any() else None,
+        "refill_step_setup_mean": float(setup[~refactorized].mean())
+        if (~refactorized).any() else None,
+        "stokes_iterations_mean": float(col["stokes_iterations"][sel].mean()),
+        "stokes_iterations_max": int(col["stokes_iterations"][sel].max()),
+        "newton_iterations_mean": float(col["newton_iterations"][sel].mean()),
+    }
+
+
 def _time_of_snapshot(xdmf: pathlib.Path) -> float | None:
     found = re.search(r'<Time Value="([^"]+)"', xdmf.read_text())
     return None if found is None else float(found.group(1))

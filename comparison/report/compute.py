@@ -16,6 +16,7 @@ import math
 import pathlib
 import time
 
+import h5py
 import numpy as np
 from mpi4py import MPI
 from scipy.optimize import brentq
@@ -24,6 +25,7 @@ from common.ansatz import TRACTION_FREE_ALPHA1_SHIFT, ansatz_integrals
 from common.logs import get_logger
 from common.serialize import json_dumps
 from comparison import saturation as saturation_stats
+from comparison import temporal as temporal_stats
 from comparison.growth import (
     reduced_forced_profile,
     reduced_transverse_growth,
@@ -397,15 +399,15 @@ def saturation_study(path) -> dict:
             "thin_run": record.get("thin_run")}
 
 
-# The numbers of a temporal run that follow from its stored fields (h on the line x = 0).
-TEMPORAL_COMPARED = ("linear.rate", "landau.lambda0", "landau.c", "t_first_below.0.5",
-                     "t_first_below.0.2", "t_first_below.0.1")
-
-
 def _temporal_numbers(run: dict) -> dict:
-    return {"linear.rate": run["linear"]["rate"], "landau.lambda0": run["landau"]["lambda0"],
-            "landau.c": run["landau"]["c"],
-            **{f"t_first_below.{k}": v for k, v in run["history"]["t_first_below"].items()}}
+    """The numbers of a temporal run (a record's, or recomputed) that follow from its
+    stored fields, h on the line x = 0; a decayed run's late rate too."""
+    out = {"linear.rate": run["linear"]["rate"], "landau.lambda0": run["landau"]["lambda0"],
+           "landau.c": run["landau"]["c"],
+           **{f"t_first_below.{k}": v for k, v in run["history"]["t_first_below"].items()}}
+    if run.get("decay"):
+        out["decay.rate"] = run["decay"]["rate"]
+    return out
 
 
 def _box_rate(attrs: dict, Ly: float, cache: dict) -> float:
@@ -427,10 +429,6 @@ def temporal_record(path, cache: dict | None = None) -> dict:
     runs' summaries are not in the fields file), as is the reduced model's run.  Raises
     ValueError for a file that is not such a record, or whose numbers do not follow from
     its fields."""
-    import h5py
-
-    from comparison import temporal
-
     cache = {} if cache is None else cache
     record_path = study_folder(path)
     if not record_path.is_file():
@@ -453,18 +451,21 @@ def temporal_record(path, cache: dict | None = None) -> dict:
                 if run["folder"] not in f:
                     raise ValueError(f"{fields_path}: no run {run['folder']!r}, which "
                                      f"{record_path.name} lists")
-                rec = temporal.record_from_fields(f[run["folder"]])
-                growth = temporal.growth_statistics(rec)
+                rec = temporal_stats.record_from_fields(f[run["folder"]])
+                growth = temporal_stats.growth_statistics(rec)
+                decay = (temporal_stats.late_decay(rec.t, growth["mode_amplitude_over_h0"])
+                         if run.get("decay") else None)
                 now = _temporal_numbers({"linear": growth["linear"], "landau": growth["landau"],
                                          "history": {"t_first_below":
-                                                     temporal.thinning_times(rec)}})
+                                                     temporal_stats.thinning_times(rec)},
+                                         "decay": decay})
                 stored = _temporal_numbers(run)
                 # c against its part of the rate, c a² at the fit's largest amplitude vs λ0: a
                 # small c (Gn = 0) moves by 2e-3 of itself with the float32 fields
                 fit = growth["landau"]
                 c_scale = (abs(fit["lambda0"]) / fit["amplitude_range"][1] ** 2
                            if fit.get("lambda0") is not None else 0.0)
-                for key in TEMPORAL_COMPARED:
+                for key in stored:
                     a, b = now[key], stored[key]
                     floor = c_scale if key == "landau.c" else 1e-12
                     rel = (0.0 if a is None and b is None else math.inf if a is None or b is None
@@ -474,13 +475,7 @@ def temporal_record(path, cache: dict | None = None) -> dict:
                         worst, where = rel, f"{run['folder']}: {key}"
                 exact = _box_rate(rec.params, rec.Ly, cache)
                 hist = run["history"]
-                decay = None
-                if run.get("decay"):  # a decayed run: its late rate, recomputed and compared
-                    decay = temporal.late_decay(rec.t, growth["mode_amplitude_over_h0"])["rate"]
-                    rel = abs(decay - run["decay"]["rate"]) / abs(run["decay"]["rate"])
-                    compared += 1
-                    if rel > worst:
-                        worst, where = rel, f"{run['folder']}: decay.rate"
+                decay = now.get("decay.rate")
                 h_min = rec.h.min(axis=(1, 2)) / rec.h0
                 runs.append({
                     "folder": run["folder"], "ny": run["ny"], "dy": run["dy"],
@@ -506,7 +501,7 @@ def temporal_record(path, cache: dict | None = None) -> dict:
                 "Gn": st["theory"]["Gn"], "J0": float(attrs["inlet.J0"]),
                 "amplitude": st["amplitude"], "Ly": float(attrs["mesh.Ly"]),
                 "h0": float(attrs["h0"]), "box_rate": runs[0]["exact_rate"], "runs": runs,
-                "convergence": {level: temporal.convergence(
+                "convergence": {level: temporal_stats.convergence(
                     [r["dy"] for r in runs], [r["t_first_below"][level] for r in runs])
                     for level in levels},
                 "reduced_model": {k: red.get(k) for k in ("fate", "t_fate", "exact_rate")}
