@@ -10,7 +10,8 @@ elsewhere, a smooth body force:
 For every size (``--sizes``: numbers of layers ``nz``; ``nx = Lx nz / (aspect h)``,
 ``ny = Ly nz / (aspect h)``, about ``200 nz³`` DOFs with the defaults) and method
 (``--methods``: ``gmres``, ``minres``, ``mumps`` (LU), ``mumps_ldlt``, ``factored`` (GMRES on
-the MUMPS factors of a 3 %-moved mesh, the time loop's solver)) it records, in
+the MUMPS factors of a 3 %-moved mesh, the time loop's solver); by name also the levers
+of issue #11, ``LEVERS``) it records, in
 named timer regions,
 ``mesh``, ``assemble`` (matrices), ``setup`` (preconditioner or factorization) and
 ``solve`` (the best of ``--repeats`` solves with the set-up reused), plus the
@@ -19,7 +20,9 @@ operator, DOF/s, DOFs per rank and the peak resident memory per rank
 (``VmHWM``, ``common.memory``; the peak is reset before each case through
 ``/proc/self/clear_refs``).  A warm-up of every method on a tiny mesh comes first
 and is not recorded.  MUMPS is skipped above ``--mumps-max-dofs`` (memory: 5.8 GB
-at 2.3e5 DOFs on this 24 GB machine), and the reason is recorded.
+at 2.3e5 DOFs on this 24 GB machine), and the reason is recorded.  ``bandwidth`` records
+the memory bandwidth of ``VecAXPY`` with all ranks at once: the JSONs of 1 and 2 ranks
+give the speed-up a bandwidth-bound solve can reach on the machine.
 
 Run (rank 0 writes the JSON; takes minutes at the default sizes)::
 
@@ -136,6 +139,51 @@ VARIANTS = {
 }
 MOVED_SURFACE = 0.03
 
+# Levers of issue #11, run beside the default by name (``--methods``), not by default.
+_HYPRE_U = "fieldsplit_u_pc_hypre_boomeramg_"
+LEVERS = {
+    # GMRES basis of 30 vectors instead of 100: the solver's memory.
+    "gmres_restart30": ("gmres", {"ksp_gmres_restart": 30}, {}),
+    # A weaker AMG strength threshold (0.4 instead of 0.7): a cheaper V-cycle on cells of
+    # aspect 2, but the coarsening no longer follows the thin direction at aspect 8.
+    "gmres_strong0.4": ("gmres", {_HYPRE_U + "strong_threshold": 0.4}, {}),
+    # The velocity block solved exactly (MUMPS): the iterations that are the Schur
+    # complement approximation's alone.
+    "gmres_exact_velocity": ("gmres", {"fieldsplit_u_pc_type": "lu",
+                                       "fieldsplit_u_pc_factor_mat_solver_type": "mumps"}, {}),
+}
+DEFAULT_METHODS = list(VARIANTS)
+VARIANTS |= LEVERS
+
+
+def _factorizes(variant: str) -> bool:
+    """Whether a variant factorizes a matrix (memory: skipped above --mumps-max-dofs)."""
+    kind, options, _ = VARIANTS[variant]
+    return kind in ("mumps", "factored") or options.get("fieldsplit_u_pc_type") == "lu"
+
+
+def vector_bandwidth(comm, doubles: int, repeats: int = 10) -> dict:
+    """Memory bandwidth of ``VecAXPY`` (24 bytes per entry) with every rank working at once
+    on its own vectors: the ceiling of a bandwidth-bound solver's speed-up with ranks."""
+    x = PETSc.Vec().createSeq(doubles, comm=PETSc.COMM_SELF)
+    y = x.duplicate()
+    x.set(1.0)
+    y.set(2.0)
+    y.axpy(0.5, x)  # first touch
+    best = np.inf
+    for _ in range(repeats):
+        comm.Barrier()
+        t0 = time.perf_counter()
+        y.axpy(0.5, x)
+        comm.Barrier()
+        best = min(best, time.perf_counter() - t0)
+    x.destroy()
+    y.destroy()
+    per_rank = 24 * doubles / best / 1e9
+    return {"kernel": "VecAXPY, all ranks at once, best of %d" % repeats,
+            "doubles_per_rank": doubles, "gb_per_s_per_rank": per_rank,
+            "gb_per_s_total": comm.allreduce(per_rank)}
+
 
 def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Regions) -> dict:
     method, options, keywords = VARIANTS[variant]
@@ -224,7 +272,9 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[6, 10, 14],
                     help="numbers of layers nz (about 200 nz^3 DOFs with the defaults)")
-    ap.add_argument("--methods", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=list(VARIANTS),
+                    help="variants (default: %(default)s; levers of #11: " + ", ".join(LEVERS)
+                    + ")")
     add_output_option(ap, "JSON output (default benchmarks/results/stokes_solver_np{ranks}"
                       ".json)", type=pathlib.Path, default=None)
     ap.add_argument("--short", action="store_true", help="tiny sizes, one repeat (CI)")
@@ -249,8 +299,11 @@ def main(argv=None) -> int:
 
     # Methods outer, sizes inner, iterative before direct: a method's peak memory is
     # not inflated by what an earlier (bigger) factorization left in the heap.
+    bandwidth = vector_bandwidth(comm, 2 * 10**7)  # 320 MB per rank: past the caches
+    log.info("VecAXPY bandwidth, %d rank(s) at once: %.1f GB/s in all", comm.size,
+             bandwidth["gb_per_s_total"])
     cases = []
-    factored = {m for m, (kind, *_) in VARIANTS.items() if kind in ("mumps", "factored")}
+    factored = {m for m in VARIANTS if _factorizes(m)}
     order = sorted(args.methods, key=lambda m: m in factored)
     for method in order:
         for nz in args.sizes:
@@ -294,6 +347,7 @@ def main(argv=None) -> int:
             "mesh": args.mesh,
             "domain": {"Lx": args.Lx, "Ly": args.Ly, "h": args.h, "aspect": args.aspect},
             "petsc": ".".join(map(str, PETSc.Sys.getVersion())),
+            "bandwidth": bandwidth,
             "cases": cases,
         }
         out.parent.mkdir(parents=True, exist_ok=True)
