@@ -9,7 +9,9 @@ elsewhere, a smooth body force:
 
 For every size (``--sizes``: numbers of layers ``nz``; ``nx = Lx nz / (aspect h)``,
 ``ny = Ly nz / (aspect h)``, about ``200 nz³`` DOFs with the defaults) and method
-(``--methods``: ``gmres``, ``minres``, ``mumps`` (LU), ``mumps_ldlt``, ``factored`` (GMRES on
+(``--methods``: ``gmres``, ``minres``, the same two with the velocity AMG before
+2026-12-17 (``gmres_nodal_amg``, ``minres_nodal_amg``), ``mumps`` (LU), ``mumps_ldlt``,
+``factored`` (GMRES on
 the MUMPS factors of a 3 %-moved mesh, the time loop's solver); by name also the levers
 of issue #11, ``LEVERS``) it records, in
 named timer regions,
@@ -123,7 +125,11 @@ def chute_problem(comm, nz: int, Lx: float, Ly: float, h: float, aspect: float, 
 # StokesSolver keywords).
 VARIANTS = {
     "gmres": ("gmres", {}, {}),
+    # The velocity block's systems AMG, the default before 2026-12-17 ("gmres", "minres"
+    # now apply a scalar AMG to each velocity component).
+    "gmres_nodal_amg": ("gmres", {}, {"velocity_amg": "nodal"}),
     "minres": ("minres", {}, {}),
+    "minres_nodal_amg": ("minres", {}, {"velocity_amg": "nodal"}),
     "mumps": ("mumps", {}, {}),
     # LDL^T of the symmetric indefinite matrix: the strongest direct baseline.
     "mumps_ldlt": ("mumps", {"pc_type": "cholesky"}, {}),
@@ -139,7 +145,9 @@ VARIANTS = {
 }
 MOVED_SURFACE = 0.03
 
-# Levers of issue #11, run beside the default by name (``--methods``), not by default.
+# Levers of issue #11, run beside the default by name (``--methods``), not by default;
+# each on top of "gmres" (before 2026-12-17's component AMG they were measured on top
+# of "gmres_nodal_amg": benchmarks/results/stokes_solver_np2_levers*.json).
 _HYPRE_U = "fieldsplit_u_pc_hypre_boomeramg_"
 LEVERS = {
     # GMRES basis of 30 vectors instead of 100: the solver's memory.
@@ -253,7 +261,9 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
         "kb_per_dof_solver": (peak - rss_before) * comm.size * 1024 / solver.dofs,
         "u_norm": float(u.vector.norm()),
         "p_norm": float(p.vector.norm()),
-        "options": {k: str(v) for k, v in (default_options(method) | options).items()},
+        "velocity_amg": solver.velocity_amg,
+        "options": {k: str(v) for k, v in (default_options(
+            method, solver.velocity_amg) | options).items()},
     }
     if warm is not None:
         record_w, time_w, update = warm

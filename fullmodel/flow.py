@@ -54,7 +54,8 @@ def solver_settings(solver: Solver) -> dict:
             "memory_limit_mb": solver.memory_limit_mb,
             "blr_fallback": solver.blr_fallback,
             "operator_assembly": solver.operator_assembly,
-            "step_rtol": solver.step_rtol}
+            "step_rtol": solver.step_rtol,
+            "velocity_amg": solver.stokes_velocity_amg}
 
 
 def wall_bcs(V, chute: Chute, walls=("sides",)):

@@ -79,6 +79,13 @@ class Solver(Record):
                              "step's error is a fraction Δt·rate of that change; never "
                              "below rtol·‖b‖); 0 = rtol alone, as before 2026-12-17",
                              range=(0.0, 0.1))
+    stokes_velocity_amg: str = param("components", "'iterative': the velocity block's AMG: "
+                                     "'components' (a scalar BoomerAMG V-cycle on each "
+                                     "velocity component's diagonal block: a third of the "
+                                     "cost per V-cycle, 2.4x faster solves at 5.9e5 DOFs) or "
+                                     "'nodal' (one systems-AMG V-cycle on the whole block; "
+                                     "the default before 2026-12-17)",
+                                     choices=("components", "nodal"))
     blr_tolerance: float = param(0.0, "'factored': MUMPS block low-rank compression of the "
                                  "factors with this dropping tolerance (ICNTL(35), "
                                  "CNTL(7)); the factors are only GMRES's preconditioner, "
@@ -156,11 +163,12 @@ class Solver(Record):
 
 
 # The configuration before the reused factorizations (2026-12; the step-cost benchmark's
-# baseline), selectable in a case file with these five keys (dolfinx's assembly of the
-# operator: the vectorized refill came on 2026-12-17).
+# baseline), selectable in a case file with these keys (dolfinx's assembly of the
+# operator: the vectorized refill came on 2026-12-17; the systems AMG of the velocity
+# block: the component AMG came later that day).
 BASELINE_SOLVER = {"stokes": "iterative", "warm_start": False, "reuse_preconditioner": False,
                    "newton_jacobian": "every", "operator_assembly": "dolfinx",
-                   "step_rtol": 0.0}
+                   "step_rtol": 0.0, "stokes_velocity_amg": "nodal"}
 # The reused factorization's rules before 2026-12-16 (refactorized every 2-3 steps once
 # the stripes had grown; benchmarks/results/saturation/report_point_dx1.5/README.md).
 FACTORED_BEFORE_AMORTIZED = {"stokes": "factored", "rebuild_rule": "iterations",

@@ -35,8 +35,9 @@ def test_stokes_benchmark_short(tmp_path):
     doc = json.loads(out.read_text())
     assert doc["schema"] == "stokes_solver/1" and doc["short"] is True and doc["ranks"] == 1
     cases = doc["cases"]
-    assert {c["method"] for c in cases} == {"gmres", "minres", "mumps", "mumps_ldlt", "factored",
-                                            "factored_dolfinx_assembly"}
+    assert {c["method"] for c in cases} == {"gmres", "gmres_nodal_amg", "minres",
+                                            "minres_nodal_amg", "mumps", "mumps_ldlt",
+                                            "factored", "factored_dolfinx_assembly"}
     assert len({c["nz"] for c in cases}) == 2
     for case in cases:
         assert CASE_KEYS <= case.keys(), CASE_KEYS - case.keys()

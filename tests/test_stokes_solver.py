@@ -304,22 +304,64 @@ def test_iterations_bounded_under_refinement(comm):
     assert max(iterations) / min(iterations) < 1.35, iterations
 
 
+def _aspect_box_problem(comm, nz, aspect):
+    """The thin box 8 × 4 × 1 with nz layers of cells ``aspect`` times wider than high."""
+    lengths = (8.0, 4.0, 1.0)
+    cells = (max(1, round(8 * nz / aspect)), max(1, round(4 * nz / aspect)), nz)
+    msh = _box(comm, lengths, cells)
+    V, Q = _spaces(msh)
+    eta = fem.Constant(msh, PETSc.ScalarType(1.0))
+    x = ufl.SpatialCoordinate(msh)
+    f = ufl.as_vector((0.5 + 0.3 * ufl.sin(np.pi * x[0] / 8), 0.2 * ufl.sin(x[1]), -1.0))
+    a, L = stokes_block_forms(V, Q, eta, lambda w: ufl.inner(f, w) * ufl.dx)
+    return V, Q, a, L, _bcs(V, Ly=lengths[1]), eta
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("aspect, layers", [(2, (2, 3, 4)), (8, (4, 6, 8))])
+def test_component_amg_iterations_bounded_and_close_to_the_systems_amg(comm, aspect, layers):
+    """The default velocity AMG (a scalar V-cycle on each component's diagonal block)
+    keeps GMRES's iterations bounded under refinement, at cells 2 and 8 times wider than
+    high, within a few of the systems AMG's, with the same solution."""
+    iterations = []
+    for nz in layers:
+        V, Q, a, L, bcs, eta = _aspect_box_problem(comm, nz, aspect)
+        its, solutions = {}, {}
+        for amg in ("components", "nodal"):
+            solver = StokesSolver(V, Q, a, L, bcs, eta, velocity_amg=amg,
+                                  options={"ksp_rtol": 1e-10}, prefix=f"amg_{amg}_")
+            u, p = fem.Function(V), fem.Function(Q)
+            its[amg] = solver.solve(u, p).iterations
+            solutions[amg] = (u.vector.copy(), p.vector.copy())
+            solver.destroy()
+        for ref, new in zip(solutions["nodal"], solutions["components"], strict=True):
+            assert (new - ref).norm() < 1e-8 * ref.norm()
+        # measured to 1e-10 (one rank): aspect 2, 53-57 against 58-67; aspect 8, 47-54
+        # against 42-50
+        assert its["components"] <= its["nodal"] + 10, its
+        iterations.append(its["components"])
+    assert max(iterations) <= 80, iterations
+    assert max(iterations) / min(iterations) < 1.35, iterations
+
+
 @pytest.mark.parallel
 def test_iterative_and_direct_agree(comm):
     V, Q, a, L, bcs, eta = _thin_box_problem(comm, 2)
     solutions = {}
-    for method in ("gmres", "minres", "mumps"):
+    iterative = [(m, amg) for m in ("gmres", "minres") for amg in ("components", "nodal")]
+    for method, amg in iterative + [("mumps", "components")]:
         options = {} if method == "mumps" else {"ksp_rtol": 1e-11}
-        solver = StokesSolver(V, Q, a, L, bcs, eta, method=method, options=options)
+        solver = StokesSolver(V, Q, a, L, bcs, eta, method=method, options=options,
+                              velocity_amg=amg, prefix=f"agree_{method}_{amg}_")
         u, p = fem.Function(V), fem.Function(Q)
         solver.solve(u, p)
-        solutions[method] = (u, p)
-    u_ref, p_ref = solutions["mumps"]
-    for method in ("gmres", "minres"):
-        u, p = solutions[method]
+        solutions[method, amg] = (u, p)
+    u_ref, p_ref = solutions["mumps", "components"]
+    for key in iterative:
+        u, p = solutions[key]
         du = (u.vector - u_ref.vector).norm() / u_ref.vector.norm()
         dp = (p.vector - p_ref.vector).norm() / p_ref.vector.norm()
-        assert du < 1e-8 and dp < 1e-8, (method, du, dp)
+        assert du < 1e-8 and dp < 1e-8, (key, du, dp)
 
 
 @pytest.mark.parallel
@@ -364,10 +406,22 @@ def test_options_are_prefixed_merged_and_removed(comm):
     # The defaults survive the merge, and nothing is left in the global database.
     assert solver.options["ksp_type"] == default_options("gmres")["ksp_type"]
     assert not [k for k in PETSc.Options().getAll() if k.startswith("probe_")]
-    u_ksp = solver.ksp.getPC().getFieldSplitSubKSP()[0]
-    assert u_ksp.getPC().getType() == "hypre"
+    # The velocity block: a scalar BoomerAMG on each component (set up from the options
+    # before they were removed), or one systems AMG ("nodal").
+    u_pc = solver.ksp.getPC().getFieldSplitSubKSP()[0].getPC()
+    assert u_pc.getType() == "fieldsplit"
+    components = u_pc.getFieldSplitSubKSP()
+    assert len(components) == 3
+    for sub in components:
+        assert sub.getPC().getType() == "hypre" and sub.getPC().getHYPREType() == "boomeramg"
+        assert sub.getOperators()[0].getSize()[0] == V.dofmap.index_map.size_global  # nodes
+    nodal = StokesSolver(V, Q, a, L, bcs, eta, velocity_amg="nodal", prefix="probe_nodal_")
+    nodal.assemble_operator()
+    assert nodal.ksp.getPC().getFieldSplitSubKSP()[0].getPC().getType() == "hypre"
     with pytest.raises(ValueError):
         StokesSolver(V, Q, a, L, bcs, eta, method="cg")
+    with pytest.raises(ValueError, match="velocity AMG"):
+        StokesSolver(V, Q, a, L, bcs, eta, velocity_amg="smoothed")
 
 
 @pytest.mark.parallel

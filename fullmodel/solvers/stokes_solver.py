@@ -25,11 +25,15 @@ Methods (``method=``):
     GMRES, right-preconditioned (so ``rtol`` applies to the true residual
     :math:`\|b - Ax\|/\|b\|`), with the block upper-triangular preconditioner
     :math:`\begin{pmatrix} \hat A & B^T \\ 0 & -\eta^{-1}\hat M_p\end{pmatrix}^{-1}`
-    (PETSc ``fieldsplit`` of Schur type, ``fact_type=upper``): one BoomerAMG
-    V-cycle on the velocity block (nodal coarsening on the 3 components, hybrid
-    Gauss–Seidel smoothing) and four Chebyshev–Jacobi iterations with the
+    (PETSc ``fieldsplit`` of Schur type, ``fact_type=upper``): for the velocity
+    block, one scalar BoomerAMG V-cycle on each component's diagonal block, added
+    (``velocity_amg="components"``, hybrid Gauss–Seidel smoothing; ``"nodal"``: one
+    systems-AMG V-cycle on the whole block, nodal coarsening on the 3 components, the
+    default before 2026-12-17), and four Chebyshev–Jacobi iterations with the
     pressure mass matrix (fixed eigenvalue bounds, so a fixed linear operator).
-    The fastest configuration measured (see ``benchmarks/stokes_solver.py``).
+    The fastest configuration measured (see ``benchmarks/stokes_solver.py``): the
+    component blocks hold a third of the block's entries, so their V-cycles cost about a
+    third, for 2-9 more iterations (52-54 against 49-61 at 5.9e5 DOFs).
 ``"minres"``
     MINRES with the symmetric positive block-diagonal preconditioner
     :math:`\mathrm{diag}(\hat A, \eta^{-1}\hat M_p)^{-1}` (additive fieldsplit,
@@ -107,6 +111,8 @@ __all__ = [
     "mumps_factor_cost",
     "default_options",
     "rigid_body_modes",
+    "VELOCITY_AMGS",
+    "velocity_amg_options",
 ]
 
 METHODS = ("gmres", "minres", "mumps", "factored")
@@ -229,7 +235,7 @@ def mumps_factor_cost(factor: PETSc.Mat, operator: PETSc.Mat,
 # (outside PETSc's range of KSP reasons).
 TRUE_RESIDUAL_TOO_LARGE = -100
 
-# One BoomerAMG V-cycle on the vector P2 velocity block: nodal ("systems")
+# One BoomerAMG V-cycle on the vector P2 velocity block (velocity_amg = "nodal"): nodal ("systems")
 # coarsening on the 3 components of each node, HMIS coarsening with ext+i
 # interpolation truncated to 4 entries, no aggressive coarsening, one hybrid
 # Gauss-Seidel sweep down (forward) and up (backward).  Strong threshold 0.7:
@@ -287,7 +293,6 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pc_fieldsplit_type": "schur",
         "pc_fieldsplit_schur_fact_type": "upper",
         "fieldsplit_u_ksp_type": "preonly",
-        **{f"fieldsplit_u_{k}": v for k, v in _BOOMERAMG.items()},
         **_PRESSURE_MASS,
     },
     "minres": {
@@ -298,7 +303,6 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pc_type": "fieldsplit",
         "pc_fieldsplit_type": "additive",
         "fieldsplit_u_ksp_type": "preonly",
-        **{f"fieldsplit_u_{k}": v for k, v in _BOOMERAMG_SYMMETRIC.items()},
         **_PRESSURE_MASS,
     },
     "factored": {
@@ -322,11 +326,47 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 
-def default_options(method: str) -> dict[str, Any]:
-    """A copy of the default PETSc options (relative to the prefix) of ``method``."""
+VELOCITY_AMGS = ("components", "nodal")
+
+
+def velocity_amg_options(velocity_amg: str, symmetric: bool = False) -> dict[str, Any]:
+    """The options of the velocity block's AMG (relative to the prefix; ``symmetric``:
+    symmetric smoothing, for MINRES).
+
+    ``"components"``: an additive split of the three velocity components (the matrix's
+    block size), one scalar BoomerAMG V-cycle on each component's diagonal block — a
+    third of the block's entries, so a V-cycle costs about a third of the systems AMG's,
+    while the couplings between components (the strain rate's ∂ᵢvⱼ∂ⱼwᵢ terms) are left
+    to GMRES: 2-9 more iterations.  Measured (``benchmarks/stokes_solver.py``, 2 ranks,
+    5.9e5 DOFs): 8.7 s against 20.8 s per solve, 2.9 against 4.0 kB per DOF.
+    ``"nodal"``: one systems-AMG V-cycle on the whole block (the default before
+    2026-12-17).
+    """
+    if velocity_amg not in VELOCITY_AMGS:
+        raise ValueError(f"unknown velocity AMG {velocity_amg!r}; expected one of "
+                         f"{VELOCITY_AMGS}")
+    amg = _BOOMERAMG_SYMMETRIC if symmetric else _BOOMERAMG
+    if velocity_amg == "nodal":
+        return {f"fieldsplit_u_{k}": v for k, v in amg.items()}
+    scalar = {k: v for k, v in amg.items() if k != "pc_hypre_boomeramg_nodal_coarsen"}
+    options = {"fieldsplit_u_pc_type": "fieldsplit",
+               "fieldsplit_u_pc_fieldsplit_type": "additive",
+               "fieldsplit_u_pc_fieldsplit_block_size": 3}
+    for i in range(3):
+        options[f"fieldsplit_u_fieldsplit_{i}_ksp_type"] = "preonly"
+        options |= {f"fieldsplit_u_fieldsplit_{i}_{k}": v for k, v in scalar.items()}
+    return options
+
+
+def default_options(method: str, velocity_amg: str = "components") -> dict[str, Any]:
+    """A copy of the default PETSc options (relative to the prefix) of ``method``;
+    ``"gmres"`` and ``"minres"`` with the velocity AMG ``velocity_amg``."""
     if method not in _DEFAULTS:
         raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
-    return dict(_DEFAULTS[method])
+    options = dict(_DEFAULTS[method])
+    if method in ("gmres", "minres"):
+        options |= velocity_amg_options(velocity_amg, symmetric=method == "minres")
+    return options
 
 
 def rigid_body_modes(V: fem.FunctionSpace, periodic=None) -> PETSc.NullSpace:
@@ -399,6 +439,10 @@ class StokesSolver:
         (the strain-rate block ``a00`` itself) or ``"vector_laplacian"``
         (``∫ η ∇v:∇w dx`` with the same Dirichlet conditions, which decouples
         the components).
+    velocity_amg:
+        ``"gmres"``, ``"minres"``: the velocity block's AMG, ``"components"`` (a scalar
+        V-cycle on each component's diagonal block) or ``"nodal"`` (one systems-AMG
+        V-cycle on the whole block; before 2026-12-17); see :func:`velocity_amg_options`.
     near_nullspace:
         Attach the rigid-body modes to the velocity preconditioning matrix
         (used by GAMG, ignored by BoomerAMG).
@@ -476,6 +520,7 @@ class StokesSolver:
         options: Mapping[str, Any] | None = None,
         prefix: str = "stokes_",
         velocity_pc: str = "operator",
+        velocity_amg: str = "components",
         near_nullspace: bool = True,
         direct_residual_tol: float = 1e-8,
         periodic: tuple[Any, Any] | None = None,
@@ -496,6 +541,9 @@ class StokesSolver:
             raise ValueError(
                 f"velocity_pc must be 'operator' or 'vector_laplacian', got {velocity_pc!r}"
             )
+        if velocity_amg not in VELOCITY_AMGS:
+            raise ValueError(f"unknown velocity AMG {velocity_amg!r}; expected one of "
+                             f"{VELOCITY_AMGS}")
         if not 0.0 <= memory_fraction <= 1.0:
             raise ValueError(f"memory_fraction must be in [0, 1], got {memory_fraction!r}")
         if memory_limit_mb < 0 or blr_fallback < 0:
@@ -512,7 +560,8 @@ class StokesSolver:
         self.comm = V.mesh.comm
         self.method = method
         self.prefix = prefix
-        self.options = default_options(method) | dict(options or {})
+        self.velocity_amg = velocity_amg
+        self.options = default_options(method, velocity_amg) | dict(options or {})
         self.bcs = list(bcs)
         self.velocity_pc = velocity_pc
         self.near_nullspace = near_nullspace
