@@ -170,9 +170,11 @@ def _factorizes(variant: str) -> bool:
     return kind in ("mumps", "factored") or options.get("fieldsplit_u_pc_type") == "lu"
 
 
-def vector_bandwidth(comm, doubles: int, repeats: int = 10) -> dict:
+def vector_bandwidth(comm, doubles: int, sweeps: int = 20, repeats: int = 5) -> dict:
     """Memory bandwidth of ``VecAXPY`` (24 bytes per entry) with every rank working at once
-    on its own vectors: the ceiling of a bandwidth-bound solver's speed-up with ranks."""
+    on its own vectors: the ceiling of a bandwidth-bound solver's speed-up with ranks.
+    Timed over windows of ``sweeps`` products (the slowest rank's), the best of
+    ``repeats``: single products between barriers measured 64-111 GB/s on 2 ranks."""
     x = PETSc.Vec().createSeq(doubles, comm=PETSc.COMM_SELF)
     y = x.duplicate()
     x.set(1.0)
@@ -182,15 +184,15 @@ def vector_bandwidth(comm, doubles: int, repeats: int = 10) -> dict:
     for _ in range(repeats):
         comm.Barrier()
         t0 = time.perf_counter()
-        y.axpy(0.5, x)
-        comm.Barrier()
-        best = min(best, time.perf_counter() - t0)
+        for _ in range(sweeps):
+            y.axpy(0.5, x)
+        best = min(best, comm.allreduce(time.perf_counter() - t0, op=MPI.MAX))
     x.destroy()
     y.destroy()
-    per_rank = 24 * doubles / best / 1e9
-    return {"kernel": "VecAXPY, all ranks at once, best of %d" % repeats,
-            "doubles_per_rank": doubles, "gb_per_s_per_rank": per_rank,
-            "gb_per_s_total": comm.allreduce(per_rank)}
+    total = comm.size * 24 * doubles * sweeps / best / 1e9
+    return {"kernel": f"VecAXPY, all ranks at once, windows of {sweeps}, best of {repeats}",
+            "doubles_per_rank": doubles, "gb_per_s_total": total,
+            "gb_per_s_per_rank": total / comm.size}
 
 
 def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Regions) -> dict:

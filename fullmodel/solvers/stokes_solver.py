@@ -872,6 +872,11 @@ class StokesSolver:
                 for sub in pc.getFieldSplitSubKSP():
                     sub.setFromOptions()
                     sub.setUp()
+                    if sub.getPC().getType() == "fieldsplit":
+                        # The velocity components' AMGs: set up now, not at the first
+                        # application (inside the first solve's time).
+                        for inner in sub.getPC().getFieldSplitSubKSP():
+                            inner.setUp()
         finally:
             for k in keys:
                 opts.delValue(k)
