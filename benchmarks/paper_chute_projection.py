@@ -124,7 +124,8 @@ def main(argv=None) -> int:
              "",
              f"Projected from `{pathlib.Path(args.step_cost).name}` (report-full chute, "
              f"{n0} Stokes DOFs on {ranks} ranks); mesh {nx} × {ny} × {args.nz} cells "
-             f"(dx = {args.dx:g}), assumptions in `paper_chute_projection.json` and in "
+             f"(dx = {args.dx:g}), assumptions in `{pathlib.Path(args.output).name}.json` "
+             "and in "
              "the script's docstring.", "",
              "| configuration | Stokes DOFs | memory (GB) | Δt | steps per transit | "
              "core-s per step | core-hours per transit | ranks for a transit a day |",

@@ -82,7 +82,7 @@ class Solver(Record):
     stokes_velocity_amg: str = param("components", "'iterative': the velocity block's AMG: "
                                      "'components' (a scalar BoomerAMG V-cycle on each "
                                      "velocity component's diagonal block: a third of the "
-                                     "cost per V-cycle, 2.4x faster solves at 5.9e5 DOFs) or "
+                                     "cost per V-cycle, 2.2x faster solves at 5.9e5 DOFs) or "
                                      "'nodal' (one systems-AMG V-cycle on the whole block; "
                                      "the default before 2026-12-17)",
                                      choices=("components", "nodal"))

@@ -33,7 +33,7 @@ Methods (``method=``):
     pressure mass matrix (fixed eigenvalue bounds, so a fixed linear operator).
     The fastest configuration measured (see ``benchmarks/stokes_solver.py``): the
     component blocks hold a third of the block's entries, so their V-cycles cost about a
-    third, for 2-9 more iterations (52-54 against 49-61 at 5.9e5 DOFs).
+    third, for about as many iterations (52-54 against 49-61 at 5.9e5 DOFs).
 ``"minres"``
     MINRES with the symmetric positive block-diagonal preconditioner
     :math:`\mathrm{diag}(\hat A, \eta^{-1}\hat M_p)^{-1}` (additive fieldsplit,
@@ -235,12 +235,14 @@ def mumps_factor_cost(factor: PETSc.Mat, operator: PETSc.Mat,
 # (outside PETSc's range of KSP reasons).
 TRUE_RESIDUAL_TOO_LARGE = -100
 
-# One BoomerAMG V-cycle on the vector P2 velocity block (velocity_amg = "nodal"): nodal ("systems")
-# coarsening on the 3 components of each node, HMIS coarsening with ext+i
+# One BoomerAMG V-cycle: with velocity_amg = "nodal" on the vector P2 velocity block, nodal
+# ("systems") coarsening on the 3 components of each node; with "components" the same
+# options (but the nodal coarsening) on each component's block.  HMIS coarsening with ext+i
 # interpolation truncated to 4 entries, no aggressive coarsening, one hybrid
 # Gauss-Seidel sweep down (forward) and up (backward).  Strong threshold 0.7:
 # on chute meshes with cells 2, 4, 8 times wider than high it gave 44, 41, 37
-# outer iterations where 0.5 gave 49, 61, 86 (the vertical couplings dominate).
+# outer iterations where 0.5 gave 49, 61, 86 (the vertical couplings dominate); for the
+# component AMGs at aspect 8 (1.1e5 DOFs), 54 against 90 with 0.5 and 120 with 0.25.
 _BOOMERAMG = {
     "pc_type": "hypre",
     "pc_hypre_type": "boomeramg",
@@ -337,8 +339,9 @@ def velocity_amg_options(velocity_amg: str, symmetric: bool = False) -> dict[str
     block size), one scalar BoomerAMG V-cycle on each component's diagonal block — a
     third of the block's entries, so a V-cycle costs about a third of the systems AMG's,
     while the couplings between components (the strain rate's ∂ᵢvⱼ∂ⱼwᵢ terms) are left
-    to GMRES: 2-9 more iterations.  Measured (``benchmarks/stokes_solver.py``, 2 ranks,
-    5.9e5 DOFs): 8.7 s against 20.8 s per solve, 2.9 against 4.0 kB per DOF.
+    to GMRES: 7 fewer to 4 more iterations at cell aspect 2-8.  Measured
+    (``benchmarks/stokes_solver.py``, 2 ranks, 5.9e5 DOFs): 9.4 s against 20.2 s per
+    solve, 2.9 against 3.9 kB per DOF.
     ``"nodal"``: one systems-AMG V-cycle on the whole block (the default before
     2026-12-17).
     """
