@@ -11,10 +11,8 @@ For every size (``--sizes``: numbers of layers ``nz``; ``nx = Lx nz / (aspect h)
 ``ny = Ly nz / (aspect h)``, about ``200 nz³`` DOFs with the defaults) and method
 (``--methods``: ``gmres``, ``minres``, the same two with the velocity AMG before
 2026-12-17 (``gmres_nodal_amg``, ``minres_nodal_amg``), ``mumps`` (LU), ``mumps_ldlt``,
-``factored`` (GMRES on
-the MUMPS factors of a 3 %-moved mesh, the time loop's solver); by name also the levers
-of issue #11, ``LEVERS``) it records, in
-named timer regions,
+``factored`` (GMRES on the MUMPS factors of a 3 %-moved mesh, the time loop's solver);
+by name also the levers of issue #11, ``LEVERS``) it records, in named timer regions,
 ``mesh``, ``assemble`` (matrices), ``setup`` (preconditioner or factorization) and
 ``solve`` (the best of ``--repeats`` solves with the set-up reused), plus the
 iterations, the cost of the solve in units of one product with the full block
@@ -309,11 +307,11 @@ def main(argv=None) -> int:
         run_case(comm, *warm[1:7], method, 1, Regions(comm))
     del warm
 
-    # Methods outer, sizes inner, iterative before direct: a method's peak memory is
-    # not inflated by what an earlier (bigger) factorization left in the heap.
     bandwidth = vector_bandwidth(comm, 2 * 10**7)  # 320 MB per rank: past the caches
     log.info("VecAXPY bandwidth, %d rank(s) at once: %.1f GB/s in all", comm.size,
              bandwidth["gb_per_s_total"])
+    # Methods outer, sizes inner, iterative before direct: a method's peak memory is
+    # not inflated by what an earlier (bigger) factorization left in the heap.
     cases = []
     factored = {m for m in VARIANTS if _factorizes(m)}
     order = sorted(args.methods, key=lambda m: m in factored)
