@@ -37,9 +37,11 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
 - ``new-dolfinx-assembly``: ``new`` as it was before 2026-12-17, with dolfinx's block
   assembly of the operator on every step (and no step tolerance);
 - ``iterative-warm``: ``iterative`` (block AMG) with warm start, the AMG set-up kept
-  across steps and the chord Newton; ``iterative-warm-nodal``: the same with the velocity
-  block's systems AMG of before 2026-12-17 (``iterative-warm`` has a scalar AMG per
-  velocity component since then);
+  across steps and the chord Newton; ``iterative-warm-nodal``: the same as it was before
+  2026-12-17's last changes, with the velocity block's systems AMG and dolfinx's assembly
+  of the nest on every step (``iterative-warm`` has a scalar AMG per velocity component
+  and the vectorized refill of the nest since then); ``iterative-warm-dolfinx-assembly``:
+  the component AMG alone;
 - ``new-rtol1e-8``: ``new`` with both tolerances 1e-8 instead of 1e-10 and no step
   tolerance (what a fixed looser tolerance would buy, and how far the state moves).
 
@@ -112,10 +114,15 @@ CONFIGS = {
     "new-dolfinx-assembly": lambda chute: NEW | {"operator_assembly": "dolfinx",
                                                  "step_rtol": 0.0},
     "iterative-warm": lambda chute: NEW | {"stokes": "iterative", "reuse_preconditioner": True},
-    # The same with the velocity block's systems AMG (the default before 2026-12-17).
+    # The same as before 2026-12-17's last changes: the velocity block's systems AMG and
+    # dolfinx's assembly of the nest on every step; and with the component AMG alone.
     "iterative-warm-nodal": lambda chute: NEW | {"stokes": "iterative",
                                                  "reuse_preconditioner": True,
-                                                 "stokes_velocity_amg": "nodal"},
+                                                 "stokes_velocity_amg": "nodal",
+                                                 "operator_assembly": "dolfinx"},
+    "iterative-warm-dolfinx-assembly": lambda chute: NEW | {"stokes": "iterative",
+                                                            "reuse_preconditioner": True,
+                                                            "operator_assembly": "dolfinx"},
     # The tolerance lever alone: 'new' with Stokes and Newton tolerances 1e-8, not 1e-10.
     "new-rtol1e-8": lambda chute: NEW | {"rtol": 1e-8, "newton_rtol": 1e-8, "step_rtol": 0.0},
     # The kept factorization's rules before 2026-12-16 (iterations > 5, surface 5 % of h0).

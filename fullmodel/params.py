@@ -139,7 +139,8 @@ class Solver(Record):
                                           "until 2026-12-16, which the fronts of grown "
                                           "stripes reach every 2-3 steps)",
                                           range=(0.0, None), open_low=True)
-    operator_assembly: str = param("vectorized", "'factored', 'direct': how the "
+    operator_assembly: str = param("vectorized", "'factored', 'direct', and 'iterative' "
+                                   "with walls (since 2026-12-17): how the "
                                    "Stokes operator is reassembled on the moved mesh: "
                                    "'vectorized' (numpy element matrices through PETSc's "
                                    "COO assembly, checked against dolfinx's at the first "

@@ -129,3 +129,71 @@ def test_vectorized_and_dolfinx_assembly_give_the_same_solution():
         msh.geometry.x[:, 2] = z0  # the same start for the other assembly
     scale = np.max(np.abs(results[1]))
     assert np.max(np.abs(results[0] - results[1])) < 1e-9 * scale
+
+
+@pytest.mark.parallel
+def test_the_nest_refill_is_dolfinx_nest_assembly_to_round_off_and_follows_the_mesh():
+    """The Krylov methods' layout: the three blocks of ``assemble_matrix_nest`` in V's and
+    Q's own numberings (which overlap: a pressure index is no velocity's), the Dirichlet
+    rows and columns of A and the matching rows of Bᵀ and columns of B dropped."""
+    msh = _stretched_box(MPI.COMM_WORLD)
+    V, Q = taylor_hood_spaces(msh)
+    eta = fem.Constant(msh, PETSc.ScalarType(1.7))
+    a = [[fem.form(f) if f is not None else None for f in row]
+         for row in stokes_operator(V, Q, eta)]
+    bcs = _bcs(V)
+
+    def dolfinx_nest():
+        A = fem_petsc.assemble_matrix_nest(a, bcs=bcs)
+        A.assemble()
+        return A
+
+    refill = OperatorRefill(V, Q, eta, bcs, dolfinx_nest(), layout="nest")
+    refill.refill()
+    assert refill.difference(dolfinx_nest()) < 1e-13
+    assert refill.matrix.getNestSubMatrix(0, 0).getBlockSize() == 3
+    x = msh.geometry.x
+    x[:, 2] *= 1 + 0.2 * np.cos(x[:, 0] / 1.7)
+    eta.value = 0.6
+    refill.refill()
+    reference = dolfinx_nest()
+    assert refill.difference(reference) < 1e-13
+    xv, y0, y1 = reference.createVecRight(), reference.createVecLeft(), reference.createVecLeft()
+    xv.setRandom()
+    reference.mult(xv, y0)
+    refill.matrix.mult(xv, y1)
+    y1.axpy(-1.0, y0)
+    assert y1.norm() < 1e-13 * y0.norm()
+
+
+@pytest.mark.parallel
+def test_the_iterative_solver_with_the_refilled_nest_and_a_kept_amg():
+    """GMRES with the block AMG, its preconditioner kept across a mesh move: the refilled
+    nest gives the iterations and the solution of dolfinx's in-place assembly."""
+    msh = _stretched_box(MPI.COMM_WORLD)
+    V, Q = taylor_hood_spaces(msh)
+    eta = fem.Constant(msh, PETSc.ScalarType(1.0))
+    x = ufl.SpatialCoordinate(msh)
+    force = ufl.as_vector([ufl.sin(x[0]) * x[2], 0.3 * ufl.cos(x[1]), 0.1 * x[0]])
+    results, iterations = [], []
+    for assembly in ("vectorized", "dolfinx"):
+        a, L = stokes_block_forms(V, Q, eta, lambda w: ufl.inner(force, w) * ufl.dx)
+        solver = StokesSolver(V, Q, a, L, _bcs(V), eta, method="gmres",
+                              options={"ksp_rtol": 1e-11}, reuse_preconditioner=True,
+                              operator_assembly=assembly, prefix=f"nest_{assembly}_")
+        u, p = fem.Function(V), fem.Function(Q)
+        z0 = msh.geometry.x[:, 2].copy()
+        solver.update_operator()
+        solver.solve(u, p)
+        msh.geometry.x[:, 2] *= 1.05  # the mesh moves; the AMG is kept
+        solver.update_operator()
+        record = solver.solve(u, p)
+        assert record.converged and solver.factorizations == 1
+        assert solver.operator_assembly == assembly
+        results.append(u.x.array.copy())
+        iterations.append(record.iterations)
+        solver.destroy()
+        msh.geometry.x[:, 2] = z0
+    assert iterations[0] == iterations[1]
+    scale = np.max(np.abs(results[1]))
+    assert np.max(np.abs(results[0] - results[1])) < 1e-8 * scale

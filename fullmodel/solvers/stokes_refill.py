@@ -72,18 +72,32 @@ def _petsc_library() -> ctypes.CDLL:
 _INSERT_VALUES = 1  # PETSc's InsertMode
 
 
+def _global_indices(index_map, bs: int) -> np.ndarray:
+    """Global indices of a space's local (owned, then ghost) dofs, unrolled by ``bs``."""
+    n = index_map.size_local + index_map.num_ghosts
+    nodes = index_map.local_to_global(np.arange(n, dtype=np.int32)).astype(np.int64)
+    return (bs * nodes[:, None] + np.arange(bs)).ravel()
+
+
 class RefillNotApplicable(ValueError):
     """The spaces or mesh are not what this refill computes (the caller assembles)."""
+
+
+LAYOUTS = ("block", "nest")
 
 
 class OperatorRefill:
     """The operator of ``assemble_matrix_block(a, bcs)`` as a PETSc AIJ matrix
     (:attr:`matrix`, the same layout and global numbering as ``reference``, dolfinx's
-    assembled block matrix), refilled by :meth:`refill` for the current mesh geometry.
-    ``V``: vector P2, ``Q``: P1, on an affine tetrahedral mesh."""
+    assembled block matrix), refilled by :meth:`refill` for the current mesh geometry;
+    with ``layout = "nest"`` that of ``assemble_matrix_nest(a, bcs)``, a MatNest of three
+    AIJ blocks [[A, Bᵀ], [B, None]] in V's and Q's own numberings (the iterative
+    solvers').  ``V``: vector P2, ``Q``: P1, on an affine tetrahedral mesh."""
 
     def __init__(self, V: fem.FunctionSpace, Q: fem.FunctionSpace, eta, bcs,
-                 reference: PETSc.Mat):
+                 reference: PETSc.Mat, layout: str = "block"):
+        if layout not in LAYOUTS:
+            raise ValueError(f"unknown layout {layout!r}; expected one of {LAYOUTS}")
         msh = V.mesh
         if msh.topology.cell_name() != "tetrahedron" or msh.geometry.cmap.degree != 1:
             raise RefillNotApplicable("needs an affine tetrahedral mesh")
@@ -97,17 +111,21 @@ class OperatorRefill:
             raise RefillNotApplicable("needs a constant scalar viscosity")
         if PETSc.IntType != np.int32 and PETSc.IntType != np.int64:
             raise RefillNotApplicable(f"unexpected PetscInt {PETSc.IntType}")
-        self.msh, self.eta = msh, eta
+        self.msh, self.eta, self.layout = msh, eta, layout
         self.R, self.P = _reference_tensors()
         nc = msh.topology.index_map(3).size_local  # dolfinx integrates over owned cells
         self.n_cells = nc
         self.nodes = msh.geometry.dofmap.array.reshape(-1, 4)[:nc]
-        # The block matrix's local numbering (dolfinx's index sets), then global.
-        is_u, is_p = _cpp.la.petsc.create_index_sets(
-            [(V.dofmap.index_map, 3), (Q.dofmap.index_map, 1)])
-        to_global = reference.getLGMap()[0]
-        gu = to_global.apply(is_u.getIndices())
-        gp = to_global.apply(is_p.getIndices())
+        if layout == "block":
+            # The block matrix's local numbering (dolfinx's index sets), then global.
+            is_u, is_p = _cpp.la.petsc.create_index_sets(
+                [(V.dofmap.index_map, 3), (Q.dofmap.index_map, 1)])
+            to_global = reference.getLGMap()[0]
+            gu = to_global.apply(is_u.getIndices())
+            gp = to_global.apply(is_p.getIndices())
+        else:  # each space's own global numbering, V's unrolled (3 per node)
+            gu, gp = (_global_indices(space.dofmap.index_map, bs)
+                      for space, bs in ((V, 3), (Q, 1)))
         vdofs = V.dofmap.list.array.reshape(-1, 10)[:nc]
         urow = gu[3 * vdofs[:, None, :] + np.arange(3)[None, :, None]]  # (nc, 3, 10)
         prow = gp[Q.dofmap.list.array.reshape(-1, 4)[:nc]]  # (nc, 4)
@@ -117,35 +135,58 @@ class OperatorRefill:
         bc_local = np.unique(np.concatenate(bc_local)) if bc_local else np.zeros(0, int)
         bc_global = np.zeros(0, dtype=gu.dtype) if bc_local.size == 0 else gu[bc_local]
         bc_owned = gu[bc_local[bc_local < owned_u]]
-        # Entries in the order of values(): [z, c, d, m, n] (uu), [z, c, m, n] (up), its
-        # transpose (pu), the Dirichlet diagonal.
+        # Entries in the order of values(): [z, c, d, m, n] (uu), the Dirichlet diagonal,
+        # [z, c, m, n] (up), its transpose (pu); in the nest the first two are A's.
         uu_r = np.broadcast_to(urow[:, :, None, :, None], (nc, 3, 3, 10, 10))
         uu_c = np.broadcast_to(urow[:, None, :, None, :], (nc, 3, 3, 10, 10))
         up_r = np.broadcast_to(urow[:, :, :, None], (nc, 3, 10, 4))
         up_c = np.broadcast_to(prow[:, None, None, :], (nc, 3, 10, 4))
-        rows = np.concatenate([uu_r.ravel(), up_r.ravel(), up_c.ravel(), bc_owned])
-        cols = np.concatenate([uu_c.ravel(), up_c.ravel(), up_r.ravel(), bc_owned])
-        n_elem = rows.size - bc_owned.size
-        dropped = np.zeros(rows.size, dtype=bool)
-        dropped[:n_elem] = np.isin(rows[:n_elem], bc_global) | np.isin(cols[:n_elem],
-                                                                        bc_global)
+        n_uu, n_up, n_bc = nc * 900, nc * 120, bc_owned.size
+        rows = np.concatenate([uu_r.ravel(), bc_owned, up_r.ravel(), up_c.ravel()])
+        cols = np.concatenate([uu_c.ravel(), bc_owned, up_c.ravel(), up_r.ravel()])
+        # Entries in a Dirichlet row or column of A (B's pressure indices are never one:
+        # in the nest they are another numbering, so only the velocity index is tested).
+        in_bc = np.isin(urow, bc_global)  # (nc, 3, 10)
+        drop_up = np.broadcast_to(in_bc[:, :, :, None], (nc, 3, 10, 4)).ravel()
+        dropped = np.concatenate([
+            (in_bc[:, :, None, :, None] | in_bc[:, None, :, None, :]).ravel(),
+            np.zeros(n_bc, dtype=bool), drop_up, drop_up])
         rows = rows.astype(PETSc.IntType)
         cols = cols.astype(PETSc.IntType)
         rows[dropped] = -1  # ignored by MatSetValuesCOO
         cols[dropped] = -1
-        self.sizes = (nc * 900, nc * 120)
+        self.sizes = (n_uu, n_up)
         self._values = np.empty(rows.size, dtype=PETSc.ScalarType)
-        self._values[n_elem:] = 1.0
-        A = PETSc.Mat().create(msh.comm)  # the solver's garbage_cleanup comm
-        A.setSizes(reference.getSizes())
-        A.setType(PETSc.Mat.Type.AIJ)
+        self._values[n_uu:n_uu + n_bc] = 1.0
+        # The COO matrices and their slices of the entries.
+        a, b, c = n_uu + n_bc, n_uu + n_bc + n_up, rows.size
+        if layout == "block":
+            parts = [((0, c), reference)]
+        else:
+            parts = [((0, a), reference.getNestSubMatrix(0, 0)),
+                     ((a, b), reference.getNestSubMatrix(0, 1)),
+                     ((b, c), reference.getNestSubMatrix(1, 0))]
         self._lib = _petsc_library()
-        err = self._lib.MatSetPreallocationCOO(A.handle, rows.size, rows.ctypes.data,
-                                               cols.ctypes.data)
-        if err:
-            A.destroy()
-            raise RefillNotApplicable(f"MatSetPreallocationCOO failed (PETSc error {err})")
-        self.matrix = A
+        self._blocks, self._slices = [], []
+        for (lo, hi), like in parts:
+            M = PETSc.Mat().create(msh.comm)  # the solver's garbage_cleanup comm
+            M.setSizes(like.getSizes())
+            M.setBlockSizes(*like.getBlockSizes())  # A's 3: the component AMG splits by it
+            M.setType(PETSc.Mat.Type.AIJ)
+            self._blocks.append(M)
+            self._slices.append((lo, hi))
+            r, k = rows[lo:hi], cols[lo:hi]
+            err = self._lib.MatSetPreallocationCOO(M.handle, r.size, r.ctypes.data,
+                                                   k.ctypes.data)
+            if err:
+                for M in self._blocks:
+                    M.destroy()
+                raise RefillNotApplicable(f"MatSetPreallocationCOO failed (PETSc error {err})")
+        if layout == "block":
+            self.matrix = self._blocks[0]
+        else:
+            A, Bt, B = self._blocks
+            self.matrix = PETSc.Mat().createNest([[A, Bt], [B, None]], comm=msh.comm)
 
     def values(self) -> np.ndarray:
         """Every element entry for the current geometry, in the order of ``__init__``
@@ -157,6 +198,7 @@ class OperatorRefill:
         eta = float(self.eta.value) if isinstance(self.eta, fem.Constant) else float(self.eta)
         nc = self.n_cells
         n_uu, n_up = self.sizes
+        n_bc = self._values.size - n_uu - 2 * n_up
         out = self._values
         uu = out[:n_uu].reshape(nc * 9, 100)
         # η ∂_c φ_n ∂_d φ_m = η Σ_ab K[a,d] K[b,c] R[a,b,m,n] |det J| at [z, c, d, m, n]
@@ -169,29 +211,45 @@ class OperatorRefill:
         for c in range(3):
             uu[:, c, c] += lap
         # -∫ ψ_n ∂_c φ_m = -Σ_a K[a,c] P[a,m,n] |det J|, twice (B and Bᵀ)
-        up = out[n_uu:n_uu + n_up].reshape(nc * 3, 40)
+        start = n_uu + n_bc
+        up = out[start:start + n_up].reshape(nc * 3, 40)
         np.matmul(np.einsum("zac,z->zca", K, -det).reshape(nc * 3, 3),
                   self.P.reshape(3, 40), out=up)
-        out[n_uu + n_up:n_uu + 2 * n_up] = out[n_uu:n_uu + n_up]
+        out[start + n_up:start + 2 * n_up] = out[start:start + n_up]
         return out
 
     def refill(self) -> PETSc.Mat:
         """:attr:`matrix` ← the operator on the current mesh (assembled); returns it."""
         values = self.values()
-        err = self._lib.MatSetValuesCOO(self.matrix.handle, values.ctypes.data,
-                                        _INSERT_VALUES)
-        if err:
-            raise RuntimeError(f"MatSetValuesCOO failed (PETSc error {err})")
+        for M, (lo, hi) in zip(self._blocks, self._slices, strict=True):
+            err = self._lib.MatSetValuesCOO(M.handle, values[lo:hi].ctypes.data,
+                                            _INSERT_VALUES)
+            if err:
+                raise RuntimeError(f"MatSetValuesCOO failed (PETSc error {err})")
+        if self.layout == "nest":
+            self.matrix.assemble()
         return self.matrix
 
     def difference(self, reference: PETSc.Mat) -> float:
-        """max-row-sum |matrix - reference| / max-row-sum |reference| (collective)."""
-        diff = reference.copy()
-        diff.axpy(-1.0, self.matrix, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
-        scale = reference.norm(PETSc.NormType.INFINITY)
-        err = diff.norm(PETSc.NormType.INFINITY)
-        diff.destroy()
-        return err / scale if scale > 0 else err
+        """max-row-sum |matrix - reference| / max-row-sum |reference| (collective); for
+        the nest the largest of its blocks'."""
+        if self.layout == "block":
+            pairs = [(reference, self.matrix)]
+        else:
+            pairs = [(reference.getNestSubMatrix(i, j), M)
+                     for (i, j), M in zip(((0, 0), (0, 1), (1, 0)), self._blocks, strict=True)]
+        worst = 0.0
+        for ref, M in pairs:
+            diff = ref.copy()
+            diff.axpy(-1.0, M, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+            scale = ref.norm(PETSc.NormType.INFINITY)
+            err = diff.norm(PETSc.NormType.INFINITY)
+            diff.destroy()
+            worst = max(worst, err / scale if scale > 0 else err)
+        return worst
 
     def destroy(self) -> None:
-        self.matrix.destroy()
+        if self.layout == "nest":
+            self.matrix.destroy()
+        for M in self._blocks:
+            M.destroy()

@@ -503,7 +503,9 @@ class StokesSolver:
         (:mod:`fullmodel.solvers.stokes_refill`; 4× faster than dolfinx's block assembly
         on the report's full chute, 2–4 kB more per DOF at the peak); it is checked against
         dolfinx's assembly of ``a`` at the first assembly and not used (a log line says
-        so) unless they agree to ``REFILL_TOLERANCE``.  ``"dolfinx"``: always dolfinx's.
+        so) unless they agree to ``REFILL_TOLERANCE``.  ``"gmres"``, ``"minres"`` with
+        walls (since 2026-12-17): the same for their nest of blocks [[A, Bᵀ], [B, 0]].
+        ``"dolfinx"``: always dolfinx's.
     periodic:
         ``(map_V, map_Q)``, the :class:`~fullmodel.solvers.periodic.PeriodicMap` of
         each space for periodic sides: every block is reduced to Pᵢᵀ Aᵢⱼ Pⱼ, the
@@ -654,8 +656,7 @@ class StokesSolver:
                 self.A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
             self.P = self.A
         else:
-            self.A = fem_petsc.assemble_matrix_nest(self.a, bcs=self.bcs)
-            self.A.assemble()
+            self.A = self._assemble_nest()
             A00 = self.A.getNestSubMatrix(0, 0)
             if self._a_velocity_pc is not None:
                 P00 = fem_petsc.assemble_matrix(self._a_velocity_pc, bcs=self.bcs)
@@ -693,15 +694,35 @@ class StokesSolver:
         A.assemble()
         return A
 
-    def _start_refill(self) -> None:
-        """Build the vectorized refill and check it against dolfinx's assembly of ``a``;
-        keep dolfinx's assembly (``operator_assembly = "dolfinx"``) if it does not apply
-        or does not agree."""
+    def _assemble_nest(self, A: PETSc.Mat | None = None) -> PETSc.Mat:
+        """The nest operator of the Krylov methods for the current mesh: into ``A`` (in
+        place) or a new nest; with ``operator_assembly = "vectorized"`` the refill's own
+        nest, which outlives the preconditioners (:meth:`_destroy` keeps it)."""
+        if self._refill is None and self.operator_assembly == "vectorized":
+            self._start_refill(layout="nest")
+        if self._refill is not None:
+            return self._refill.refill()
+        if A is None:
+            A = fem_petsc.assemble_matrix_nest(self.a, bcs=self.bcs)
+        else:
+            A.zeroEntries()
+            fem_petsc.assemble_matrix_nest(A, self.a, bcs=self.bcs)
+        A.assemble()
+        return A
+
+    def _start_refill(self, layout: str = "block") -> None:
+        """Build the vectorized refill and check it against dolfinx's assembly of ``a``
+        (``layout``: ``"block"``, the monolithic operator, or ``"nest"``); keep dolfinx's
+        assembly (``operator_assembly = "dolfinx"``) if it does not apply or does not
+        agree."""
         self.operator_assembly = "dolfinx"  # unless the check below passes
-        reference = fem_petsc.assemble_matrix_block(self.a, bcs=self.bcs)
+        assemble = (fem_petsc.assemble_matrix_block if layout == "block"
+                    else fem_petsc.assemble_matrix_nest)
+        reference = assemble(self.a, bcs=self.bcs)
         reference.assemble()
         try:
-            refill = OperatorRefill(self.V, self.Q, self.eta, self.bcs, reference)
+            refill = OperatorRefill(self.V, self.Q, self.eta, self.bcs, reference,
+                                    layout=layout)
         except RefillNotApplicable as exc:
             log.info("Stokes operator: dolfinx's assembly (the vectorized refill does not "
                      "apply: %s)", exc)
@@ -954,9 +975,7 @@ class StokesSolver:
         elif self.monolithic:
             self._assemble_monolithic(self.A)
         else:
-            self.A.zeroEntries()
-            fem_petsc.assemble_matrix_nest(self.A, self.a, bcs=self.bcs)
-            self.A.assemble()
+            self._assemble_nest(self.A)
         t1 = time.perf_counter()
         self.timings = {"assemble": t1 - t0, "setup": 0.0}
         self.setup_time = t1 - t0
