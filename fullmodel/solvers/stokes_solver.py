@@ -118,6 +118,9 @@ __all__ = [
 METHODS = ("gmres", "minres", "mumps", "factored")
 REBUILD_RULES = ("amortized", "amortized_seconds", "iterations")
 OPERATOR_ASSEMBLIES = ("vectorized", "dolfinx")
+# dolfinx's assembly of each operator layout (the refill's reference and fall-back).
+_DOLFINX_ASSEMBLY = {"block": fem_petsc.assemble_matrix_block,
+                     "nest": fem_petsc.assemble_matrix_nest}
 # The vectorized refill is used only if it agrees with dolfinx's assembly to this
 # (relative, max row sum): both compute the same exact integrals, to round-off.
 REFILL_TOLERANCE = 1e-12
@@ -649,14 +652,14 @@ class StokesSolver:
         if self.periodic is not None:
             self._assemble_reduced()
         elif self.monolithic:
-            self.A = self._assemble_monolithic()
+            self.A = self._assemble_operator("block")
             if self.options.get("pc_type") == "cholesky":
                 # LDL^T of the symmetric indefinite matrix (MUMPS sym=2): the caller
                 # vouches that a01 and a10 are transposes of each other.
                 self.A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
             self.P = self.A
         else:
-            self.A = self._assemble_nest()
+            self.A = self._assemble_operator("nest")
             A00 = self.A.getNestSubMatrix(0, 0)
             if self._a_velocity_pc is not None:
                 P00 = fem_petsc.assemble_matrix(self._a_velocity_pc, bcs=self.bcs)
@@ -678,35 +681,21 @@ class StokesSolver:
         self._setup_pending = self.setup_time
         return self.setup_time
 
-    def _assemble_monolithic(self, A: PETSc.Mat | None = None) -> PETSc.Mat:
-        """The monolithic operator for the current mesh: into ``A`` (in place) or a new
-        matrix.  With ``operator_assembly = "vectorized"`` the refill's own matrix,
-        which outlives the factorizations (:meth:`_destroy` keeps it)."""
+    def _assemble_operator(self, layout: str, A: PETSc.Mat | None = None) -> PETSc.Mat:
+        """The operator for the current mesh, ``layout`` ``"block"`` (monolithic, the
+        factorizations') or ``"nest"`` (the Krylov methods'): into ``A`` (in place) or a
+        new matrix.  With ``operator_assembly = "vectorized"`` the refill's own matrix,
+        which outlives the preconditioners (:meth:`_destroy` keeps it)."""
         if self._refill is None and self.operator_assembly == "vectorized":
-            self._start_refill()
+            self._start_refill(layout)
         if self._refill is not None:
             return self._refill.refill()
+        assemble = _DOLFINX_ASSEMBLY[layout]
         if A is None:
-            A = fem_petsc.assemble_matrix_block(self.a, bcs=self.bcs)
+            A = assemble(self.a, bcs=self.bcs)
         else:
             A.zeroEntries()
-            fem_petsc.assemble_matrix_block(A, self.a, bcs=self.bcs)
-        A.assemble()
-        return A
-
-    def _assemble_nest(self, A: PETSc.Mat | None = None) -> PETSc.Mat:
-        """The nest operator of the Krylov methods for the current mesh: into ``A`` (in
-        place) or a new nest; with ``operator_assembly = "vectorized"`` the refill's own
-        nest, which outlives the preconditioners (:meth:`_destroy` keeps it)."""
-        if self._refill is None and self.operator_assembly == "vectorized":
-            self._start_refill(layout="nest")
-        if self._refill is not None:
-            return self._refill.refill()
-        if A is None:
-            A = fem_petsc.assemble_matrix_nest(self.a, bcs=self.bcs)
-        else:
-            A.zeroEntries()
-            fem_petsc.assemble_matrix_nest(A, self.a, bcs=self.bcs)
+            assemble(A, self.a, bcs=self.bcs)
         A.assemble()
         return A
 
@@ -716,9 +705,7 @@ class StokesSolver:
         assembly (``operator_assembly = "dolfinx"``) if it does not apply or does not
         agree."""
         self.operator_assembly = "dolfinx"  # unless the check below passes
-        assemble = (fem_petsc.assemble_matrix_block if layout == "block"
-                    else fem_petsc.assemble_matrix_nest)
-        reference = assemble(self.a, bcs=self.bcs)
+        reference = _DOLFINX_ASSEMBLY[layout](self.a, bcs=self.bcs)
         reference.assemble()
         try:
             refill = OperatorRefill(self.V, self.Q, self.eta, self.bcs, reference,
@@ -973,9 +960,9 @@ class StokesSolver:
             self.ksp.setOperators(self.A, self.P)
             old_A.destroy()
         elif self.monolithic:
-            self._assemble_monolithic(self.A)
+            self._assemble_operator("block", self.A)
         else:
-            self._assemble_nest(self.A)
+            self._assemble_operator("nest", self.A)
         t1 = time.perf_counter()
         self.timings = {"assemble": t1 - t0, "setup": 0.0}
         self.setup_time = t1 - t0
