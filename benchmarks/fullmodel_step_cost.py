@@ -30,20 +30,29 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
   factorization every step, zero initial guess, a fresh Jacobian and factorization every
   Newton iteration;
 - ``new``: the ``Solver`` defaults: ``factored`` Stokes (a MUMPS factorization kept as
-  the GMRES preconditioner across steps), warm start, chord Newton (``reuse``), the
+  the GMRES preconditioner across steps), warm start from the flow the last two steps
+  extrapolate to, the Stokes and Newton step tolerances, chord Newton (``reuse``), the
   operator refilled by the vectorized assembly (``operator_assembly``);
-- ``new-step_rtol0``: ``new`` with every Stokes solve to ``rtol`` (``step_rtol = 0``, as
-  before 2026-12-17);
+- ``new-step_rtol0``: ``new`` with every Stokes solve to ``rtol`` and every Newton solve to
+  ``newton_rtol`` from the last step's state (:data:`fullmodel.params.SOLVE_TO_RTOL`,
+  ``stokes_predictor = "none"``: as before 2026-12-17);
+- ``new-newton_rtol``: ``new`` with every Newton solve of ρ to ``newton_rtol``
+  (``newton_step_rtol = 0``, as before the evening of 2026-12-17): the Newton step
+  tolerance's share; ``new-no-predictor``: ``new`` with the Stokes solve started from the
+  last step's flow (``stokes_predictor = "none"``), not the one the last two steps
+  extrapolate to: the predictor's share;
 - ``new-dolfinx-assembly``: ``new`` as it was before 2026-12-17, with dolfinx's block
-  assembly of the operator on every step (and no step tolerance);
+  assembly of the operator on every step (and no step tolerances);
 - ``iterative-warm``: ``iterative`` (block AMG) with warm start, the AMG set-up kept
-  across steps and the chord Newton; ``iterative-warm-nodal``: the same as it was before
-  2026-12-17's last changes, with the velocity block's systems AMG and dolfinx's assembly
-  of the nest on every step (``iterative-warm`` has a scalar AMG per velocity component
-  and the vectorized refill of the nest since then); ``iterative-warm-dolfinx-assembly``:
-  the component AMG alone;
+  across steps and the chord Newton (``iterative-warm-no-predictor``: without the
+  extrapolated warm start); ``iterative-warm-nodal``: the same as it was before
+  2026-12-17's last changes, with the velocity block's systems AMG, dolfinx's assembly
+  of the nest on every step and no Newton step tolerance (``iterative-warm`` has a scalar
+  AMG per velocity component, the vectorized refill of the nest and the Newton step
+  tolerance since then); ``iterative-warm-dolfinx-assembly``: ``iterative-warm`` with
+  dolfinx's assembly of the nest (the refill's share);
 - ``new-rtol1e-8``: ``new`` with both tolerances 1e-8 instead of 1e-10 and no step
-  tolerance (what a fixed looser tolerance would buy, and how far the state moves).
+  tolerances (what a fixed looser tolerance would buy, and how far the state moves).
 
 - ``factored-before-amortized``: ``new`` with the kept factorization's rebuild rules of
   before 2026-12-16, :data:`fullmodel.params.FACTORED_BEFORE_AMORTIZED` (after a solve
@@ -91,7 +100,7 @@ from common.serialize import emit_json
 from comparison.report.compute import full_chute_case
 from comparison.report.config import load as load_report_config
 from fullmodel.case import Case, load_case
-from fullmodel.params import BASELINE_SOLVER, FACTORED_BEFORE_AMORTIZED
+from fullmodel.params import BASELINE_SOLVER, FACTORED_BEFORE_AMORTIZED, SOLVE_TO_RTOL
 from fullmodel.simulation import Simulation
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -109,22 +118,31 @@ CONFIGS = {
                                                                              "iterative")},
     "new": lambda chute: dict(NEW),
     # 'new' before the step tolerance (2026-12-17): every solve to rtol.
-    "new-step_rtol0": lambda chute: NEW | {"step_rtol": 0.0},
+    "new-step_rtol0": lambda chute: NEW | SOLVE_TO_RTOL | {"stokes_predictor": "none"},
+    # 'new' before the Newton step tolerance (the evening of 2026-12-17): the lever alone.
+    "new-newton_rtol": lambda chute: NEW | {"newton_step_rtol": 0.0},
+    # 'new' with the Stokes solve from the last step's flow, not the extrapolated one.
+    "new-no-predictor": lambda chute: NEW | {"stokes_predictor": "none"},
     # 'new' before 2026-12-17: dolfinx's block assembly of the operator on every step.
-    "new-dolfinx-assembly": lambda chute: NEW | {"operator_assembly": "dolfinx",
-                                                 "step_rtol": 0.0},
+    "new-dolfinx-assembly": lambda chute: NEW | SOLVE_TO_RTOL | {"operator_assembly": "dolfinx",
+                                                                 "stokes_predictor": "none"},
     "iterative-warm": lambda chute: NEW | {"stokes": "iterative", "reuse_preconditioner": True},
+    "iterative-warm-no-predictor": lambda chute: NEW | {"stokes": "iterative",
+                                                        "reuse_preconditioner": True,
+                                                        "stokes_predictor": "none"},
     # The same as before 2026-12-17's last changes: the velocity block's systems AMG and
     # dolfinx's assembly of the nest on every step; and with the component AMG alone.
     "iterative-warm-nodal": lambda chute: NEW | {"stokes": "iterative",
                                                  "reuse_preconditioner": True,
                                                  "stokes_velocity_amg": "nodal",
-                                                 "operator_assembly": "dolfinx"},
+                                                 "operator_assembly": "dolfinx",
+                                                 "newton_step_rtol": 0.0,
+                                                 "stokes_predictor": "none"},
     "iterative-warm-dolfinx-assembly": lambda chute: NEW | {"stokes": "iterative",
                                                             "reuse_preconditioner": True,
                                                             "operator_assembly": "dolfinx"},
     # The tolerance lever alone: 'new' with Stokes and Newton tolerances 1e-8, not 1e-10.
-    "new-rtol1e-8": lambda chute: NEW | {"rtol": 1e-8, "newton_rtol": 1e-8, "step_rtol": 0.0},
+    "new-rtol1e-8": lambda chute: NEW | SOLVE_TO_RTOL | {"rtol": 1e-8, "newton_rtol": 1e-8},
     # The kept factorization's rules before 2026-12-16 (iterations > 5, surface 5 % of h0).
     "factored-before-amortized": lambda chute: NEW | FACTORED_BEFORE_AMORTIZED,
     # 'new' with the amortized rule on measured seconds (the default of 2026-12-16).

@@ -39,19 +39,28 @@ from comparison.report.config import load as load_report_config
 from comparison.report.render import _corr, _fit_rate, _rms_across
 from fullmodel.case import Case
 from fullmodel.output import read_series, step_costs, write_atomic
+from fullmodel.params import SOLVE_TO_RTOL
 from fullmodel.runner import run_case
 
 # name: (solver keys, time keys) over the report's full chute
+# SOLVE_TO_RTOL: the tolerances before 2026-12-17, every Stokes solve to rtol and every
+# Newton solve to newton_rtol.
 VARIANTS = {
-    "rtol1e-10": ({"step_rtol": 0.0}, {}),  # the tolerances before 2026-12-17
-    "step_rtol1e-4": ({"step_rtol": 1e-4}, {}),  # the default since
-    "step_rtol1e-3": ({"step_rtol": 1e-3}, {}),
-    "rtol1e-8": ({"step_rtol": 0.0, "rtol": 1e-8, "newton_rtol": 1e-8}, {}),
-    "rtol1e-6": ({"step_rtol": 0.0, "rtol": 1e-6, "newton_rtol": 1e-6}, {}),
-    "half_dt": ({"step_rtol": 0.0}, {"cfl": 0.25, "reaction_safety": 0.25,
-                                     "diffusion_safety": 0.2}),
+    "rtol1e-10": (SOLVE_TO_RTOL, {}),  # the tolerances before 2026-12-17
+    "step_rtol1e-4": (SOLVE_TO_RTOL | {"step_rtol": 1e-4}, {}),  # the Stokes step tolerance alone
+    "step_rtol1e-3": (SOLVE_TO_RTOL | {"step_rtol": 1e-3}, {}),
+    # Both step tolerances, the Stokes solve from the last step's flow.
+    "newton_step_rtol1e-4": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
+                              "stokes_predictor": "none"}, {}),
+    # ... from the extrapolated flow: the defaults since the evening of 2026-12-17.
+    "predictor": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
+                   "stokes_predictor": "linear"}, {}),
+    "rtol1e-8": (SOLVE_TO_RTOL | {"rtol": 1e-8, "newton_rtol": 1e-8}, {}),
+    "rtol1e-6": (SOLVE_TO_RTOL | {"rtol": 1e-6, "newton_rtol": 1e-6}, {}),
+    "half_dt": (SOLVE_TO_RTOL, {"cfl": 0.25, "reaction_safety": 0.25, "diffusion_safety": 0.2}),
 }
-DEFAULT_VARIANTS = ("rtol1e-10", "step_rtol1e-4", "half_dt")
+DEFAULT_VARIANTS = ("rtol1e-10", "step_rtol1e-4", "newton_step_rtol1e-4", "predictor",
+                    "half_dt")
 SHORT = {"mesh": {"Lx": 16.0, "Ly": 6.0, "nx": 8, "ny": 4, "nz": 3},
          "time": {"t_end": 6.0}, "output": {"series_interval": 1.0}}
 FIT_WINDOW = (0.25, 0.9)  # of Lx: the report's window of the downstream rate

@@ -137,14 +137,15 @@ class OrderParameterProblem:
     The time-dependent model (:class:`fullmodel.simulation.Simulation`) builds its ρ
     here too, with ``space`` (its P2 space, which its inlet condition was built on),
     ``extra_bcs`` (the inlet profile), ``periodic`` (the space's periodic map) and the
-    Newton keywords ``jacobian`` and ``reuse_iterations`` of :class:`NewtonSolver`.
-    The steady solver is set up at its first use.
+    Newton keywords ``jacobian`` and ``reuse_iterations`` of :class:`NewtonSolver`, and
+    ``step_rtol``: a time step's Newton stops at max(rtol, step_rtol) of its initial
+    residual (the steady solve at ``rtol``).  The steady solver is set up at its first use.
     """
 
     def __init__(self, chute, physics, h, velocity=None, *, degree=2, theta=1.0, supg=False,
                  source=None, source_old=None, rtol=1e-10, max_it=50, prefix="rho_",
                  space=None, extra_bcs=(), periodic=None, jacobian="every",
-                 reuse_iterations=6):
+                 reuse_iterations=6, step_rtol=0.0):
         msh = chute.msh
         self.V = space if space is not None else fem.FunctionSpace(msh, ("Lagrange", degree))
         self.rho = fem.Function(self.V, name="rho")
@@ -168,9 +169,11 @@ class OrderParameterProblem:
         self._newton = dict(rtol=rtol, atol=1e-13, max_it=max_it, periodic=periodic)
         self._prefix = prefix
         self._steady = None
+        # A time step's Newton starts from ρⁿ: its initial residual is the rate of change
+        # over the step, and step_rtol of it leaves an error step_rtol of the step's change.
         self.newton = NewtonSolver(F_step, self.rho, self.bcs, prefix=prefix + "step_",
                                    jacobian=jacobian, reuse_iterations=reuse_iterations,
-                                   **self._newton)
+                                   **self._newton | {"rtol": max(rtol, step_rtol)})
 
     def set(self, values) -> None:
         """Set ρ from a callable ``f(x) -> array`` or a Function/Expression."""

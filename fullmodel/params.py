@@ -31,6 +31,9 @@ SOLVE_TO_FACTOR_FLOP_RATE = 0.055
 # and the chute's numbers by <= 1.3e-5, against the time step's own error (all limits
 # halved): 1.5e-2 of the modulation, -1.0 % in the far-end rms, -0.5 % in the rate.
 STEP_RTOL = 1e-4
+# Every step's solves to their own rtol (no step tolerances, as before 2026-12-17): the
+# setting of a test or study that compares runs at solver tolerance.
+SOLVE_TO_RTOL = {"step_rtol": 0.0, "newton_step_rtol": 0.0}
 
 @dataclasses.dataclass(frozen=True)
 class Physics(Record):
@@ -110,6 +113,12 @@ class Solver(Record):
                                 range=(0.0, 0.1))
     warm_start: bool = param(True, "start the Stokes Krylov solve from the previous step's "
                              "(v, p) (same tolerance, fewer iterations)")
+    stokes_predictor: str = param("linear", "with warm_start: the Stokes solve starts from "
+                                  "the flow extrapolated linearly in time from the last "
+                                  "two steps' ('linear', since the evening of 2026-12-17; "
+                                  "the step tolerance stays relative to the change since "
+                                  "the last step) or from the last step's ('none')",
+                                  choices=("linear", "none"))
     reuse_preconditioner: bool = param(True, "'iterative': keep the AMG set-up of an "
                                        "earlier mesh across steps, rebuilt by the rules "
                                        "below ('factored' always keeps its factorization)")
@@ -152,6 +161,13 @@ class Solver(Record):
                        "is small; the run's summary reports it as cell_peclet)")
     newton_rtol: float = param(1e-10, "relative residual tolerance of Newton solves",
                                range=(1e-16, 1e-2))
+    newton_step_rtol: float = param(STEP_RTOL, "a time step's Newton solve of ρ may also "
+                                    "stop once its residual is this fraction of its "
+                                    "initial residual, that of ρⁿ (the rate of change of ρ "
+                                    "over the step: the error left is this fraction of the "
+                                    "step's change, far below the θ-step's own); 0 = "
+                                    "newton_rtol alone, as before the evening of 2026-12-17",
+                                    range=(0.0, 0.1))
     newton_max_it: int = param(50, "maximum Newton iterations", range=(1, 1000))
     newton_jacobian: str = param("reuse", "order-parameter Newton: 'reuse' (the factorized "
                                  "Jacobian of an earlier iteration or step is kept while "
@@ -169,9 +185,10 @@ class Solver(Record):
 # block: the component AMG came later that day).
 BASELINE_SOLVER = {"stokes": "iterative", "warm_start": False, "reuse_preconditioner": False,
                    "newton_jacobian": "every", "operator_assembly": "dolfinx",
-                   "step_rtol": 0.0, "stokes_velocity_amg": "nodal"}
+                   **SOLVE_TO_RTOL, "stokes_velocity_amg": "nodal",
+                   "stokes_predictor": "none"}
 # The reused factorization's rules before 2026-12-16 (refactorized every 2-3 steps once
 # the stripes had grown; benchmarks/results/saturation/report_point_dx1.5/README.md).
 FACTORED_BEFORE_AMORTIZED = {"stokes": "factored", "rebuild_rule": "iterations",
                              "rebuild_iterations": 5, "rebuild_surface_change": 0.05,
-                             "step_rtol": 0.0}
+                             **SOLVE_TO_RTOL, "stokes_predictor": "none"}

@@ -30,7 +30,8 @@ cost reaches the mean per step since the factorization — costs counted in Kryl
 iterations, the factorization priced from MUMPS's flop count, so every run of a case
 refactorizes at the same steps — or once the surface has moved by
 ``rebuild_surface_change``·h0),
-from the previous step's (v, p); Newton becomes a chord iteration.  The tolerances are
+from the previous step's (v, p) (``stokes_predictor = "linear"``: plus the change the last
+two steps extrapolate to); Newton becomes a chord iteration.  The tolerances are
 unchanged, so the results agree with fresh factorizations to solver tolerance
 (``tests/test_fullmodel_step_solvers.py``); the baseline configuration is
 ``fullmodel.params.BASELINE_SOLVER``.
@@ -58,6 +59,7 @@ from .flow import FlowProblem, solver_settings
 from .inlet import Inlet, InletError, InletMode, InletNoise, inflow_column, p2_interpolate
 from .order_parameter import OrderParameterProblem, cell_peclet
 from .solvers.periodic import PeriodicMap
+from .solvers.predictor import LinearExtrapolation
 from .solvers.records import SolverError
 from .solvers.stokes_solver import FactorizationMemoryError
 from .stokes import taylor_hood_spaces
@@ -163,7 +165,8 @@ class Simulation:
             rtol=sp.newton_rtol, max_it=sp.newton_max_it, prefix="sim_rho_", space=Vrho,
             extra_bcs=[] if self.inlet is None else [self.inlet.rho_bc],
             periodic=None if self.periodic is None else self.periodic[2],
-            jacobian=sp.newton_jacobian, reuse_iterations=sp.newton_reuse_iterations)
+            jacobian=sp.newton_jacobian, reuse_iterations=sp.newton_reuse_iterations,
+            step_rtol=sp.newton_step_rtol)
         self.rho = self.order_parameter.rho
         self.newton = self.order_parameter.newton
 
@@ -177,6 +180,11 @@ class Simulation:
         self.p = self.flow.p
         self.stokes, self.constants = self.flow.solver, self.flow.constants
         self._h_factorized = None  # the surface of the factorization in use ('factored')
+        # The Stokes solve's initial guess: the last two flows extrapolated to this step.
+        self.flow_predictor = (LinearExtrapolation() if sp.warm_start
+                               and sp.stokes_predictor == "linear" else None)
+        self._owned = (V.dofmap.index_map.size_local * V.dofmap.index_map_bs,
+                       Q.dofmap.index_map.size_local)
 
         # Free surface.
         self.forms = SurfaceFluxForms(grid, self.u, self.rho, self.h_fun)
@@ -258,7 +266,13 @@ class Simulation:
             * self.h0)
         factorizations = self.stokes.factorizations
         self.stokes.update_operator(rebuild="surface" if moved else False)
-        self.stokes_record = self.stokes.solve(self.u, self.p)  # may refactorize (stale)
+        predictor = self.flow_predictor
+        increment = None if predictor is None else predictor.increment(self.t)
+        # may refactorize (stale)
+        self.stokes_record = self.stokes.solve(self.u, self.p, increment=increment)
+        if predictor is not None:
+            n_u, n_p = self._owned
+            predictor.record(self.t, (self.u.x.array[:n_u], self.p.x.array[:n_p]))
         if self.stokes.factorizations > factorizations:
             self._h_factorized = h.copy()
         self.fluxes = self.forms.fluxes()
@@ -395,6 +409,8 @@ class Simulation:
     def read_checkpoint(self, path) -> None:
         """See :func:`fullmodel.checkpoint.read_checkpoint`."""
         checkpoint.read_checkpoint(self, path)
+        if self.flow_predictor is not None:
+            self.flow_predictor.reset()
 
     def rho_by_key(self) -> tuple[np.ndarray, np.ndarray]:
         """(keys, ρ) of all dofs, sorted by key, on every rank (for comparisons)."""

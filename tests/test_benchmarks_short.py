@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from fullmodel.output import read_series
+from fullmodel.params import STEP_RTOL
 
 pytestmark = pytest.mark.slow  # runs the benchmarks' short modes
 
@@ -57,15 +58,18 @@ def test_fullmodel_step_cost_benchmark_short(tmp_path):
                       "--configs", "baseline,new,new")["chutes"]["default"]
     # A configuration named twice runs twice (the machine's drift between the two).
     assert set(chute["simulated_time_speedup"]) == {"baseline", "new", "new (run 2)"}
-    assert chute["state_difference"]["new (run 2)"]["max_dh_over_h0"] < 1e-8
+    # 'new' stops each warm solve at STEP_RTOL of the step's change (the baseline at rtol):
+    # the states differ by a small fraction of that, by design (2.4e-8 h0 measured).
+    assert chute["state_difference"]["new (run 2)"]["max_dh_over_h0"] < 0.01 * STEP_RTOL
     for name, cfg in chute["configs"].items():
         for key in ("seconds_per_step", "seconds_per_simulated_time", "timers_per_step",
                     "stokes_iterations_mean", "spmv_equivalents_per_solve", "mean_dt",
                     "binding_limit", "newton_iterations_mean", "jacobians_per_step",
                     "peak_rss_MB_per_rank", "stokes_setup_share"):
             assert key in cfg, (name, key)
-    # The two configurations solve to the same tolerances: the same state.
-    assert chute["state_difference"]["new"]["max_dh_over_h0"] < 1e-8
+    # ... and a configuration run twice is the same run (one rank: bit for bit).
+    assert (chute["state_difference"]["new"]["max_dh_over_h0"]
+            == chute["state_difference"]["new (run 2)"]["max_dh_over_h0"])
     assert chute["configs"]["new"]["solver"]["stokes"] == "factored"
 
 
@@ -233,7 +237,7 @@ def test_saturation_temporal_short(tmp_path):
 
 
 def test_solver_tolerance_short(tmp_path):
-    """The tolerance study's pipeline on a tiny chute: the reference, the step tolerance
+    """The tolerance study's pipeline on a tiny chute: the reference, the step tolerances
     and the half time step, their numbers and end-state differences; again from the
     stored runs; bad input (not the numbers: those are the research chute's)."""
     script = str(ROOT / "benchmarks" / "solver_tolerance.py")
@@ -243,7 +247,8 @@ def test_solver_tolerance_short(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     data = json.loads((out / "solver_tolerance.json").read_text())
     runs = {r["variant"]: r for r in data["runs"]}
-    assert list(runs) == ["rtol1e-10", "step_rtol1e-4", "half_dt"]
+    assert list(runs) == ["rtol1e-10", "step_rtol1e-4", "newton_step_rtol1e-4", "predictor",
+                          "half_dt"]
     ref = runs["rtol1e-10"]
     assert ref["end_state_difference"]["h_over_h0"] == 0.0
     assert all(v == 0.0 for v in ref["numbers_relative_change"].values())

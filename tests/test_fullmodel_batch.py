@@ -47,11 +47,12 @@ dt_max = 0.25
 stokes = "factored"
 # The solvers keep factorizations across steps, which a restart resets: the continued run
 # equals the uninterrupted one to solver tolerance, so that is set below the 1e-10 the
-# tests ask for, and the step tolerance is off (with it the two runs' solves stop at
+# tests ask for, and the step tolerances are off (with them the two runs' solves stop at
 # different fractions of a step's change: they agree to ~1e-7 h0).
 rtol = 1e-12
 newton_rtol = 1e-12
 step_rtol = 0.0
+newton_step_rtol = 0.0
 [output]
 directory = "{directory}"
 series_interval = {series_interval}

@@ -199,12 +199,12 @@ def test_a_failed_stokes_solve_redoes_the_previous_step_with_half_its_step():
     dt2 = sim.last_dt
     real, calls = sim.stokes.solve, []
 
-    def fails_once(u, p):
+    def fails_once(u, p, **kwargs):
         calls.append(1)
         if len(calls) == 1:
             raise SolverError(SolveRecord("stokes-test", False, -3, "DIVERGED_ITS", 500, 1.0,
                                           1e-8, 0.0, 0.0, 0))
-        return real(u, p)
+        return real(u, p, **kwargs)
 
     sim.stokes.solve = fails_once
     record = sim.advance()

@@ -11,6 +11,7 @@ from mpi4py import MPI
 from common.records import ConfigError
 from fullmodel.case import Case, load_case
 from fullmodel.cli import main
+from fullmodel.params import SOLVE_TO_RTOL
 from fullmodel.simulation import Simulation, SimulationError
 
 pytestmark = pytest.mark.slow  # 3D runs with output, checkpoint and restart
@@ -115,7 +116,9 @@ def test_restart_continues_as_the_uninterrupted_run(shared_tmp, comm, sides):
                            "inlet": {"J0": 2.0, "eps": 0.05, "seed": 5},
                            "initial": {"amplitude": 0.05, "mode_y": 2},
                            "time": {"t_end": 3.0, "dt_initial": 0.2},
-                           "solver": {"stokes": "direct"}})
+                           # every solve to its rtol: the restarted chord Newton starts on a
+                           # fresh Jacobian, and with the step tolerance stops elsewhere
+                           "solver": {"stokes": "direct"} | SOLVE_TO_RTOL})
     ref = Simulation(case, comm=comm)
     for _ in range(4):
         ref.advance()

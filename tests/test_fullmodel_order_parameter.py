@@ -94,6 +94,38 @@ def test_time_steps_converge_at_the_theta_scheme_order(theta, order):
     assert np.all(np.abs(rates - order) < 0.15), (errors, rates)
 
 
+@pytest.mark.parametrize("jacobian", ["every", "reuse"])
+def test_a_time_steps_newton_stops_at_step_rtol_of_its_initial_residual(jacobian):
+    """With step_rtol, a θ-step's Newton (started from ρⁿ) stops at step_rtol of its
+    initial residual, with fewer iterations, and the ρ it leaves differs from the one
+    solved to rtol by a fraction ≲ step_rtol of the step's change ρⁿ⁺¹ - ρⁿ; the
+    steady solve keeps rtol."""
+    h, delta, step_rtol, rtol = 1.0, 1.3, 1e-4, 1e-12
+    chute = build_chute(2.0, 1.0, h, 4, 2, 3)
+    msh = chute.msh
+    X = ufl.SpatialCoordinate(msh)
+    velocity = ufl.as_vector([0.5 * X[2], 0, 0.1])
+    results = {}
+    for s in (step_rtol, 0.0):
+        problem = OrderParameterProblem(chute, Physics(delta0=delta), fem.Constant(msh, h),
+                                        velocity, rtol=rtol, step_rtol=s, jacobian=jacobian,
+                                        prefix=f"op_step_rtol_{jacobian}_{s:g}_")
+        problem.set(lambda x: 1 - 0.4 * x[2] * (2 - x[2]) * (1 + 0.3 * np.cos(np.pi * x[0])))
+        start = problem.rho.x.array.copy()
+        record = problem.step(0.2)
+        results[s] = (record, problem.rho.x.array.copy(), start)
+        assert problem._steady is None
+        steady = problem.solve_steady()
+        assert steady.rtol == pytest.approx(rtol)
+    (loose, rho_loose, start), (strict, rho_strict, _) = results[step_rtol], results[0.0]
+    assert loose.converged and strict.converged
+    assert loose.rtol == pytest.approx(step_rtol) and strict.rtol == pytest.approx(rtol)
+    assert loose.iterations < strict.iterations
+    change = np.linalg.norm(rho_strict - start)
+    assert change > 1e-2  # the step changes ρ
+    assert np.linalg.norm(rho_loose - rho_strict) / change < step_rtol
+
+
 @pytest.mark.parametrize("supg", [False, True])
 @pytest.mark.slow  # 6-50 s: out of the quick subset
 def test_steady_manufactured_solution_converges_at_third_order_in_space(supg):

@@ -16,7 +16,12 @@ from petsc4py import PETSc
 
 from common.memory import resident_mb
 from fullmodel.case import Case
-from fullmodel.params import BASELINE_SOLVER, FACTORED_BEFORE_AMORTIZED, STEP_RTOL
+from fullmodel.params import (
+    BASELINE_SOLVER,
+    FACTORED_BEFORE_AMORTIZED,
+    SOLVE_TO_RTOL,
+    STEP_RTOL,
+)
 from fullmodel.simulation import Simulation
 from fullmodel.solvers.stokes_solver import (
     AMORTIZED_MAX_ITERATIONS,
@@ -50,9 +55,10 @@ def _agree(a: Simulation, b: Simulation, tol=1e-8):
 def test_reused_factorizations_reproduce_fresh_ones(sides):
     fresh = Simulation(_case(FRESH, sides), comm=MPI.COMM_SELF)
     fresh.run()
-    # the defaults (factored, chord Newton) at the fresh solves' tolerances: step_rtol
-    # stops a warm solve earlier by design (tests/test_stokes_solver.py)
-    new = Simulation(_case({"step_rtol": 0.0}, sides), comm=MPI.COMM_SELF)
+    # the defaults (factored, chord Newton) at the fresh solves' tolerances: the step
+    # tolerances stop a warm solve earlier by design (tests/test_stokes_solver.py,
+    # tests/test_fullmodel_order_parameter.py)
+    new = Simulation(_case(SOLVE_TO_RTOL, sides), comm=MPI.COMM_SELF)
     new.run()
     _agree(new, fresh)
     # ... and with it: 1.2e-7 h0 from the fresh solves (walls), by design; the report's
@@ -80,15 +86,38 @@ def test_reused_factorizations_reproduce_fresh_ones(sides):
     assert max(r.stokes_iterations for r in counted.records) <= 6
 
 
+@pytest.mark.parametrize("sides", ["walls", "periodic"])
+@pytest.mark.slow  # 6-50 s: out of the quick subset
+def test_the_extrapolated_warm_start_gives_the_same_run_in_fewer_iterations(sides):
+    """``stokes_predictor = "linear"`` starts each Stokes solve from the flow the last two
+    steps extrapolate to: every solve from the third on is predicted, the run is the one
+    without the prediction to solver tolerance, and GMRES (block AMG, every solve to
+    rtol) needs fewer iterations."""
+    runs = {}
+    for predictor in ("none", "linear"):
+        sim = Simulation(_case(SOLVE_TO_RTOL | {"stokes": "iterative",
+                                                "stokes_predictor": predictor}, sides),
+                         comm=MPI.COMM_SELF)
+        sim.run()
+        runs[predictor] = sim
+    plain, predicted = runs["none"], runs["linear"]
+    assert plain.flow_predictor is None
+    _agree(predicted, plain)
+    assert predicted.flow_predictor.predictions == predicted.step_count - 2
+    iterations = {k: sum(r.stokes_iterations for r in sim.records[2:])
+                  for k, sim in runs.items()}
+    assert iterations["linear"] < iterations["none"], iterations
+
+
 @pytest.mark.slow  # 6-50 s: out of the quick subset
 def test_the_factorization_is_rebuilt_by_its_rules():
-    # at the fresh solves' tolerance (step_rtol = 0), so that the answers agree to 1e-8
-    moved = Simulation(_case({"rebuild_surface_change": 1e-9, "step_rtol": 0.0}),
+    # at the fresh solves' tolerances (no step tolerances), so that the answers agree to 1e-8
+    moved = Simulation(_case(SOLVE_TO_RTOL | {"rebuild_surface_change": 1e-9}),
                        comm=MPI.COMM_SELF)
     moved.run(1.0)
     assert moved.stokes.factorizations == moved.step_count  # every step: the surface moved
-    slow = Simulation(_case({"rebuild_rule": "iterations", "rebuild_iterations": 1,
-                             "step_rtol": 0.0}), comm=MPI.COMM_SELF)
+    slow = Simulation(_case(SOLVE_TO_RTOL | {"rebuild_rule": "iterations",
+                                             "rebuild_iterations": 1}), comm=MPI.COMM_SELF)
     slow.run(1.0)
     # A solve with the kept factorization needs 2+ iterations: the next one refactorizes.
     assert slow.stokes.factorizations >= 2
@@ -202,11 +231,19 @@ def test_factored_solve_on_a_moved_mesh_meets_its_tolerance():
 @pytest.mark.parallel
 @pytest.mark.parametrize("sides", ["walls", "periodic"])
 def test_reused_factorizations_agree_on_one_and_two_ranks(comm, sides):
-    world = Simulation(_case({}, sides, time={"t_end": 2.0}), comm=comm)
-    world.run()
-    alone = Simulation(_case({}, sides, time={"t_end": 2.0}), comm=MPI.COMM_SELF)
-    alone.run()
-    _agree(world, alone, tol=1e-9)
+    """Every solve to its rtol: the kept factors give the one-rank run on all ranks to
+    1e-9.  With the step tolerances (the defaults) the solves stop at a fraction of a
+    step's change, and where they stop depends on the factors' age: the amortized rule
+    prices a factorization from MUMPS's flop estimate, which depends on the rank count
+    (6.5e7 on 2 ranks against 8.4e7 on 1 for the periodic chute), so the two runs may
+    refactorize at different steps; they agree to the step tolerance's share (1.9e-8
+    h0 measured, periodic)."""
+    for solver, tol in ((SOLVE_TO_RTOL, 1e-9), ({}, 0.1 * STEP_RTOL)):
+        world = Simulation(_case(solver, sides, time={"t_end": 2.0}), comm=comm)
+        world.run()
+        alone = Simulation(_case(solver, sides, time={"t_end": 2.0}), comm=MPI.COMM_SELF)
+        alone.run()
+        _agree(world, alone, tol=tol)
 
 
 @pytest.mark.parallel
@@ -301,7 +338,7 @@ _SCRIPT = textwrap.dedent("""
 # The defaults (factored, with the step tolerance: kept factors give the same iterates on
 # every rank count) and the iterative solver at rtol alone (AMG differs with the rank count,
 # so with the step tolerance its solves stop at different iterates: 3e-7 of h apart).
-@pytest.mark.parametrize("solver", [{}, {"stokes": "iterative", "step_rtol": 0.0}],
+@pytest.mark.parametrize("solver", [{}, {"stokes": "iterative"} | SOLVE_TO_RTOL],
                          ids=["factored", "iterative"])
 @pytest.mark.slow  # 6-50 s: out of the quick subset
 def test_three_and_four_ranks_give_the_one_rank_results(tmp_path, solver):

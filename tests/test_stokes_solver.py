@@ -229,6 +229,54 @@ def test_a_warm_solve_stops_at_step_rtol_of_the_flows_change(comm):
     assert 1e-9 < results[step_rtol][1] < step_rtol
 
 
+def _owned(f: fem.Function) -> np.ndarray:
+    return f.x.array[: f.function_space.dofmap.index_map.size_local
+                     * f.function_space.dofmap.index_map_bs].copy()
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("method", ["gmres", "factored"])  # the nest and the monolithic layout
+def test_an_increment_moves_the_warm_start_but_not_the_tolerance(comm, method):
+    """``solve(increment=...)`` adds a predicted change to the warm start after the step
+    tolerance is set from the last solution: the exact change (the quadratic solution is
+    exact in P2-P1) leaves nothing to iterate, a wrong one costs iterations, and all three
+    solves keep the tolerance of the change since the last solution and meet it."""
+    step_rtol, rtol = 1e-3, 1e-12
+    msh = _box(comm, (2.0, 1.0, 0.5), (4, 2, 2))
+    V, Q = _spaces(msh)
+    eta = fem.Constant(msh, PETSc.ScalarType(1.0))
+    v_ex, p_ex = _quadratic_solution(msh)
+    a, L = _manufactured_problem(V, Q, eta, v_ex, p_ex)
+    solver = StokesSolver(V, Q, a, L, _bcs(V), eta, method=method,
+                          options={"ksp_rtol": rtol}, prefix=f"t_increment_{method}_",
+                          warm_start=True, step_rtol=step_rtol)
+    u, p = fem.Function(V), fem.Function(Q)
+    solver.solve(u, p)
+    last = (_owned(u), _owned(p))
+    msh.geometry.x[:, 2] *= 1.1  # the exact solution's nodal values change by ~10 %
+    solver.update_operator()
+    exact_u, exact_p = fem.Function(V), fem.Function(Q)
+    exact_u.interpolate(fem.Expression(v_ex, V.element.interpolation_points()))
+    exact_p.interpolate(fem.Expression(p_ex, Q.element.interpolation_points()))
+    change = (_owned(exact_u) - last[0], _owned(exact_p) - last[1])
+    records = {}
+    for name, increment in [("none", None), ("exact", change),
+                            ("wrong", (-change[0], -change[1]))]:
+        u.x.array[: last[0].size], p.x.array[: last[1].size] = last  # from the last solution
+        u.x.scatter_forward()
+        p.x.scatter_forward()
+        records[name] = solver.solve(u, p, increment=increment)
+        err, nrm = _l2_error(u, v_ex)
+        assert records[name].converged and err / nrm < step_rtol
+    none, exact, wrong = records["none"], records["exact"], records["wrong"]
+    assert none.rtol > 100 * rtol  # the step tolerance applies
+    assert exact.rtol == pytest.approx(none.rtol) and wrong.rtol == pytest.approx(none.rtol)
+    assert exact.iterations <= 1 < none.iterations <= wrong.iterations
+    with pytest.raises(ValueError, match="increment of shapes"):
+        solver.solve(u, p, increment=(change[0][:-1], change[1]))
+    solver.destroy()
+
+
 @pytest.mark.parametrize("method", ["gmres", "mumps"])
 def test_reassembling_the_operator_does_not_grow_memory(comm, method):
     """petsc4py 3.18 queues dropped objects for a collective clean-up instead of freeing

@@ -107,8 +107,12 @@ class PeriodicMap:
 
     def restrict(self, u: PETSc.Vec, out: PETSc.Vec) -> PETSc.Vec:
         """û from a periodic u: its own values at the reduced dofs (local, no sum)."""
-        out.array[:] = u.array_r[: self.n_owned * self.bs][self._keep]
+        out.array[:] = self.restrict_values(u.array_r)
         return out
+
+    def restrict_values(self, owned: np.ndarray) -> np.ndarray:
+        """:meth:`restrict` of this rank's owned values (an array, not a Vec)."""
+        return owned[: self.n_owned * self.bs][self._keep]
 
     def fold(self, b: PETSc.Vec, out: PETSc.Vec) -> PETSc.Vec:
         """Pᵀ b: a residual or right-hand side of the space onto the reduced dofs."""

@@ -581,6 +581,7 @@ class StokesSolver:
         self.step_rtol = float(step_rtol) if method != "mumps" else 0.0
         self._solution = None  # (u, p) that the last converged solve wrote its solution into
         self._warm_from_solution = False  # this solve's initial guess is that solution
+        self._increment = None  # this solve's predicted change of the solution (solve())
         self._rtol = None  # the configured relative tolerance (after the set-up)
         self._rtol_now = None  # this solve's
         self.rebuild_iterations = int(rebuild_iterations)
@@ -991,12 +992,17 @@ class StokesSolver:
         fem_petsc.set_bc_nest(self._b, bcs0)
         return self._b
 
-    def solve(self, u: fem.Function, p: fem.Function) -> SolveRecord:
+    def solve(self, u: fem.Function, p: fem.Function,
+              increment: tuple[np.ndarray, np.ndarray] | None = None) -> SolveRecord:
         """Solve for the current right-hand side; write the solution into ``u`` and ``p``.
 
         Returns the :class:`SolveRecord`; raises :class:`SolverError` if the
         solve did not converge.  The current values of ``u`` and ``p`` are the
-        initial guess only if ``ksp_initial_guess_nonzero`` is set.  A solve on a kept
+        initial guess only if ``ksp_initial_guess_nonzero`` is set.  ``increment``
+        (``warm_start``, when ``u`` and ``p`` hold the last solution): a predicted change
+        of the solution, (du, dp) at this rank's owned dofs, added to the initial guess
+        after the step tolerance is set from the last solution
+        (:mod:`fullmodel.solvers.predictor`).  A solve on a kept
         preconditioner of an earlier operator that does not converge (``"factored"``:
         within ``STALE_MAX_ITERATIONS``) is made again on a preconditioner rebuilt for
         this operator (counted in ``rebuild_reasons["stale"]``; the record sums both).
@@ -1008,6 +1014,7 @@ class StokesSolver:
         self._rtol_now = None  # set from this solve's initial guess, kept for a retry
         self._warm_from_solution = (self._solution is not None and self._solution[0] is u
                                     and self._solution[1] is p)
+        self._increment = increment if self._warm_from_solution else None
         record = self._solve_once(u, p, max_iterations=cap)
         if stale and not record.converged:
             log.warning("%s on the preconditioner of an operator %d solve(s) old; rebuilding "
@@ -1045,6 +1052,29 @@ class StokesSolver:
             self._rtol_now = rtol
         self.ksp.setTolerances(rtol=self._rtol_now)
 
+    def _add_increment(self, x: PETSc.Vec) -> None:
+        """Add this solve's ``increment`` (once: a retry starts where the first attempt
+        stopped) to the initial guess ``x``, in the KSP's layout."""
+        increment, self._increment = self._increment, None
+        if increment is None or not self.ksp.getInitialGuessNonzero():
+            return
+        du, dp = increment
+        if du.shape != (self._n_u_local,) or dp.shape != (self._n_p_local,):
+            raise ValueError(f"increment of shapes {du.shape}, {dp.shape}; this rank owns "
+                             f"({self._n_u_local},), ({self._n_p_local},)")
+        if self.periodic is not None:  # restricted to the reduced dofs, as the guess is
+            du, dp = (m.restrict_values(v) for m, v in zip(self.periodic, (du, dp),
+                                                           strict=True))
+        if self.monolithic:
+            n_u = du.size
+            x.array[:n_u] += du
+            x.array[n_u:] += dp
+        else:
+            sub_u, sub_p = x.getNestSubVecs()
+            sub_u.array[:] += du
+            sub_p.array[:] += dp
+            x.stateIncrease()
+
     def _solve_once(self, u: fem.Function, p: fem.Function,
                     max_iterations: int | None = None) -> SolveRecord:
         """One Krylov (or direct) solve for the current right-hand side, unchecked;
@@ -1064,6 +1094,7 @@ class StokesSolver:
         else:
             x = PETSc.Vec().createNest([u.vector, p.vector], comm=self.comm)
         self._set_tolerance(b, x)
+        self._add_increment(x)
         t0 = time.perf_counter()
         self.ksp.solve(b, x)
         solve_time = time.perf_counter() - t0
@@ -1129,6 +1160,7 @@ class StokesSolver:
             b_hat = PETSc.Vec().createNest(folded, comm=self.comm)
             x_hat = PETSc.Vec().createNest(guess, comm=self.comm)
         self._set_tolerance(b_hat, x_hat)
+        self._add_increment(x_hat)
         t0 = time.perf_counter()
         self.ksp.solve(b_hat, x_hat)
         solve_time = time.perf_counter() - t0
