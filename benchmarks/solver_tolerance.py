@@ -42,22 +42,21 @@ from fullmodel.output import read_series, step_costs, write_atomic
 from fullmodel.params import SOLVE_TO_RTOL
 from fullmodel.runner import run_case
 
-# name: (solver keys, time keys) over the report's full chute
-# SOLVE_TO_RTOL: the tolerances before 2026-12-17, every Stokes solve to rtol and every
-# Newton solve to newton_rtol.
+# name: (solver keys, time keys) over the report's full chute.  BEFORE: every solve to its
+# own rtol from the last step's state, the tolerances before 2026-12-17.
+BEFORE = SOLVE_TO_RTOL | {"stokes_predictor": "none"}
 VARIANTS = {
-    "rtol1e-10": (SOLVE_TO_RTOL, {}),  # the tolerances before 2026-12-17
-    "step_rtol1e-4": (SOLVE_TO_RTOL | {"step_rtol": 1e-4}, {}),  # the Stokes step tolerance alone
-    "step_rtol1e-3": (SOLVE_TO_RTOL | {"step_rtol": 1e-3}, {}),
-    # Both step tolerances, the Stokes solve from the last step's flow.
-    "newton_step_rtol1e-4": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
-                              "stokes_predictor": "none"}, {}),
-    # ... from the extrapolated flow: the defaults since the evening of 2026-12-17.
+    "rtol1e-10": (BEFORE, {}),
+    "step_rtol1e-4": (BEFORE | {"step_rtol": 1e-4}, {}),  # the Stokes step tolerance alone
+    "step_rtol1e-3": (BEFORE | {"step_rtol": 1e-3}, {}),
+    # Both step tolerances (the Newton one since the evening of 2026-12-17).
+    "newton_step_rtol1e-4": (BEFORE | {"step_rtol": 1e-4, "newton_step_rtol": 1e-4}, {}),
+    # ... and the Stokes solve from the extrapolated flow: the defaults since then.
     "predictor": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
                    "stokes_predictor": "linear"}, {}),
-    "rtol1e-8": (SOLVE_TO_RTOL | {"rtol": 1e-8, "newton_rtol": 1e-8}, {}),
-    "rtol1e-6": (SOLVE_TO_RTOL | {"rtol": 1e-6, "newton_rtol": 1e-6}, {}),
-    "half_dt": (SOLVE_TO_RTOL, {"cfl": 0.25, "reaction_safety": 0.25, "diffusion_safety": 0.2}),
+    "rtol1e-8": (BEFORE | {"rtol": 1e-8, "newton_rtol": 1e-8}, {}),
+    "rtol1e-6": (BEFORE | {"rtol": 1e-6, "newton_rtol": 1e-6}, {}),
+    "half_dt": (BEFORE, {"cfl": 0.25, "reaction_safety": 0.25, "diffusion_safety": 0.2}),
 }
 DEFAULT_VARIANTS = ("rtol1e-10", "step_rtol1e-4", "newton_step_rtol1e-4", "predictor",
                     "half_dt")

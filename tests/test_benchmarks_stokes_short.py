@@ -53,3 +53,32 @@ def test_stokes_benchmark_short(tmp_path):
         for u_norm, p_norm in norms[1:]:
             assert abs(u_norm - norms[0][0]) < 1e-6 * norms[0][0]
             assert abs(p_norm - norms[0][1]) < 1e-6 * norms[0][1]
+
+
+@pytest.mark.serial  # launches mpirun -n 1 and -n 2 itself
+def test_stokes_efficiency_short(tmp_path):
+    """The interleaved 1/2-rank driver: one pair in short mode, each run's JSON kept, the
+    efficiency recomputed from the runs' own solve times, the same iterations on both."""
+    out = tmp_path / "eff.json"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_COMM_WORLD", "PMIX"))}
+    env |= {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
+            "OMPI_MCA_rmaps_base_oversubscribe": "1"}
+    subprocess.run([sys.executable, str(ROOT / "benchmarks" / "stokes_efficiency.py"),
+                    "--short", "--output", str(out)],
+                   check=True, cwd=ROOT, env=env, timeout=300, capture_output=True)
+    doc = json.loads(out.read_text())
+    assert doc["schema"] == "stokes_efficiency/1" and doc["short"] and doc["order"] == [1, 2]
+    runs = [json.loads((tmp_path / "eff_runs" / name).read_text()) for name in doc["runs"]]
+    assert [r["ranks"] for r in runs] == [1, 2]
+    (pair,) = doc["pairs"]
+    (size,) = pair["sizes"].values()
+    one, two = (r["cases"][0] for r in runs)
+    assert size["efficiency_solve"] == one["time_solve"] / (2 * two["time_solve"])
+    assert size["iterations"] == [one["iterations"], two["iterations"]]
+    assert abs(one["iterations"] - two["iterations"]) <= 2
+    assert pair["bandwidth_ratio"] > 0
+    bad = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "stokes_efficiency.py"),
+                          "--pairs", "0", "--output", str(tmp_path / "bad.json")],
+                         cwd=ROOT, env=env, timeout=60, capture_output=True, text=True)
+    assert bad.returncode == 2 and "--pairs" in bad.stderr
+    assert not (tmp_path / "bad.json").exists() and not (tmp_path / "bad_runs").exists()
