@@ -180,8 +180,9 @@ class Simulation:
         self.p = self.flow.p
         self.stokes, self.constants = self.flow.solver, self.flow.constants
         self._h_factorized = None  # the surface of the factorization in use ('factored')
-        # The Stokes solve's initial guess: the last two flows extrapolated to this step.
-        self.flow_predictor = (LinearExtrapolation() if sp.warm_start
+        # The Krylov solve's initial guess: the last two flows extrapolated to this step
+        # ('direct' factorizes every step and takes no guess).
+        self.flow_predictor = (LinearExtrapolation() if sp.warm_start and sp.stokes != "direct"
                                and sp.stokes_predictor == "linear" else None)
         self._owned = (V.dofmap.index_map.size_local * V.dofmap.index_map_bs,
                        Q.dofmap.index_map.size_local)

@@ -335,8 +335,10 @@ _SCRIPT = textwrap.dedent("""
 
 
 @pytest.mark.serial  # launches its own mpirun
-# The defaults (factored, with the step tolerance: kept factors give the same iterates on
-# every rank count) and the iterative solver at rtol alone (AMG differs with the rank count,
+# The defaults (factored, with the step tolerances: kept factors give the same iterates on
+# every rank count while they are refactorized at the same steps, which this short run's
+# are; see test_reused_factorizations_agree_on_one_and_two_ranks) and the iterative solver
+# at rtol alone (AMG differs with the rank count,
 # so with the step tolerance its solves stop at different iterates: 3e-7 of h apart).
 @pytest.mark.parametrize("solver", [{}, {"stokes": "iterative"} | SOLVE_TO_RTOL],
                          ids=["factored", "iterative"])

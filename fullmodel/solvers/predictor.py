@@ -20,9 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["LinearExtrapolation", "PREDICTORS"]
-
-PREDICTORS = ("linear", "none")
+__all__ = ["LinearExtrapolation"]
 
 
 class LinearExtrapolation:
