@@ -30,6 +30,9 @@ SOLVE_TO_FACTOR_FLOP_RATE = 0.055
 # factorizations, 184-196 -> 159-176 s; the end state moves by 1.7e-5 of the modulation
 # and the chute's numbers by <= 1.3e-5, against the time step's own error (all limits
 # halved): 1.5e-2 of the modulation, -1.0 % in the far-end rms, -0.5 % in the rate.
+# Solver.newton_step_rtol takes the same fraction for ρ's Newton: 4.5 -> 3.4 chord
+# iterations per step on that chute, the end state 1.5e-4 of the modulation from the run
+# at rtol, against the time step's 1.45e-2 (solver_tolerance_newton_predictor.json).
 STEP_RTOL = 1e-4
 # Every step's solves to their own rtol (no step tolerances, as before 2026-12-17): the
 # setting of a test or study that compares runs at solver tolerance.
