@@ -123,9 +123,11 @@ def main(argv=None) -> int:
 
     t0 = time.perf_counter()
     docs: dict[int, list[dict]] = {n: [] for n in RANKS}
+    written = []
     for i, ranks in enumerate(run_order(args.pairs)):
         path = runs_dir / f"run{i:02d}_np{ranks}.json"
         docs[ranks].append(run_benchmark(ranks, path, args))
+        written.append(path.name)
         print(f"run {i + 1}/{2 * args.pairs}: {ranks} rank(s), "
               f"{time.perf_counter() - t0:.0f} s so far", flush=True)
     pairs = [pair_record(one, two) for one, two in zip(docs[1], docs[2], strict=True)]
@@ -144,7 +146,7 @@ def main(argv=None) -> int:
         "efficiency": "t_solve(1 rank) / (2 t_solve(2 ranks)), best of --repeats solves",
         "pairs": pairs,
         "summary": summary(pairs),
-        "runs": sorted(p.name for p in runs_dir.glob("run*.json")),
+        "runs": written,
         "wall_s": time.perf_counter() - t0,
     }
     args.output.write_text(json.dumps(doc, indent=1) + "\n")
