@@ -34,8 +34,8 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
   extrapolate to, the Stokes and Newton step tolerances, chord Newton (``reuse``), the
   operator refilled by the vectorized assembly (``operator_assembly``);
 - ``new-step_rtol0``: ``new`` with every Stokes solve to ``rtol`` and every Newton solve to
-  ``newton_rtol`` from the last step's state (:data:`fullmodel.params.SOLVE_TO_RTOL`,
-  ``stokes_predictor = "none"``: as before 2026-12-17);
+  ``newton_rtol`` from the last step's state
+  (:data:`fullmodel.params.SOLVES_BEFORE_STEP_TOLERANCES`: as before 2026-12-17);
 - ``new-newton_rtol``: ``new`` with every Newton solve of ρ to ``newton_rtol``
   (``newton_step_rtol = 0``, as before the evening of 2026-12-17): the Newton step
   tolerance's share; ``new-no-predictor``: ``new`` with the Stokes solve started from the
@@ -100,7 +100,12 @@ from common.serialize import emit_json
 from comparison.report.compute import full_chute_case
 from comparison.report.config import load as load_report_config
 from fullmodel.case import Case, load_case
-from fullmodel.params import BASELINE_SOLVER, FACTORED_BEFORE_AMORTIZED, SOLVE_TO_RTOL
+from fullmodel.params import (
+    BASELINE_SOLVER,
+    FACTORED_BEFORE_AMORTIZED,
+    SOLVE_TO_RTOL,
+    SOLVES_BEFORE_STEP_TOLERANCES,
+)
 from fullmodel.simulation import Simulation
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -118,14 +123,14 @@ CONFIGS = {
                                                                              "iterative")},
     "new": lambda chute: dict(NEW),
     # 'new' before the step tolerance (2026-12-17): every solve to rtol.
-    "new-step_rtol0": lambda chute: NEW | SOLVE_TO_RTOL | {"stokes_predictor": "none"},
+    "new-step_rtol0": lambda chute: NEW | SOLVES_BEFORE_STEP_TOLERANCES,
     # 'new' before the Newton step tolerance (the evening of 2026-12-17): the lever alone.
     "new-newton_rtol": lambda chute: NEW | {"newton_step_rtol": 0.0},
     # 'new' with the Stokes solve from the last step's flow, not the extrapolated one.
     "new-no-predictor": lambda chute: NEW | {"stokes_predictor": "none"},
     # 'new' before 2026-12-17: dolfinx's block assembly of the operator on every step.
-    "new-dolfinx-assembly": lambda chute: NEW | SOLVE_TO_RTOL | {"operator_assembly": "dolfinx",
-                                                                 "stokes_predictor": "none"},
+    "new-dolfinx-assembly": lambda chute: NEW | SOLVES_BEFORE_STEP_TOLERANCES
+    | {"operator_assembly": "dolfinx"},
     "iterative-warm": lambda chute: NEW | {"stokes": "iterative", "reuse_preconditioner": True},
     "iterative-warm-no-predictor": lambda chute: NEW | {"stokes": "iterative",
                                                         "reuse_preconditioner": True,

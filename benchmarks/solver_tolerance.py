@@ -39,12 +39,12 @@ from comparison.report.config import load as load_report_config
 from comparison.report.render import _corr, _fit_rate, _rms_across
 from fullmodel.case import Case
 from fullmodel.output import read_series, step_costs, write_atomic
-from fullmodel.params import SOLVE_TO_RTOL
+from fullmodel.params import SOLVES_BEFORE_STEP_TOLERANCES
 from fullmodel.runner import run_case
 
 # name: (solver keys, time keys) over the report's full chute.  BEFORE: every solve to its
 # own rtol from the last step's state, the tolerances before 2026-12-17.
-BEFORE = SOLVE_TO_RTOL | {"stokes_predictor": "none"}
+BEFORE = SOLVES_BEFORE_STEP_TOLERANCES
 VARIANTS = {
     "rtol1e-10": (BEFORE, {}),
     "step_rtol1e-4": (BEFORE | {"step_rtol": 1e-4}, {}),  # the Stokes step tolerance alone

@@ -37,6 +37,8 @@ STEP_RTOL = 1e-4
 # Every step's solves to their own rtol (no step tolerances, as before 2026-12-17): the
 # setting of a test or study that compares runs at solver tolerance.
 SOLVE_TO_RTOL = {"step_rtol": 0.0, "newton_step_rtol": 0.0}
+# The time loop's solves before 2026-12-17: each to its rtol, from the last step's state.
+SOLVES_BEFORE_STEP_TOLERANCES = SOLVE_TO_RTOL | {"stokes_predictor": "none"}
 
 @dataclasses.dataclass(frozen=True)
 class Physics(Record):
@@ -188,10 +190,9 @@ class Solver(Record):
 # block: the component AMG came later that day).
 BASELINE_SOLVER = {"stokes": "iterative", "warm_start": False, "reuse_preconditioner": False,
                    "newton_jacobian": "every", "operator_assembly": "dolfinx",
-                   **SOLVE_TO_RTOL, "stokes_velocity_amg": "nodal",
-                   "stokes_predictor": "none"}
+                   **SOLVES_BEFORE_STEP_TOLERANCES, "stokes_velocity_amg": "nodal"}
 # The reused factorization's rules before 2026-12-16 (refactorized every 2-3 steps once
 # the stripes had grown; benchmarks/results/saturation/report_point_dx1.5/README.md).
 FACTORED_BEFORE_AMORTIZED = {"stokes": "factored", "rebuild_rule": "iterations",
                              "rebuild_iterations": 5, "rebuild_surface_change": 0.05,
-                             **SOLVE_TO_RTOL, "stokes_predictor": "none"}
+                             **SOLVES_BEFORE_STEP_TOLERANCES}

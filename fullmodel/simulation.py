@@ -184,8 +184,6 @@ class Simulation:
         # ('direct' factorizes every step and takes no guess).
         self.flow_predictor = (LinearExtrapolation() if sp.warm_start and sp.stokes != "direct"
                                and sp.stokes_predictor == "linear" else None)
-        self._owned = (V.dofmap.index_map.size_local * V.dofmap.index_map_bs,
-                       Q.dofmap.index_map.size_local)
 
         # Free surface.
         self.forms = SurfaceFluxForms(grid, self.u, self.rho, self.h_fun)
@@ -272,7 +270,7 @@ class Simulation:
         # may refactorize (stale)
         self.stokes_record = self.stokes.solve(self.u, self.p, increment=increment)
         if predictor is not None:
-            n_u, n_p = self._owned
+            n_u, n_p = self.stokes.owned_sizes
             predictor.record(self.t, (self.u.x.array[:n_u], self.p.x.array[:n_p]))
         if self.stokes.factorizations > factorizations:
             self._h_factorized = h.copy()

@@ -1052,6 +1052,11 @@ class StokesSolver:
             self._rtol_now = rtol
         self.ksp.setTolerances(rtol=self._rtol_now)
 
+    @property
+    def owned_sizes(self) -> tuple[int, int]:
+        """(velocity, pressure) values this rank owns: the sizes of a ``solve`` increment."""
+        return self._n_u_local, self._n_p_local
+
     def _add_increment(self, x: PETSc.Vec) -> None:
         """Add this solve's ``increment`` (once: a retry starts where the first attempt
         stopped) to the initial guess ``x``, in the KSP's layout."""
