@@ -52,7 +52,7 @@ from petsc4py import PETSc
 from common.cli import add_output_option
 from common.logs import get_logger
 from common.memory import peak_resident_mb, release_memory, reset_peak_resident, resident_mb
-from fullmodel.solvers import StokesSolver, default_options
+from fullmodel.solvers import StokesSolver
 from fullmodel.stokes import stokes_block_forms
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -126,6 +126,9 @@ VARIANTS = {
     # The velocity block's systems AMG, the default before 2026-12-17 ("gmres", "minres"
     # now apply a scalar AMG to each velocity component).
     "gmres_nodal_amg": ("gmres", {}, {"velocity_amg": "nodal"}),
+    # The block-diagonal preconditioner that "gmres" amounted to before 2026-12-18 (PETSc
+    # took the Schur factorization's B^T from the preconditioning matrix, which has none).
+    "gmres_diagonal": ("gmres", {}, {"block_preconditioner": "diagonal"}),
     "minres": ("minres", {}, {}),
     "minres_nodal_amg": ("minres", {}, {"velocity_amg": "nodal"}),
     "mumps": ("mumps", {}, {}),
@@ -262,8 +265,8 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
         "u_norm": float(u.vector.norm()),
         "p_norm": float(p.vector.norm()),
         "velocity_amg": solver.velocity_amg,
-        "options": {k: str(v) for k, v in (default_options(
-            method, solver.velocity_amg) | options).items()},
+        "block_preconditioner": solver.block_preconditioner,
+        "options": {k: str(v) for k, v in solver.options.items()},
     }
     if warm is not None:
         record_w, time_w, update = warm

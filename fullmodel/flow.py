@@ -55,7 +55,8 @@ def solver_settings(solver: Solver) -> dict:
             "blr_fallback": solver.blr_fallback,
             "operator_assembly": solver.operator_assembly,
             "step_rtol": solver.step_rtol,
-            "velocity_amg": solver.stokes_velocity_amg}
+            "velocity_amg": solver.stokes_velocity_amg,
+            "block_preconditioner": solver.stokes_block_preconditioner}
 
 
 def wall_bcs(V, chute: Chute, walls=("sides",)):

@@ -94,6 +94,14 @@ class Solver(Record):
                                      "'nodal' (one systems-AMG V-cycle on the whole block; "
                                      "the default before 2026-12-17)",
                                      choices=("components", "nodal"))
+    stokes_block_preconditioner: str = param("upper", "'iterative': GMRES's block "
+                                             "preconditioner: 'upper' (block upper-"
+                                             "triangular, since 2026-12-18) or "
+                                             "'diagonal' (block-diagonal: what 'upper' "
+                                             "amounted to before, as PETSc took its "
+                                             "off-diagonal block from the preconditioning "
+                                             "matrix, which has none; 1.6-1.9x the "
+                                             "iterations)", choices=("upper", "diagonal"))
     blr_tolerance: float = param(0.0, "'factored': MUMPS block low-rank compression of the "
                                  "factors with this dropping tolerance (ICNTL(35), "
                                  "CNTL(7)); the factors are only GMRES's preconditioner, "
@@ -187,10 +195,12 @@ class Solver(Record):
 # The configuration before the reused factorizations (2026-12; the step-cost benchmark's
 # baseline), selectable in a case file with these keys (dolfinx's assembly of the
 # operator: the vectorized refill came on 2026-12-17; the systems AMG of the velocity
-# block: the component AMG came later that day).
+# block: the component AMG came later that day; GMRES's block-diagonal preconditioner in
+# effect: the upper-triangular one came on 2026-12-18).
 BASELINE_SOLVER = {"stokes": "iterative", "warm_start": False, "reuse_preconditioner": False,
                    "newton_jacobian": "every", "operator_assembly": "dolfinx",
-                   **SOLVES_BEFORE_STEP_TOLERANCES, "stokes_velocity_amg": "nodal"}
+                   **SOLVES_BEFORE_STEP_TOLERANCES, "stokes_velocity_amg": "nodal",
+                   "stokes_block_preconditioner": "diagonal"}
 # The reused factorization's rules before 2026-12-16 (refactorized every 2-3 steps once
 # the stripes had grown; benchmarks/results/saturation/report_point_dx1.5/README.md).
 FACTORED_BEFORE_AMORTIZED = {"stokes": "factored", "rebuild_rule": "iterations",

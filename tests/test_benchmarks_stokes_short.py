@@ -35,7 +35,8 @@ def test_stokes_benchmark_short(tmp_path):
     doc = json.loads(out.read_text())
     assert doc["schema"] == "stokes_solver/1" and doc["short"] is True and doc["ranks"] == 1
     cases = doc["cases"]
-    assert {c["method"] for c in cases} == {"gmres", "gmres_nodal_amg", "minres",
+    assert {c["method"] for c in cases} == {"gmres", "gmres_nodal_amg", "gmres_diagonal",
+                                            "minres",
                                             "minres_nodal_amg", "mumps", "mumps_ldlt",
                                             "factored", "factored_dolfinx_assembly"}
     assert len({c["nz"] for c in cases}) == 2
@@ -47,6 +48,11 @@ def test_stokes_benchmark_short(tmp_path):
         if case["method"].startswith("factored"):  # factors of a 3 %-moved mesh: a few its
             assert 1 < case["iterations"] <= 10 and case["warm_iterations"] <= case["iterations"]
             assert case["warm_true_relative_residual"] < 1e-7
+    # The block upper-triangular preconditioner needs fewer iterations than the
+    # block-diagonal one (before 2026-12-18) on every mesh.
+    iterations = {(c["method"], c["nz"]): c["iterations"] for c in cases}
+    for nz in {c["nz"] for c in cases}:
+        assert iterations["gmres", nz] < iterations["gmres_diagonal", nz], iterations
     # All methods solve the same problem: the same solution norms.
     for nz in {c["nz"] for c in cases}:
         norms = [(c["u_norm"], c["p_norm"]) for c in cases if c["nz"] == nz]

@@ -14,6 +14,7 @@ Manufactured solutions are written once in UFL (``f`` and the traction
 
 from __future__ import annotations
 
+import dolfinx.fem.petsc  # noqa: F401  (fem.petsc)
 import numpy as np
 import pytest
 import ufl
@@ -350,6 +351,44 @@ def test_iterations_bounded_under_refinement(comm):
         iterations.append(record.iterations)
     assert max(iterations) <= 80, iterations
     assert max(iterations) / min(iterations) < 1.35, iterations
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("block_preconditioner", ["upper", "diagonal"])
+def test_gmres_preconditioner_is_the_block_triangular_one_it_is_named(
+        comm, block_preconditioner):
+    """With the velocity block solved exactly, one application y = P⁻¹x of "gmres"'s
+    preconditioner satisfies A y_u + Bᵀ y_p = x_u ("upper") or A y_u = x_u ("diagonal"),
+    and y_p = Ŝ⁻¹ x_p in both (the same pressure part).  Until 2026-12-18 "upper" gave
+    A y_u = x_u: PETSc took Bᵀ from the preconditioning matrix, which has no such block."""
+    V, Q, a, L, bcs, eta = _thin_box_problem(comm, 2)
+    pressures = []
+    for kind in (block_preconditioner, "upper"):
+        solver = StokesSolver(V, Q, a, L, bcs, eta, block_preconditioner=kind,
+                              options={"fieldsplit_u_pc_type": "lu",
+                                       "fieldsplit_u_pc_factor_mat_solver_type": "mumps"},
+                              prefix=f"tri_{kind}_")
+        solver.assemble_operator()
+        x = fem.petsc.create_vector_nest(solver.L)
+        for block in x.getNestSubVecs():
+            block.setRandom()  # PETSc's default generator: the same x for both solvers
+        y = x.duplicate()
+        solver.ksp.getPC().apply(x, y)
+        (x_u, _), (y_u, y_p) = x.getNestSubVecs(), y.getNestSubVecs()
+        A, Bt = solver.A.getNestSubMatrix(0, 0), solver.A.getNestSubMatrix(0, 1)
+        residual = x_u.duplicate()
+        A.mult(y_u, residual)
+        coupled = x_u.duplicate()
+        Bt.mult(y_p, coupled)
+        if kind == "upper":
+            residual.axpy(1.0, coupled)
+        residual.axpy(-1.0, x_u)
+        assert residual.norm() < 1e-10 * x_u.norm(), kind
+        # the coupling is not negligible: the two preconditioners do differ
+        assert coupled.norm() > 0.1 * x_u.norm()
+        pressures.append(y_p.copy())
+        solver.destroy()
+    assert (pressures[0] - pressures[1]).norm() < 1e-12 * pressures[1].norm()
 
 
 def _aspect_box_problem(comm, nz, aspect):

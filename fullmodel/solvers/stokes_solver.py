@@ -25,7 +25,10 @@ Methods (``method=``):
     GMRES, right-preconditioned (so ``rtol`` applies to the true residual
     :math:`\|b - Ax\|/\|b\|`), with the block upper-triangular preconditioner
     :math:`\begin{pmatrix} \hat A & B^T \\ 0 & -\eta^{-1}\hat M_p\end{pmatrix}^{-1}`
-    (PETSc ``fieldsplit`` of Schur type, ``fact_type=upper``): for the velocity
+    (PETSc ``fieldsplit`` of Schur type, ``fact_type=upper``, with ``B^T`` taken from
+    the operator: until 2026-12-18 PETSc took it from the preconditioning matrix, which
+    has none, so the preconditioner was block-diagonal in effect; ``block_preconditioner
+    = "diagonal"`` keeps that for reruns of the past): for the velocity
     block, one scalar BoomerAMG V-cycle on each component's diagonal block, added
     (``velocity_amg="components"``, hybrid Gauss–Seidel smoothing; ``"nodal"``: one
     systems-AMG V-cycle on the whole block, nodal coarsening on the 3 components, the
@@ -100,6 +103,7 @@ from fullmodel.solvers.stokes_refill import OperatorRefill, RefillNotApplicable
 log = get_logger(__name__)
 
 __all__ = [
+    "BLOCK_PRECONDITIONERS",
     "METHODS",
     "FactorizationMemoryError",
     "REBUILD_RULES",
@@ -297,6 +301,12 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pc_type": "fieldsplit",
         "pc_fieldsplit_type": "schur",
         "pc_fieldsplit_schur_fact_type": "upper",
+        # The upper block B^T taken from the operator: PETSc takes the off-diagonal
+        # blocks from the preconditioning matrix by default, whose are empty here, which
+        # made "upper" block-diagonal in effect until 2026-12-18 (block_preconditioner
+        # "diagonal"): 48 -> 30 iterations at 5e4 DOFs, 35 -> 18 with an exact velocity
+        # block.
+        "pc_fieldsplit_off_diag_use_amat": True,
         "fieldsplit_u_ksp_type": "preonly",
         **_PRESSURE_MASS,
     },
@@ -332,6 +342,10 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
 
 
 VELOCITY_AMGS = ("components", "nodal")
+# "gmres": "upper", the block upper-triangular preconditioner, or "diagonal", the
+# block-diagonal one that "upper" amounted to before 2026-12-18 (its B^T block was the
+# preconditioning matrix's, which is zero), selectable to rerun the past.
+BLOCK_PRECONDITIONERS = ("upper", "diagonal")
 
 
 def velocity_amg_options(velocity_amg: str, symmetric: bool = False) -> dict[str, Any]:
@@ -364,14 +378,21 @@ def velocity_amg_options(velocity_amg: str, symmetric: bool = False) -> dict[str
     return options
 
 
-def default_options(method: str, velocity_amg: str = "components") -> dict[str, Any]:
+def default_options(method: str, velocity_amg: str = "components",
+                    block_preconditioner: str = "upper") -> dict[str, Any]:
     """A copy of the default PETSc options (relative to the prefix) of ``method``;
-    ``"gmres"`` and ``"minres"`` with the velocity AMG ``velocity_amg``."""
+    ``"gmres"`` and ``"minres"`` with the velocity AMG ``velocity_amg``, ``"gmres"`` with
+    the block preconditioner ``block_preconditioner`` (:data:`BLOCK_PRECONDITIONERS`)."""
     if method not in _DEFAULTS:
         raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
+    if block_preconditioner not in BLOCK_PRECONDITIONERS:
+        raise ValueError(f"unknown block preconditioner {block_preconditioner!r}; expected "
+                         f"one of {BLOCK_PRECONDITIONERS}")
     options = dict(_DEFAULTS[method])
     if method in ("gmres", "minres"):
         options |= velocity_amg_options(velocity_amg, symmetric=method == "minres")
+    if method == "gmres":
+        options["pc_fieldsplit_off_diag_use_amat"] = block_preconditioner == "upper"
     return options
 
 
@@ -434,7 +455,7 @@ class StokesSolver:
         The viscosity (a ``fem.Constant`` or any positive UFL expression): it
         scales the pressure mass matrix that stands in for the Schur complement.
     method:
-        ``"gmres"`` (block-triangular FGMRES), ``"minres"`` (block-diagonal) or
+        ``"gmres"`` (block-triangular GMRES), ``"minres"`` (block-diagonal) or
         ``"mumps"`` (direct).
     options:
         PETSc options (names relative to ``prefix``) merged over the defaults.
@@ -449,6 +470,10 @@ class StokesSolver:
         ``"gmres"``, ``"minres"``: the velocity block's AMG, ``"components"`` (a scalar
         V-cycle on each component's diagonal block) or ``"nodal"`` (one systems-AMG
         V-cycle on the whole block; before 2026-12-17); see :func:`velocity_amg_options`.
+    block_preconditioner:
+        ``"gmres"``: ``"upper"`` (the block upper-triangular preconditioner) or
+        ``"diagonal"`` (block-diagonal: what ``"upper"`` amounted to before 2026-12-18,
+        about 1.6-1.9x the iterations); see :data:`BLOCK_PRECONDITIONERS`.
     near_nullspace:
         Attach the rigid-body modes to the velocity preconditioning matrix
         (used by GAMG, ignored by BoomerAMG).
@@ -529,6 +554,7 @@ class StokesSolver:
         prefix: str = "stokes_",
         velocity_pc: str = "operator",
         velocity_amg: str = "components",
+        block_preconditioner: str = "upper",
         near_nullspace: bool = True,
         direct_residual_tol: float = 1e-8,
         periodic: tuple[Any, Any] | None = None,
@@ -569,7 +595,9 @@ class StokesSolver:
         self.method = method
         self.prefix = prefix
         self.velocity_amg = velocity_amg
-        self.options = default_options(method, velocity_amg) | dict(options or {})
+        self.block_preconditioner = block_preconditioner
+        self.options = default_options(method, velocity_amg,
+                                       block_preconditioner) | dict(options or {})
         self.bcs = list(bcs)
         self.velocity_pc = velocity_pc
         self.near_nullspace = near_nullspace
