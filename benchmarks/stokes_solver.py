@@ -10,7 +10,10 @@ elsewhere, a smooth body force:
 For every size (``--sizes``: numbers of layers ``nz``; ``nx = Lx nz / (aspect h)``,
 ``ny = Ly nz / (aspect h)``, about ``200 nz³`` DOFs with the defaults) and method
 (``--methods``: ``gmres``, ``minres``, the same two with the velocity AMG before
-2026-12-17 (``gmres_nodal_amg``, ``minres_nodal_amg``), ``mumps`` (LU), ``mumps_ldlt``,
+2026-12-17 (``gmres_nodal_amg``, ``minres_nodal_amg``), ``gmres`` with the
+block-diagonal preconditioner it amounted to before 2026-12-18 (``gmres_diagonal``) and
+with dolfinx's assembly instead of the refill (``gmres_dolfinx_assembly``: the solver's
+own memory), ``mumps`` (LU), ``mumps_ldlt``,
 ``factored`` (GMRES on the MUMPS factors of a 3 %-moved mesh, the time loop's solver);
 by name also the levers of issue #11, ``LEVERS``) it records, in named timer regions,
 ``mesh``, ``assemble`` (matrices), ``setup`` (preconditioner or factorization) and
@@ -129,6 +132,10 @@ VARIANTS = {
     # The block-diagonal preconditioner that "gmres" amounted to before 2026-12-18 (PETSc
     # took the Schur factorization's B^T from the preconditioning matrix, which has none).
     "gmres_diagonal": ("gmres", {}, {"block_preconditioner": "diagonal"}),
+    # "gmres" with dolfinx's assembly of the nest instead of the vectorized refill (the
+    # default since 2026-12-17's evening, which keeps its element values and PETSc's COO
+    # maps for the time loop's reassembly): the memory of the solver alone.
+    "gmres_dolfinx_assembly": ("gmres", {}, {"operator_assembly": "dolfinx"}),
     "minres": ("minres", {}, {}),
     "minres_nodal_amg": ("minres", {}, {"velocity_amg": "nodal"}),
     "mumps": ("mumps", {}, {}),

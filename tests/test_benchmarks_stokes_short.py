@@ -36,7 +36,7 @@ def test_stokes_benchmark_short(tmp_path):
     assert doc["schema"] == "stokes_solver/1" and doc["short"] is True and doc["ranks"] == 1
     cases = doc["cases"]
     assert {c["method"] for c in cases} == {"gmres", "gmres_nodal_amg", "gmres_diagonal",
-                                            "minres",
+                                            "gmres_dolfinx_assembly", "minres",
                                             "minres_nodal_amg", "mumps", "mumps_ldlt",
                                             "factored", "factored_dolfinx_assembly"}
     assert len({c["nz"] for c in cases}) == 2

@@ -341,7 +341,8 @@ def _thin_box_problem(comm, m, side_walls=True):
 
 @pytest.mark.slow
 def test_iterations_bounded_under_refinement(comm):
-    """Default (GMRES, block-triangular) iterations to rtol 1e-8 do not grow with refinement."""
+    """Default (GMRES, block upper-triangular) iterations to rtol 1e-8 do not grow with
+    refinement."""
     iterations = []
     for m in (2, 3, 4):
         V, Q, a, L, bcs, eta = _thin_box_problem(comm, m)
@@ -349,7 +350,9 @@ def test_iterations_bounded_under_refinement(comm):
         record = solver.solve(fem.Function(V), fem.Function(Q))
         assert record.rtol == 1e-8
         iterations.append(record.iterations)
-    assert max(iterations) <= 80, iterations
+    # measured (one rank): 28, 29, 29; the block-diagonal preconditioner that "upper"
+    # amounted to before 2026-12-18 needed 43, 45, 46
+    assert max(iterations) <= 40, iterations
     assert max(iterations) / min(iterations) < 1.35, iterations
 
 
@@ -423,11 +426,12 @@ def test_component_amg_iterations_bounded_and_close_to_the_systems_amg(comm, asp
             solver.destroy()
         for ref, new in zip(solutions["nodal"], solutions["components"], strict=True):
             assert (new - ref).norm() < 1e-8 * ref.norm()
-        # measured to 1e-10 (one rank): aspect 2, 53-57 against 58-67; aspect 8, 47-54
-        # against 42-50
+        # measured to 1e-10 (one rank): aspect 2, 35-37 against 34-38; aspect 8, 30-33
+        # against 23-27 (block-diagonal, before 2026-12-18: 53-58 against 58-67, 47-54
+        # against 42-50)
         assert its["components"] <= its["nodal"] + 10, its
         iterations.append(its["components"])
-    assert max(iterations) <= 80, iterations
+    assert max(iterations) <= 45, iterations
     assert max(iterations) / min(iterations) < 1.35, iterations
 
 

@@ -36,7 +36,8 @@ Methods (``method=``):
     pressure mass matrix (fixed eigenvalue bounds, so a fixed linear operator).
     The fastest configuration measured (see ``benchmarks/stokes_solver.py``): the
     component blocks hold a third of the block's entries, so their V-cycles cost about a
-    third, for about as many iterations (52-54 against 49-61 at 5.9e5 DOFs).
+    third, for about as many iterations (33 against 34 at 5.9e5 DOFs, 4.2 against 8.7 s
+    on 2 ranks).
 ``"minres"``
     MINRES with the symmetric positive block-diagonal preconditioner
     :math:`\mathrm{diag}(\hat A, \eta^{-1}\hat M_p)^{-1}` (additive fieldsplit,
@@ -250,6 +251,8 @@ TRUE_RESIDUAL_TOO_LARGE = -100
 # on chute meshes with cells 2, 4, 8 times wider than high it gave 44, 41, 37
 # outer iterations where 0.5 gave 49, 61, 86 (the vertical couplings dominate); for the
 # component AMGs at aspect 8 (1.1e5 DOFs), 54 against 90 with 0.5 and 120 with 0.25.
+# (Those counts are the block-diagonal preconditioner's that "upper" amounted to before
+# 2026-12-18; with the triangular one 0.4 and 0.7 both give 30-34 at aspect 2 and 8.)
 _BOOMERAMG = {
     "pc_type": "hypre",
     "pc_hypre_type": "boomeramg",
@@ -356,9 +359,10 @@ def velocity_amg_options(velocity_amg: str, symmetric: bool = False) -> dict[str
     block size), one scalar BoomerAMG V-cycle on each component's diagonal block — a
     third of the block's entries, so a V-cycle costs about a third of the systems AMG's,
     while the couplings between components (the strain rate's ∂ᵢvⱼ∂ⱼwᵢ terms) are left
-    to GMRES: 7 fewer to 4 more iterations at cell aspect 2-8.  Measured
-    (``benchmarks/stokes_solver.py``, 2 ranks, 5.9e5 DOFs): 9.4 s against 20.2 s per
-    solve, 2.9 against 3.9 kB per DOF.
+    to GMRES: 1 fewer to 4 more iterations at cell aspect 2-8.  Measured
+    (``benchmarks/stokes_solver.py``, 2 ranks, 5.9e5 DOFs, 2026-12-18): 4.2 s against 8.7 s
+    per solve (2026-12-17, block-diagonal in effect: 9.4 against 20.2 s, 2.9 against 3.9 kB
+    per DOF).
     ``"nodal"``: one systems-AMG V-cycle on the whole block (the default before
     2026-12-17).
     """
