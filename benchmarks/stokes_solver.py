@@ -163,6 +163,15 @@ LEVERS = {
     # A weaker AMG strength threshold (0.4 instead of 0.7): a cheaper V-cycle on cells of
     # aspect 2, but the coarsening no longer follows the thin direction at aspect 8.
     "gmres_strong0.4": ("gmres", {_HYPRE_U + "strong_threshold": 0.4}, {}),
+    # The full Schur factorization (lower and upper: a second velocity V-cycle per
+    # iteration) instead of the upper one.
+    "gmres_full": ("gmres", {"pc_fieldsplit_schur_fact_type": "full"}, {}),
+    # The three component V-cycles one after the other (block Gauss-Seidel over the
+    # components: the couplings of the strain rate in the preconditioner) instead of added.
+    "gmres_components_multiplicative": ("gmres", {
+        "fieldsplit_u_pc_fieldsplit_type": "multiplicative"}, {}),
+    # Two Chebyshev steps with the pressure mass matrix instead of four.
+    "gmres_mass_chebyshev2": ("gmres", {"fieldsplit_p_ksp_ksp_max_it": 2}, {}),
     # The velocity block solved exactly (MUMPS): the iterations that are the Schur
     # complement approximation's alone.
     "gmres_exact_velocity": ("gmres", {"fieldsplit_u_pc_type": "lu",
