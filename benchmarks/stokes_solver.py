@@ -153,16 +153,28 @@ VARIANTS = {
 }
 MOVED_SURFACE = 0.03
 
+
+def _component_amgs(**options) -> dict:
+    """BoomerAMG options for each velocity component's AMG (the "components" velocity
+    AMG's prefixes; the single "fieldsplit_u_pc_hypre_boomeramg_" prefix is the systems
+    AMG's and does not reach them)."""
+    return {f"fieldsplit_u_fieldsplit_{i}_pc_hypre_boomeramg_{key}": value
+            for i in range(3) for key, value in options.items()}
+
+
 # Levers of issue #11, run beside the default by name (``--methods``), not by default;
 # each on top of "gmres" (before 2026-12-17's component AMG they were measured on top
 # of "gmres_nodal_amg": benchmarks/results/stokes_solver_np2_levers*.json).
-_HYPRE_U = "fieldsplit_u_pc_hypre_boomeramg_"
 LEVERS = {
     # GMRES basis of 30 vectors instead of 100: the solver's memory.
     "gmres_restart30": ("gmres", {"ksp_gmres_restart": 30}, {}),
     # A weaker AMG strength threshold (0.4 instead of 0.7): a cheaper V-cycle on cells of
     # aspect 2, but the coarsening no longer follows the thin direction at aspect 8.
-    "gmres_strong0.4": ("gmres", {_HYPRE_U + "strong_threshold": 0.4}, {}),
+    # (Until 2026-12-18 this lever set the systems AMG's prefix, which the component AMGs
+    # do not read: its runs since 2026-12-17's component AMG were "gmres" itself.)
+    "gmres_strong0.4": ("gmres", _component_amgs(strong_threshold=0.4), {}),
+    # Aggressive coarsening on the first level of each component AMG: cheaper V-cycles.
+    "gmres_aggressive1": ("gmres", _component_amgs(agg_nl=1), {}),
     # The full Schur factorization (lower and upper: a second velocity V-cycle per
     # iteration) instead of the upper one.
     "gmres_full": ("gmres", {"pc_fieldsplit_schur_fact_type": "full"}, {}),

@@ -252,7 +252,8 @@ TRUE_RESIDUAL_TOO_LARGE = -100
 # outer iterations where 0.5 gave 49, 61, 86 (the vertical couplings dominate); for the
 # component AMGs at aspect 8 (1.1e5 DOFs), 54 against 90 with 0.5 and 120 with 0.25.
 # (Those counts are the block-diagonal preconditioner's that "upper" amounted to before
-# 2026-12-18; with the triangular one 0.4 and 0.7 both give 30-34 at aspect 2 and 8.)
+# 2026-12-18; with the triangular one, component AMGs: 0.7 gives 30-34 at aspect 2 and 8,
+# 0.4 gives 29-32 at aspect 2 but 39-44 at aspect 8.)
 _BOOMERAMG = {
     "pc_type": "hypre",
     "pc_hypre_type": "boomeramg",
