@@ -50,10 +50,11 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
   of the nest on every step, no Newton step tolerance and GMRES's block-diagonal
   preconditioner (``iterative-warm`` has a scalar AMG per velocity component, the
   vectorized refill of the nest and the Newton step tolerance since then, the block
-  upper-triangular preconditioner since 2026-12-18); ``iterative-warm-dolfinx-assembly``:
-  ``iterative-warm`` with dolfinx's assembly of the nest (the refill's share);
+  upper-triangular preconditioner since the night of 2026-12-17);
+  ``iterative-warm-dolfinx-assembly``: ``iterative-warm`` with dolfinx's assembly of the
+  nest (the refill's share);
   ``iterative-warm-diagonal``: ``iterative-warm`` with the block-diagonal preconditioner
-  that GMRES's "upper" one amounted to before 2026-12-18 (the triangular one's share);
+  that GMRES's "upper" one amounted to before the night of 2026-12-17 (the triangular one's share);
 - ``new-rtol1e-8``: ``new`` with both tolerances 1e-8 instead of 1e-10 and no step
   tolerances (what a fixed looser tolerance would buy, and how far the state moves).
 
@@ -148,7 +149,7 @@ CONFIGS = {
                                                  "stokes_predictor": "none",
                                                  "stokes_block_preconditioner": "diagonal"},
     # 'iterative-warm' with GMRES's block-diagonal preconditioner (what its "upper" one
-    # amounted to before 2026-12-18): the lever alone.
+    # amounted to before the night of 2026-12-17): the lever alone.
     "iterative-warm-diagonal": lambda chute: NEW | {"stokes": "iterative",
                                                     "reuse_preconditioner": True,
                                                     "stokes_block_preconditioner":

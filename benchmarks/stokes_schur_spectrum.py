@@ -1,6 +1,7 @@
 r"""The spectrum of M⁻¹S on the chute: what sets the iterative Stokes solver's iterations
-(30-34 with the block upper-triangular preconditioner since 2026-12-18, 17-18 with exact
-velocity solves; 45-66 and 35 with the block-diagonal one it amounted to before).
+(30-34 with the block upper-triangular preconditioner since the night of 2026-12-17,
+17-18 with exact velocity solves; 45-66 and 35 with the block-diagonal one it amounted to
+before).
 
 The block preconditioner of ``fullmodel.solvers.StokesSolver`` (``"gmres"``) stands in
 for the Schur complement S = B A⁻¹ Bᵀ with the pressure mass matrix M/η.  With exact

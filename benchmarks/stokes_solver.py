@@ -11,7 +11,7 @@ For every size (``--sizes``: numbers of layers ``nz``; ``nx = Lx nz / (aspect h)
 ``ny = Ly nz / (aspect h)``, about ``200 nz³`` DOFs with the defaults) and method
 (``--methods``: ``gmres``, ``minres``, the same two with the velocity AMG before
 2026-12-17 (``gmres_nodal_amg``, ``minres_nodal_amg``), ``gmres`` with the
-block-diagonal preconditioner it amounted to before 2026-12-18 (``gmres_diagonal``) and
+block-diagonal preconditioner it amounted to before the night of 2026-12-17 (``gmres_diagonal``) and
 with dolfinx's assembly instead of the refill (``gmres_dolfinx_assembly``: the solver's
 own memory), ``mumps`` (LU), ``mumps_ldlt``,
 ``factored`` (GMRES on the MUMPS factors of a 3 %-moved mesh, the time loop's solver);
@@ -129,8 +129,9 @@ VARIANTS = {
     # The velocity block's systems AMG, the default before 2026-12-17 ("gmres", "minres"
     # now apply a scalar AMG to each velocity component).
     "gmres_nodal_amg": ("gmres", {}, {"velocity_amg": "nodal"}),
-    # The block-diagonal preconditioner that "gmres" amounted to before 2026-12-18 (PETSc
-    # took the Schur factorization's B^T from the preconditioning matrix, which has none).
+    # The block-diagonal preconditioner that "gmres" amounted to before the night of
+    # 2026-12-17 (PETSc took the Schur factorization's B^T from the preconditioning
+    # matrix, which has none).
     "gmres_diagonal": ("gmres", {}, {"block_preconditioner": "diagonal"}),
     # "gmres" with dolfinx's assembly of the nest instead of the vectorized refill (the
     # default since 2026-12-17's evening, which keeps its element values and PETSc's COO
@@ -170,8 +171,8 @@ LEVERS = {
     "gmres_restart30": ("gmres", {"ksp_gmres_restart": 30}, {}),
     # A weaker AMG strength threshold (0.4 instead of 0.7): a cheaper V-cycle on cells of
     # aspect 2, but the coarsening no longer follows the thin direction at aspect 8.
-    # (Until 2026-12-18 this lever set the systems AMG's prefix, which the component AMGs
-    # do not read: its runs since 2026-12-17's component AMG were "gmres" itself.)
+    # (Until the night of 2026-12-17 this lever set the systems AMG's prefix, which the
+    # component AMGs do not read: its runs since the component AMG were "gmres" itself.)
     "gmres_strong0.4": ("gmres", _component_amgs(strong_threshold=0.4), {}),
     # Aggressive coarsening on the first level of each component AMG: cheaper V-cycles.
     "gmres_aggressive1": ("gmres", _component_amgs(agg_nl=1), {}),

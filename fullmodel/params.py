@@ -96,7 +96,7 @@ class Solver(Record):
                                      choices=("components", "nodal"))
     stokes_block_preconditioner: str = param("upper", "'iterative': GMRES's block "
                                              "preconditioner: 'upper' (block upper-"
-                                             "triangular, since 2026-12-18) or "
+                                             "triangular, since the night of 2026-12-17) or "
                                              "'diagonal' (block-diagonal: what 'upper' "
                                              "amounted to before, as PETSc took its "
                                              "off-diagonal block from the preconditioning "
@@ -196,7 +196,7 @@ class Solver(Record):
 # baseline), selectable in a case file with these keys (dolfinx's assembly of the
 # operator: the vectorized refill came on 2026-12-17; the systems AMG of the velocity
 # block: the component AMG came later that day; GMRES's block-diagonal preconditioner in
-# effect: the upper-triangular one came on 2026-12-18).
+# effect: the upper-triangular one came on the night of 2026-12-17).
 BASELINE_SOLVER = {"stokes": "iterative", "warm_start": False, "reuse_preconditioner": False,
                    "newton_jacobian": "every", "operator_assembly": "dolfinx",
                    **SOLVES_BEFORE_STEP_TOLERANCES, "stokes_velocity_amg": "nodal",

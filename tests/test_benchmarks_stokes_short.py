@@ -49,7 +49,7 @@ def test_stokes_benchmark_short(tmp_path):
             assert 1 < case["iterations"] <= 10 and case["warm_iterations"] <= case["iterations"]
             assert case["warm_true_relative_residual"] < 1e-7
     # The block upper-triangular preconditioner needs fewer iterations than the
-    # block-diagonal one (before 2026-12-18) on every mesh.
+    # block-diagonal one (before the night of 2026-12-17) on every mesh.
     iterations = {(c["method"], c["nz"]): c["iterations"] for c in cases}
     for nz in {c["nz"] for c in cases}:
         assert iterations["gmres", nz] < iterations["gmres_diagonal", nz], iterations

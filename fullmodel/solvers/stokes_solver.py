@@ -26,7 +26,7 @@ Methods (``method=``):
     :math:`\|b - Ax\|/\|b\|`), with the block upper-triangular preconditioner
     :math:`\begin{pmatrix} \hat A & B^T \\ 0 & -\eta^{-1}\hat M_p\end{pmatrix}^{-1}`
     (PETSc ``fieldsplit`` of Schur type, ``fact_type=upper``, with ``B^T`` taken from
-    the operator: until 2026-12-18 PETSc took it from the preconditioning matrix, which
+    the operator: until the night of 2026-12-17 PETSc took it from the preconditioning matrix, which
     has none, so the preconditioner was block-diagonal in effect; ``block_preconditioner
     = "diagonal"`` keeps that for reruns of the past): for the velocity
     block, one scalar BoomerAMG V-cycle on each component's diagonal block, added
@@ -252,8 +252,8 @@ TRUE_RESIDUAL_TOO_LARGE = -100
 # outer iterations where 0.5 gave 49, 61, 86 (the vertical couplings dominate); for the
 # component AMGs at aspect 8 (1.1e5 DOFs), 54 against 90 with 0.5 and 120 with 0.25.
 # (Those counts are the block-diagonal preconditioner's that "upper" amounted to before
-# 2026-12-18; with the triangular one, component AMGs: 0.7 gives 30-34 at aspect 2 and 8,
-# 0.4 gives 29-32 at aspect 2 but 39-44 at aspect 8.)
+# the night of 2026-12-17; with the triangular one, component AMGs: 0.7 gives 30-34 at
+# aspect 2 and 8, 0.4 gives 29-32 at aspect 2 but 39-44 at aspect 8.)
 _BOOMERAMG = {
     "pc_type": "hypre",
     "pc_hypre_type": "boomeramg",
@@ -307,7 +307,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pc_fieldsplit_schur_fact_type": "upper",
         # The upper block B^T taken from the operator: PETSc takes the off-diagonal
         # blocks from the preconditioning matrix by default, whose are empty here, which
-        # made "upper" block-diagonal in effect until 2026-12-18 (block_preconditioner
+        # made "upper" block-diagonal in effect until the night of 2026-12-17 (block_preconditioner
         # "diagonal"): 48 -> 30 iterations at 5e4 DOFs, 35 -> 18 with an exact velocity
         # block.
         "pc_fieldsplit_off_diag_use_amat": True,
@@ -347,7 +347,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
 
 VELOCITY_AMGS = ("components", "nodal")
 # "gmres": "upper", the block upper-triangular preconditioner, or "diagonal", the
-# block-diagonal one that "upper" amounted to before 2026-12-18 (its B^T block was the
+# block-diagonal one that "upper" amounted to before the night of 2026-12-17 (its B^T block was the
 # preconditioning matrix's, which is zero), selectable to rerun the past.
 BLOCK_PRECONDITIONERS = ("upper", "diagonal")
 
@@ -361,9 +361,9 @@ def velocity_amg_options(velocity_amg: str, symmetric: bool = False) -> dict[str
     third of the block's entries, so a V-cycle costs about a third of the systems AMG's,
     while the couplings between components (the strain rate's ∂ᵢvⱼ∂ⱼwᵢ terms) are left
     to GMRES: 1 fewer to 4 more iterations at cell aspect 2-8.  Measured
-    (``benchmarks/stokes_solver.py``, 2 ranks, 5.9e5 DOFs, 2026-12-18): 4.2 s against 8.7 s
-    per solve (2026-12-17, block-diagonal in effect: 9.4 against 20.2 s, 2.9 against 3.9 kB
-    per DOF).
+    (``benchmarks/stokes_solver.py``, 2 ranks, 5.9e5 DOFs, the night of 2026-12-17): 4.2 s
+    against 8.7 s per solve (earlier that day, block-diagonal in effect: 9.4 against
+    20.2 s, 2.9 against 3.9 kB per DOF).
     ``"nodal"``: one systems-AMG V-cycle on the whole block (the default before
     2026-12-17).
     """
@@ -477,7 +477,7 @@ class StokesSolver:
         V-cycle on the whole block; before 2026-12-17); see :func:`velocity_amg_options`.
     block_preconditioner:
         ``"gmres"``: ``"upper"`` (the block upper-triangular preconditioner) or
-        ``"diagonal"`` (block-diagonal: what ``"upper"`` amounted to before 2026-12-18,
+        ``"diagonal"`` (block-diagonal: what ``"upper"`` amounted to before the night of 2026-12-17,
         about 1.6-1.9x the iterations); see :data:`BLOCK_PRECONDITIONERS`.
     near_nullspace:
         Attach the rigid-body modes to the velocity preconditioning matrix
