@@ -362,8 +362,9 @@ def test_gmres_preconditioner_is_the_block_triangular_one_it_is_named(
         comm, block_preconditioner):
     """With the velocity block solved exactly, one application y = P⁻¹x of "gmres"'s
     preconditioner satisfies A y_u + Bᵀ y_p = x_u ("upper") or A y_u = x_u ("diagonal"),
-    and y_p = Ŝ⁻¹ x_p in both (the same pressure part).  Until the night of 2026-12-17 "upper" gave
-    A y_u = x_u: PETSc took Bᵀ from the preconditioning matrix, which has no such block."""
+    and y_p = Ŝ⁻¹ x_p in both (the same pressure part).  Until the night of 2026-12-17
+    "upper" gave A y_u = x_u: PETSc took Bᵀ from the preconditioning matrix, which has no
+    such block."""
     V, Q, a, L, bcs, eta = _thin_box_problem(comm, 2)
     pressures = []
     for kind in (block_preconditioner, "upper"):
@@ -427,8 +428,8 @@ def test_component_amg_iterations_bounded_and_close_to_the_systems_amg(comm, asp
         for ref, new in zip(solutions["nodal"], solutions["components"], strict=True):
             assert (new - ref).norm() < 1e-8 * ref.norm()
         # measured to 1e-10 (one rank): aspect 2, 35-37 against 34-38; aspect 8, 30-33
-        # against 23-27 (block-diagonal, before the night of 2026-12-17: 53-58 against 58-67, 47-54
-        # against 42-50)
+        # against 23-27 (block-diagonal, before the night of 2026-12-17: 53-58 against
+        # 58-67, 47-54 against 42-50)
         assert its["components"] <= its["nodal"] + 10, its
         iterations.append(its["components"])
     assert max(iterations) <= 45, iterations

@@ -26,9 +26,9 @@ Methods (``method=``):
     :math:`\|b - Ax\|/\|b\|`), with the block upper-triangular preconditioner
     :math:`\begin{pmatrix} \hat A & B^T \\ 0 & -\eta^{-1}\hat M_p\end{pmatrix}^{-1}`
     (PETSc ``fieldsplit`` of Schur type, ``fact_type=upper``, with ``B^T`` taken from
-    the operator: until the night of 2026-12-17 PETSc took it from the preconditioning matrix, which
-    has none, so the preconditioner was block-diagonal in effect; ``block_preconditioner
-    = "diagonal"`` keeps that for reruns of the past): for the velocity
+    the operator: until the night of 2026-12-17 PETSc took it from the preconditioning
+    matrix, which has none, so the preconditioner was block-diagonal in effect;
+    ``block_preconditioner = "diagonal"`` keeps that for reruns of the past): for the velocity
     block, one scalar BoomerAMG V-cycle on each component's diagonal block, added
     (``velocity_amg="components"``, hybrid Gauss–Seidel smoothing; ``"nodal"``: one
     systems-AMG V-cycle on the whole block, nodal coarsening on the 3 components, the
@@ -306,10 +306,10 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pc_fieldsplit_type": "schur",
         "pc_fieldsplit_schur_fact_type": "upper",
         # The upper block B^T taken from the operator: PETSc takes the off-diagonal
-        # blocks from the preconditioning matrix by default, whose are empty here, which
-        # made "upper" block-diagonal in effect until the night of 2026-12-17 (block_preconditioner
-        # "diagonal"): 48 -> 30 iterations at 5e4 DOFs, 35 -> 18 with an exact velocity
-        # block.
+        # blocks from the preconditioning matrix by default, and ours are empty, which
+        # made "upper" block-diagonal in effect until the night of 2026-12-17
+        # (block_preconditioner "diagonal"): 48 -> 30 iterations at 5e4 DOFs, 35 -> 18
+        # with an exact velocity block.
         "pc_fieldsplit_off_diag_use_amat": True,
         "fieldsplit_u_ksp_type": "preonly",
         **_PRESSURE_MASS,
@@ -347,8 +347,8 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
 
 VELOCITY_AMGS = ("components", "nodal")
 # "gmres": "upper", the block upper-triangular preconditioner, or "diagonal", the
-# block-diagonal one that "upper" amounted to before the night of 2026-12-17 (its B^T block was the
-# preconditioning matrix's, which is zero), selectable to rerun the past.
+# block-diagonal one that "upper" amounted to before the night of 2026-12-17 (its B^T
+# block was the preconditioning matrix's, which is zero), selectable to rerun the past.
 BLOCK_PRECONDITIONERS = ("upper", "diagonal")
 
 
@@ -477,8 +477,8 @@ class StokesSolver:
         V-cycle on the whole block; before 2026-12-17); see :func:`velocity_amg_options`.
     block_preconditioner:
         ``"gmres"``: ``"upper"`` (the block upper-triangular preconditioner) or
-        ``"diagonal"`` (block-diagonal: what ``"upper"`` amounted to before the night of 2026-12-17,
-        about 1.6-1.9x the iterations); see :data:`BLOCK_PRECONDITIONERS`.
+        ``"diagonal"`` (block-diagonal: what ``"upper"`` amounted to before the night of
+        2026-12-17, about 1.6-1.9x the iterations); see :data:`BLOCK_PRECONDITIONERS`.
     near_nullspace:
         Attach the rigid-body modes to the velocity preconditioning matrix
         (used by GAMG, ignored by BoomerAMG).
