@@ -57,6 +57,12 @@ VARIANTS = {
     "rtol1e-8": (BEFORE | {"rtol": 1e-8, "newton_rtol": 1e-8}, {}),
     "rtol1e-6": (BEFORE | {"rtol": 1e-6, "newton_rtol": 1e-6}, {}),
     "half_dt": (BEFORE, {"cfl": 0.25, "reaction_safety": 0.25, "diffusion_safety": 0.2}),
+    # The defaults with the iterative Stokes solver (block AMG, kept across steps): the
+    # solver of chutes whose factorization does not fit; and with the block-diagonal
+    # preconditioner that its "upper" one amounted to before the night of 2026-12-17.
+    "iterative": ({"stokes": "iterative", "reuse_preconditioner": True}, {}),
+    "iterative-diagonal": ({"stokes": "iterative", "reuse_preconditioner": True,
+                            "stokes_block_preconditioner": "diagonal"}, {}),
 }
 DEFAULT_VARIANTS = ("rtol1e-10", "step_rtol1e-4", "newton_step_rtol1e-4", "predictor",
                     "half_dt")
