@@ -121,6 +121,8 @@ BASELINE_STOKES = {"default": "direct", "report-full": "iterative", "report-coar
 
 # The Solver defaults of today, spelled out (the case files may set other keys).
 NEW = {"stokes": "factored", "warm_start": True, "newton_jacobian": "reuse"}
+# The same with the block-AMG Krylov solver, its AMG set-up kept across steps.
+ITERATIVE_WARM = NEW | {"stokes": "iterative", "reuse_preconditioner": True}
 
 CONFIGS = {
     "baseline": lambda chute: BASELINE_SOLVER | {"stokes": BASELINE_STOKES.get(chute,
@@ -135,28 +137,20 @@ CONFIGS = {
     # 'new' before 2026-12-17: dolfinx's block assembly of the operator on every step.
     "new-dolfinx-assembly": lambda chute: NEW | SOLVES_BEFORE_STEP_TOLERANCES
     | {"operator_assembly": "dolfinx"},
-    "iterative-warm": lambda chute: NEW | {"stokes": "iterative", "reuse_preconditioner": True},
-    "iterative-warm-no-predictor": lambda chute: NEW | {"stokes": "iterative",
-                                                        "reuse_preconditioner": True,
-                                                        "stokes_predictor": "none"},
+    "iterative-warm": lambda chute: dict(ITERATIVE_WARM),
+    "iterative-warm-no-predictor": lambda chute: ITERATIVE_WARM | {"stokes_predictor": "none"},
     # The same as before 2026-12-17's last changes: the velocity block's systems AMG and
     # dolfinx's assembly of the nest on every step; and with the component AMG alone.
-    "iterative-warm-nodal": lambda chute: NEW | {"stokes": "iterative",
-                                                 "reuse_preconditioner": True,
-                                                 "stokes_velocity_amg": "nodal",
-                                                 "operator_assembly": "dolfinx",
-                                                 "newton_step_rtol": 0.0,
-                                                 "stokes_predictor": "none",
-                                                 "stokes_block_preconditioner": "diagonal"},
+    "iterative-warm-nodal": lambda chute: ITERATIVE_WARM | {
+        "stokes_velocity_amg": "nodal", "operator_assembly": "dolfinx",
+        "newton_step_rtol": 0.0, "stokes_predictor": "none",
+        "stokes_block_preconditioner": "diagonal"},
     # 'iterative-warm' with GMRES's block-diagonal preconditioner (what its "upper" one
     # amounted to before the night of 2026-12-17): the lever alone.
-    "iterative-warm-diagonal": lambda chute: NEW | {"stokes": "iterative",
-                                                    "reuse_preconditioner": True,
-                                                    "stokes_block_preconditioner":
-                                                        "diagonal"},
-    "iterative-warm-dolfinx-assembly": lambda chute: NEW | {"stokes": "iterative",
-                                                            "reuse_preconditioner": True,
-                                                            "operator_assembly": "dolfinx"},
+    "iterative-warm-diagonal": lambda chute: ITERATIVE_WARM | {
+        "stokes_block_preconditioner": "diagonal"},
+    "iterative-warm-dolfinx-assembly": lambda chute: ITERATIVE_WARM | {
+        "operator_assembly": "dolfinx"},
     # The tolerance lever alone: 'new' with Stokes and Newton tolerances 1e-8, not 1e-10.
     "new-rtol1e-8": lambda chute: NEW | SOLVE_TO_RTOL | {"rtol": 1e-8, "newton_rtol": 1e-8},
     # The kept factorization's rules before 2026-12-16 (iterations > 5, surface 5 % of h0).
