@@ -45,7 +45,10 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
   assembly of the operator on every step (and no step tolerances);
 - ``iterative-warm``: ``iterative`` (block AMG) with warm start, the AMG set-up kept
   across steps and the chord Newton (``iterative-warm-no-predictor``: without the
-  extrapolated warm start); ``iterative-warm-nodal``: the same as it was before
+  extrapolated warm start; ``iterative-warm-projection`` and ``new-projection``: with
+  the guess projected on the last steps' changes, ``stokes_predictor = "projection"``,
+  the last 4 steps' flows, or 6 with the suffix ``6``);
+  ``iterative-warm-nodal``: the same as it was before
   2026-12-17's last changes, with the velocity block's systems AMG, dolfinx's assembly
   of the nest on every step, no Newton step tolerance and GMRES's block-diagonal
   preconditioner (``iterative-warm`` has a scalar AMG per velocity component, the
@@ -62,6 +65,10 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
   before 2026-12-16, :data:`fullmodel.params.FACTORED_BEFORE_AMORTIZED` (after a solve
   of more than 5 iterations, or once the surface has moved by 5 % of h0);
 - ``new-blr1e-4``: ``new`` with MUMPS block low-rank factors (``blr_tolerance`` 1e-4);
+- ``new-amortized-last`` (``new-projection-amortized-last``): ``new`` (with the projected
+  guess) with the amortized rule deciding on the last solve's cost alone
+  (``amortized_window = 0``), as before the night of 2026-12-17, not on the last quarter
+  of the cycle's;
 - ``new-amortized-seconds``: ``new`` with the amortized rule on measured seconds
   (``rebuild_rule = "amortized_seconds"``, the default of 2026-12-16) instead of counted
   costs.
@@ -77,6 +84,9 @@ Chutes: ``default`` (``fullmodel/cases/default.toml``), ``report-full`` (the
 validation report's full chute, ``comparison/report/full.toml``: 64 × 20, 150k DOFs),
 and ``run:DIR``: a run folder's case started from its checkpoint, i.e. the nonlinear
 stage, where the rebuild rules differ (the first steps of a fresh chute hardly move it).
+``NAME@section.key=value`` overrides a key of the chute's case: e.g.
+``report-full@inlet.correlation_time=20``, the report's chute with an inlet noise ten
+times smoother in time (knots 23 steps apart, not 2.3).
 
     mpirun -n 2 python benchmarks/fullmodel_step_cost.py \
         --output benchmarks/results/fullmodel_step_cost.json
@@ -88,6 +98,7 @@ from __future__ import annotations
 import argparse
 import collections
 import datetime
+import json
 import logging
 import os
 import pathlib
@@ -139,6 +150,14 @@ CONFIGS = {
     | {"operator_assembly": "dolfinx"},
     "iterative-warm": lambda chute: dict(ITERATIVE_WARM),
     "iterative-warm-no-predictor": lambda chute: ITERATIVE_WARM | {"stokes_predictor": "none"},
+    # The guess projected on the last steps' changes (Fischer 1998), not extrapolated.
+    "iterative-warm-projection": lambda chute: ITERATIVE_WARM | {"stokes_predictor":
+                                                                "projection"},
+    "new-projection": lambda chute: NEW | {"stokes_predictor": "projection"},
+    "iterative-warm-projection6": lambda chute: ITERATIVE_WARM | {
+        "stokes_predictor": "projection", "stokes_predictor_depth": 6},
+    "new-projection6": lambda chute: NEW | {"stokes_predictor": "projection",
+                                            "stokes_predictor_depth": 6},
     # The same as before 2026-12-17's last changes: the velocity block's systems AMG and
     # dolfinx's assembly of the nest on every step; and with the component AMG alone.
     "iterative-warm-nodal": lambda chute: ITERATIVE_WARM | {
@@ -155,6 +174,10 @@ CONFIGS = {
     "new-rtol1e-8": lambda chute: NEW | SOLVE_TO_RTOL | {"rtol": 1e-8, "newton_rtol": 1e-8},
     # The kept factorization's rules before 2026-12-16 (iterations > 5, surface 5 % of h0).
     "factored-before-amortized": lambda chute: NEW | FACTORED_BEFORE_AMORTIZED,
+    # 'new' with the amortized rule on the last solve alone (before the night of 2026-12-17).
+    "new-amortized-last": lambda chute: NEW | {"amortized_window": 0.0},
+    "new-projection-amortized-last": lambda chute: NEW | {"stokes_predictor": "projection",
+                                                          "amortized_window": 0.0},
     # 'new' with the amortized rule on measured seconds (the default of 2026-12-16).
     "new-amortized-seconds": lambda chute: NEW | {"rebuild_rule": "amortized_seconds"},
     # 'new' with block low-rank factors (a cheaper, inexact preconditioner).
@@ -164,7 +187,24 @@ CONFIGS = {
 
 def chute_case(name: str) -> Case:
     """The case of a chute name; ``run:DIR`` is a run folder's own case (its checkpoint is
-    the initial state: :func:`checkpoint_of`)."""
+    the initial state: :func:`checkpoint_of`).  ``NAME@section.key=value`` (repeatable)
+    overrides keys of that case, e.g. ``report-full@inlet.correlation_time=20``."""
+    name, *overrides = name.split("@")
+    case = _named_case(name)
+    if not overrides:
+        return case
+    d = case.to_dict()
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        section, dot, field = key.partition(".")
+        if not (sep and dot) or section not in d:
+            raise ValueError(f"chute override {item!r}: expected section.key=value with a "
+                             f"section of {sorted(d)}")
+        d[section] = dict(d[section]) | {field: json.loads(value)}
+    return Case.from_dict(d)
+
+
+def _named_case(name: str) -> Case:
     if name.startswith("run:"):
         return load_case(pathlib.Path(name[4:]) / "case.toml")
     if name == "default":
@@ -176,7 +216,13 @@ def chute_case(name: str) -> Case:
 
 
 def checkpoint_of(name: str) -> pathlib.Path | None:
+    name = name.split("@")[0]
     return pathlib.Path(name[4:]) / "checkpoint.h5" if name.startswith("run:") else None
+
+
+def _median_or_none(values) -> float | None:
+    values = [v for v in values if v is not None]
+    return float(np.median(values)) if values else None
 
 
 def run_config(case: Case, solver: dict, steps: int, warmup: int, comm,
@@ -194,13 +240,14 @@ def run_config(case: Case, solver: dict, steps: int, warmup: int, comm,
         r = sim.advance(1e30)
         first_setup += r.stokes_setup_time
     fact0, jac0 = sim.stokes.factorizations, sim.newton.jacobians
-    rows = []
+    rows, guesses = [], []  # the step's last Stokes record's info
     for _ in range(steps):
         comm.Barrier()
         t = time.perf_counter()
         r = sim.advance(1e30)
         comm.Barrier()
         rows.append((time.perf_counter() - t, r))
+        guesses.append(sim.stokes_record.info)
     spmv = min(sim.stokes.matvec_time(10) for _ in range(3))
     wall = np.array([w for w, _ in rows])
     rec = [r for _, r in rows]
@@ -228,6 +275,11 @@ def run_config(case: Case, solver: dict, steps: int, warmup: int, comm,
         "spmv_seconds": spmv,
         "spmv_equivalents_per_solve": float(so.mean() / spmv),
         "spmv_equivalents_per_step": float(wall.mean() / spmv),
+        # ‖b - A x0‖ after / before the guess's projection (stokes_predictor "projection")
+        "guess_residual_reduction": _median_or_none(
+            [g.get("guess_residual_reduction") for g in guesses]),
+        "guess_seconds_per_solve": float(np.mean([g.get("guess_seconds", 0.0)
+                                                  for g in guesses])),
         "factorizations_in_window": sim.stokes.factorizations - fact0,
         "rebuild_reasons": dict(sim.stokes.rebuild_reasons),
         "newton_iterations_mean": float(np.mean([r.newton_iterations for r in rec])),

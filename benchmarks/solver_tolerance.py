@@ -63,6 +63,12 @@ VARIANTS = {
     "iterative": ({"stokes": "iterative", "reuse_preconditioner": True}, {}),
     "iterative-diagonal": ({"stokes": "iterative", "reuse_preconditioner": True,
                             "stokes_block_preconditioner": "diagonal"}, {}),
+    # The Stokes guess projected on the last steps' changes instead of extrapolated
+    # (stokes_predictor "projection"), with the kept factorization and with the block AMG.
+    "projection": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
+                    "stokes_predictor": "projection"}, {}),
+    "iterative-projection": ({"stokes": "iterative", "reuse_preconditioner": True,
+                              "stokes_predictor": "projection"}, {}),
 }
 DEFAULT_VARIANTS = ("rtol1e-10", "step_rtol1e-4", "newton_step_rtol1e-4", "predictor",
                     "half_dt")

@@ -50,6 +50,7 @@ def solver_settings(solver: Solver) -> dict:
             "rebuild_iterations": solver.rebuild_iterations,
             "rebuild_rule": solver.rebuild_rule,
             "solve_to_factor_flop_rate": solver.solve_to_factor_flop_rate,
+            "amortized_window": solver.amortized_window,
             "memory_fraction": solver.memory_fraction,
             "memory_limit_mb": solver.memory_limit_mb,
             "blr_fallback": solver.blr_fallback,

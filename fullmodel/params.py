@@ -24,6 +24,15 @@ CLOSURES = ("paper", "traction_free")
 # The rule's optimum is flat: a factor of 2 off moves the rebuild period by sqrt(2) and
 # the mean cost by a few per cent.
 SOLVE_TO_FACTOR_FLOP_RATE = 0.055
+# "amortized": the share of a cycle's last solves whose mean cost is compared with the
+# cycle's mean (fullmodel.solvers.stokes_solver.amortized_rebuild_due).  On costs that
+# fluctuate around a constant (1, 1, 2 or 3 iterations at random, a factorization priced
+# 42; 20 draws) 0.25 rebuilt after 112-810 solves or not within 1000, the last solve
+# alone (0) after 29-52; on costs that grow linearly with age its cycles cost at most
+# 0.3 % more per solve than the last solve's rule (tests/test_fullmodel_step_solvers.py).
+# Warm solves from a projected guess (stokes_predictor "projection", 1-3 iterations) made
+# the last solve's rule refactorize 4 times in the report's full chute run, to no gain.
+AMORTIZED_WINDOW_FRACTION = 0.25
 # Solver.step_rtol: a warm Stokes solve stops at this fraction of the flow's change over
 # the step (see the parameter).  On the report's full chute (t = 0-160, 2 ranks;
 # benchmarks/results/solver_tolerance.json): GMRES 3.8 -> 2.1 iterations per step, 6 -> 3
@@ -130,13 +139,19 @@ class Solver(Record):
                                   "the flow extrapolated linearly in time from the last "
                                   "two steps' ('linear', since the evening of 2026-12-17; "
                                   "the step tolerance stays relative to the change since "
-                                  "the last step) or from the last step's ('none')",
-                                  choices=("linear", "none"))
+                                  "the last step), from the last step's plus the "
+                                  "combination of the last stokes_predictor_depth steps' "
+                                  "changes that minimizes the residual ('projection'), or "
+                                  "from the last step's ('none')",
+                                  choices=("linear", "projection", "none"))
+    stokes_predictor_depth: int = param(4, "'projection': the number of last steps' flows "
+                                        "whose changes the guess is projected on (one "
+                                        "operator product per change)", range=(2, 20))
     reuse_preconditioner: bool = param(True, "'iterative': keep the AMG set-up of an "
                                        "earlier mesh across steps, rebuilt by the rules "
                                        "below ('factored' always keeps its factorization)")
     rebuild_rule: str = param("amortized", "'factored': when to refactorize: 'amortized' "
-                              "(once a step's Stokes cost reaches the mean per step since "
+                              "(once the recent steps' Stokes cost reaches the mean per step since "
                               "the factorization, which keeps that mean near its least; "
                               "costs counted from Krylov iterations and MUMPS's flops, the "
                               "same decisions on every run), 'amortized_seconds' (the same "
@@ -144,6 +159,12 @@ class Solver(Record):
                               "'iterations' (after a solve that needed more than "
                               "rebuild_iterations; the rule until 2026-12-16)",
                               choices=("amortized", "amortized_seconds", "iterations"))
+    amortized_window: float = param(AMORTIZED_WINDOW_FRACTION, "rebuild_rule 'amortized' "
+                                    "and 'amortized_seconds': the share of the last solves "
+                                    "since the factorization whose mean cost is compared "
+                                    "with the mean since then (0: the last solve alone, the "
+                                    "rule until the night of 2026-12-17; a single dear "
+                                    "solve then triggers a rebuild)", range=(0.0, 0.99))
     solve_to_factor_flop_rate: float = param(
         SOLVE_TO_FACTOR_FLOP_RATE, "rebuild_rule 'amortized': a substitution's flop rate "
         "relative to the factorization's, which prices a factorization in Krylov "

@@ -25,13 +25,14 @@ through its right-hand side, so from step to step the Stokes operator changes on
 the mesh motion, and the ρ Jacobian only a little.  By default (``stokes = "factored"``,
 ``newton_jacobian = "reuse"``) both factorizations are kept across steps: the Stokes
 matrix is reassembled in place and solved by GMRES preconditioned with the MUMPS factors
-of an earlier mesh (refactorized by ``rebuild_rule``: by default once a step's Stokes
-cost reaches the mean per step since the factorization — costs counted in Krylov
+of an earlier mesh (refactorized by ``rebuild_rule``: by default once the recent steps'
+Stokes cost reaches the mean per step since the factorization — costs counted in Krylov
 iterations, the factorization priced from MUMPS's flop count, so every run of a case
 refactorizes at the same steps — or once the surface has moved by
 ``rebuild_surface_change``·h0),
 from the previous step's (v, p) (``stokes_predictor = "linear"``: plus the change the last
-two steps extrapolate to); Newton becomes a chord iteration.  The tolerances are
+two steps extrapolate to; ``"projection"``: plus the combination of the last steps' changes
+that minimizes the residual); Newton becomes a chord iteration.  The tolerances are
 unchanged, so the results agree with fresh factorizations to solver tolerance
 (``tests/test_fullmodel_step_solvers.py``); the baseline configuration is
 ``fullmodel.params.BASELINE_SOLVER``.
@@ -59,7 +60,7 @@ from .flow import FlowProblem, solver_settings
 from .inlet import Inlet, InletError, InletMode, InletNoise, inflow_column, p2_interpolate
 from .order_parameter import OrderParameterProblem, cell_peclet
 from .solvers.periodic import PeriodicMap
-from .solvers.predictor import LinearExtrapolation
+from .solvers.predictor import LinearExtrapolation, SolutionProjection
 from .solvers.records import SolverError
 from .solvers.stokes_solver import FactorizationMemoryError
 from .stokes import taylor_hood_spaces
@@ -182,8 +183,11 @@ class Simulation:
         self._h_factorized = None  # the surface of the factorization in use ('factored')
         # The Krylov solve's initial guess: the last two flows extrapolated to this step
         # ('direct' factorizes every step and takes no guess).
-        self.flow_predictor = (LinearExtrapolation() if sp.warm_start and sp.stokes != "direct"
-                               and sp.stokes_predictor == "linear" else None)
+        self.flow_predictor = None
+        if sp.warm_start and sp.stokes != "direct" and sp.stokes_predictor == "linear":
+            self.flow_predictor = LinearExtrapolation()
+        elif sp.warm_start and sp.stokes != "direct" and sp.stokes_predictor == "projection":
+            self.flow_predictor = SolutionProjection(sp.stokes_predictor_depth)
 
         # Free surface.
         self.forms = SurfaceFluxForms(grid, self.u, self.rho, self.h_fun)
@@ -266,9 +270,13 @@ class Simulation:
         factorizations = self.stokes.factorizations
         self.stokes.update_operator(rebuild="surface" if moved else False)
         predictor = self.flow_predictor
-        increment = None if predictor is None else predictor.increment(self.t)
+        guess = {}
+        if isinstance(predictor, LinearExtrapolation):
+            guess = {"increment": predictor.increment(self.t)}
+        elif isinstance(predictor, SolutionProjection):
+            guess = {"directions": predictor.directions(self.t)}
         # may refactorize (stale)
-        self.stokes_record = self.stokes.solve(self.u, self.p, increment=increment)
+        self.stokes_record = self.stokes.solve(self.u, self.p, **guess)
         if predictor is not None:
             n_u, n_p = self.stokes.owned_sizes
             predictor.record(self.t, (self.u.x.array[:n_u], self.p.x.array[:n_p]))

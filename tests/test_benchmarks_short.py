@@ -26,6 +26,24 @@ def run_short(script: str, out, *args, timeout=600) -> dict:
     return json.loads(out.read_text())
 
 
+def test_warm_start_guesses_short(tmp_path):
+    """Per step, the guesses' residuals (relative to the last flow's) obey what their
+    spans imply: the projection on one change is never worse than the linear
+    extrapolation along it, and each further change can only lower the residual."""
+    data = run_short("warm_start_guesses.py", tmp_path / "guesses.json")
+    assert data["steps"] == 8 and len(data["per_step"]) == 6  # from the third solve on
+    for key in ("all", "knot", "no_knot"):
+        assert key in data["medians"]
+    for row in data["per_step"]:
+        assert row["projection2"] <= row["linear"] * (1 + 1e-10), row
+        depths = [d for d in (2, 3, 4, 6, 8) if f"projection{d}" in row]
+        for a, b in zip(depths[:-1], depths[1:], strict=True):
+            assert row[f"projection{b}"] <= row[f"projection{a}"] * (1 + 1e-10), row
+        parts = row["last_flow"]
+        total = sum(v * v for v in parts.values())
+        assert total == pytest.approx(1.0, rel=1e-10)  # the split covers every row once
+
+
 @pytest.mark.serial
 def test_thinlayer_benchmark_short(tmp_path):
     data = run_short("thinlayer_chute.py", tmp_path / "thinlayer_chute.json", timeout=300)
@@ -65,7 +83,8 @@ def test_fullmodel_step_cost_benchmark_short(tmp_path):
         for key in ("seconds_per_step", "seconds_per_simulated_time", "timers_per_step",
                     "stokes_iterations_mean", "spmv_equivalents_per_solve", "mean_dt",
                     "binding_limit", "newton_iterations_mean", "jacobians_per_step",
-                    "peak_rss_MB_per_rank", "stokes_setup_share"):
+                    "peak_rss_MB_per_rank", "stokes_setup_share", "guess_residual_reduction",
+                    "guess_seconds_per_solve"):
             assert key in cfg, (name, key)
     # ... and a configuration run twice is the same run (one rank: bit for bit).
     assert (chute["state_difference"]["new"]["max_dh_over_h0"]

@@ -90,23 +90,26 @@ def test_reused_factorizations_reproduce_fresh_ones(sides):
 @pytest.mark.slow  # 6-50 s: out of the quick subset
 def test_the_extrapolated_warm_start_gives_the_same_run_in_fewer_iterations(sides):
     """``stokes_predictor = "linear"`` starts each Stokes solve from the flow the last two
-    steps extrapolate to: every solve from the third on is predicted, the run is the one
-    without the prediction to solver tolerance, and GMRES (block AMG, every solve to
+    steps extrapolate to, ``"projection"`` from the last step's plus the best combination
+    of the last steps' changes: every solve from the third on is predicted, the run is the
+    one without the prediction to solver tolerance, and GMRES (block AMG, every solve to
     rtol) needs fewer iterations."""
     runs = {}
-    for predictor in ("none", "linear"):
+    for predictor in ("none", "linear", "projection"):
         sim = Simulation(_case(SOLVE_TO_RTOL | {"stokes": "iterative",
                                                 "stokes_predictor": predictor}, sides),
                          comm=MPI.COMM_SELF)
         sim.run()
         runs[predictor] = sim
-    plain, predicted = runs["none"], runs["linear"]
+    plain = runs["none"]
     assert plain.flow_predictor is None
-    _agree(predicted, plain)
-    assert predicted.flow_predictor.predictions == predicted.step_count - 2
+    for predicted in (runs["linear"], runs["projection"]):
+        _agree(predicted, plain)
+        assert predicted.flow_predictor.predictions == predicted.step_count - 2
     iterations = {k: sum(r.stokes_iterations for r in sim.records[2:])
                   for k, sim in runs.items()}
     assert iterations["linear"] < iterations["none"], iterations
+    assert iterations["projection"] < iterations["none"], iterations
 
 
 @pytest.mark.slow  # 6-50 s: out of the quick subset
@@ -139,14 +142,32 @@ def _cycle_means(first: float, step: float, growth: float, n: int) -> np.ndarray
 
 @pytest.mark.parametrize("first, step, growth", [(30.0, 6.0, 0.5), (30.0, 6.0, 3.0),
                                                  (10.0, 1.0, 0.01), (2.0, 1.0, 0.2)])
-def test_amortized_rule_stops_one_solve_past_the_least_mean_cost(first, step, growth):
-    means, costs = _cycle_means(first, step, growth, 400)
-    best = int(np.argmin(means))  # cycle of best + 1 solves, found by enumeration
-    chosen = next(n for n in range(1, 401) if amortized_rebuild_due(costs[:n]))
-    assert chosen == best + 2
+def test_amortized_rule_stops_near_the_least_mean_cost(first, step, growth):
+    """On costs that grow linearly with the factors' age: the last solve's rule
+    (window_fraction 0) stops one solve past the least mean cost, found by enumeration;
+    the default's window of the last quarter of the cycle no earlier, at a mean cost at
+    most 0.5 % of the least above the last solve's rule's (measured: 0-0.3 %)."""
+    means, costs = _cycle_means(first, step, growth, 2000)
+    best = int(np.argmin(means))  # cycle of best + 1 solves
+    last_only = next(n for n in range(1, 2001) if amortized_rebuild_due(costs[:n], 0.0))
+    assert last_only == best + 2
+    chosen = next(n for n in range(1, 2001) if amortized_rebuild_due(costs[:n]))
+    assert chosen >= best + 2
+    assert means[chosen - 1] <= means[last_only - 1] + 5e-3 * means[best]
     # Constant costs after the first: each further solve lowers the mean, never due.
     assert not any(amortized_rebuild_due([first] + [step] * k) for k in range(1, 50)
                    if step < first)
+
+
+def test_amortized_rule_is_not_triggered_by_a_single_dear_solve():
+    """Costs that fluctuate around a constant (1-3 iterations, a factorization priced 42):
+    no cycle is worth ending, since fresh factors would cost the same.  The last solve's
+    rule rebuilds within 60 solves on each of 20 draws; the default's window of the last
+    quarter not within 100 on any."""
+    for seed in range(20):
+        costs = [42.0] + list(np.random.default_rng(seed).choice([1.0, 1.0, 2.0, 3.0], 100))
+        assert any(amortized_rebuild_due(costs[:n], 0.0) for n in range(2, 61))
+        assert not any(amortized_rebuild_due(costs[:n]) for n in range(2, 101))
 
 
 def test_amortized_rule_is_chosen_by_name_and_unknown_rules_are_refused():

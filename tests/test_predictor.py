@@ -1,10 +1,11 @@
 """The time loop's initial guesses (``fullmodel.solvers.predictor``): the linear
-extrapolation of the last two solutions, and when it forgets them."""
+extrapolation of the last two solutions, the changes of the last few that the Stokes
+solver projects its guess on, and when they forget them."""
 
 import numpy as np
 import pytest
 
-from fullmodel.solvers.predictor import LinearExtrapolation
+from fullmodel.solvers.predictor import LinearExtrapolation, SolutionProjection
 
 
 def test_linear_extrapolation_is_exact_for_a_linear_history():
@@ -48,3 +49,25 @@ def test_a_record_at_or_before_the_last_time_starts_a_new_history(t):
     predictor.record(1.0, (np.ones(2),))
     predictor.record(t, (np.full(2, 5.0),))
     assert predictor.increment(2.0) is None
+
+
+def test_the_projection_hands_out_the_last_changes_newest_first():
+    """depth solutions kept, depth - 1 changes handed out; a quadratic history's next
+    value is in their span (x_last + c1 d1 + c2 d2 with the quadratic's weights)."""
+    x = lambda t: np.array([1.0, t, t * t])  # noqa: E731
+    projection = SolutionProjection(depth=3)
+    assert projection.directions(0.0) is None
+    for t in (0.0, 0.5):
+        projection.record(t, (x(t),))
+    assert [d[0].tolist() for d in projection.directions(1.0)] == [(x(0.5) - x(0.0)).tolist()]
+    for t in (1.0, 2.0):  # the oldest (t = 0) is dropped at depth 3
+        projection.record(t, (x(t),))
+    (d1,), (d2,) = projection.directions(2.5)
+    np.testing.assert_array_equal(d1, x(2.0) - x(1.0))
+    np.testing.assert_array_equal(d2, x(1.0) - x(0.5))
+    c, *_ = np.linalg.lstsq(np.stack([d1, d2], axis=1), x(2.5) - x(2.0), rcond=None)
+    np.testing.assert_allclose(x(2.0) + c[0] * d1 + c[1] * d2, x(2.5), rtol=1e-13)
+    assert projection.predictions == 2
+    assert projection.directions(2.0) is None  # a step back: the history is cleared
+    with pytest.raises(ValueError, match="at least two"):
+        SolutionProjection(depth=1)

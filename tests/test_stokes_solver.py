@@ -235,21 +235,17 @@ def _owned(f: fem.Function) -> np.ndarray:
                      * f.function_space.dofmap.index_map_bs].copy()
 
 
-@pytest.mark.parallel
-@pytest.mark.parametrize("method", ["gmres", "factored"])  # the nest and the monolithic layout
-def test_an_increment_moves_the_warm_start_but_not_the_tolerance(comm, method):
-    """``solve(increment=...)`` adds a predicted change to the warm start after the step
-    tolerance is set from the last solution: the exact change (the quadratic solution is
-    exact in P2-P1) leaves nothing to iterate, a wrong one costs iterations, and all three
-    solves keep the tolerance of the change since the last solution and meet it."""
-    step_rtol, rtol = 1e-3, 1e-12
+def _warm_solve_after_a_motion(comm, method, name, step_rtol, rtol):
+    """The quadratic solution solved once, then the mesh stretched in z: the solver (warm,
+    with step_rtol), u and p, the exact velocity, the last solution's owned values and the
+    exact change since (the quadratic solution is exact in P2-P1)."""
     msh = _box(comm, (2.0, 1.0, 0.5), (4, 2, 2))
     V, Q = _spaces(msh)
     eta = fem.Constant(msh, PETSc.ScalarType(1.0))
     v_ex, p_ex = _quadratic_solution(msh)
     a, L = _manufactured_problem(V, Q, eta, v_ex, p_ex)
     solver = StokesSolver(V, Q, a, L, _bcs(V), eta, method=method,
-                          options={"ksp_rtol": rtol}, prefix=f"t_increment_{method}_",
+                          options={"ksp_rtol": rtol}, prefix=f"t_{name}_{method}_",
                           warm_start=True, step_rtol=step_rtol)
     u, p = fem.Function(V), fem.Function(Q)
     solver.solve(u, p)
@@ -260,6 +256,19 @@ def test_an_increment_moves_the_warm_start_but_not_the_tolerance(comm, method):
     exact_u.interpolate(fem.Expression(v_ex, V.element.interpolation_points()))
     exact_p.interpolate(fem.Expression(p_ex, Q.element.interpolation_points()))
     change = (_owned(exact_u) - last[0], _owned(exact_p) - last[1])
+    return solver, u, p, v_ex, last, change
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("method", ["gmres", "factored"])  # the nest and the monolithic layout
+def test_an_increment_moves_the_warm_start_but_not_the_tolerance(comm, method):
+    """``solve(increment=...)`` adds a predicted change to the warm start after the step
+    tolerance is set from the last solution: the exact change (the quadratic solution is
+    exact in P2-P1) leaves nothing to iterate, a wrong one costs iterations, and all three
+    solves keep the tolerance of the change since the last solution and meet it."""
+    step_rtol, rtol = 1e-3, 1e-12
+    solver, u, p, v_ex, last, change = _warm_solve_after_a_motion(
+        comm, method, "increment", step_rtol, rtol)
     records = {}
     for name, increment in [("none", None), ("exact", change),
                             ("wrong", (-change[0], -change[1]))]:
@@ -275,6 +284,45 @@ def test_an_increment_moves_the_warm_start_but_not_the_tolerance(comm, method):
     assert exact.iterations <= 1 < none.iterations <= wrong.iterations
     with pytest.raises(ValueError, match="increment of shapes"):
         solver.solve(u, p, increment=(change[0][:-1], change[1]))
+    solver.destroy()
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("method", ["gmres", "factored"])  # the nest and the monolithic layout
+def test_directions_project_the_warm_start_on_their_best_combination(comm, method):
+    """``solve(directions=...)`` adds the combination of the directions that minimizes
+    the true residual: with the exact change hidden among random directions (scaled, and
+    given twice: the parallel copy is dropped) the guess is the solution (nothing left
+    to iterate), random directions alone never make the residual larger than the last
+    solution's, and the step tolerance stays that of the change since the last
+    solution."""
+    step_rtol, rtol = 1e-3, 1e-12
+    solver, u, p, v_ex, last, change = _warm_solve_after_a_motion(
+        comm, method, "directions", step_rtol, rtol)
+    rng = np.random.default_rng(comm.rank)
+    noise = [(rng.standard_normal(change[0].size), rng.standard_normal(change[1].size))
+             for _ in range(2)]
+    records, reductions = {}, {}
+    for name, directions in [("none", None),
+                             ("hidden", [noise[0], (0.37 * change[0], 0.37 * change[1]),
+                                         (-2 * change[0], -2 * change[1]), noise[1]]),
+                             ("random", noise)]:
+        u.x.array[: last[0].size], p.x.array[: last[1].size] = last  # from the last solution
+        u.x.scatter_forward()
+        p.x.scatter_forward()
+        records[name] = solver.solve(u, p, directions=directions)
+        reductions[name] = records[name].info["guess_residual_reduction"]
+        err, nrm = _l2_error(u, v_ex)
+        assert records[name].converged and err / nrm < step_rtol
+    none, hidden, random = records["none"], records["hidden"], records["random"]
+    assert none.rtol > 100 * rtol  # the step tolerance applies
+    assert hidden.rtol == pytest.approx(none.rtol) and random.rtol == pytest.approx(none.rtol)
+    assert reductions["none"] is None
+    assert reductions["hidden"] < 1e-8  # measured 1e-14-1e-13
+    assert hidden.iterations == 0 < none.iterations <= random.iterations
+    assert reductions["random"] <= 1.0
+    with pytest.raises(ValueError, match="not both"):
+        solver.solve(u, p, increment=change, directions=[change])
     solver.destroy()
 
 

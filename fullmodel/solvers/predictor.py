@@ -10,6 +10,13 @@ the answer.  The flow is smooth in time except where the inlet noise's coefficie
 turn (they are piecewise linear in time, knots τ apart); there the prediction can be
 worse than none, which costs iterations but not accuracy.
 
+:class:`SolutionProjection` keeps the last ``depth`` solutions and hands the solver
+their successive changes as directions; the solver adds the combination of them that
+minimizes the true residual on the current operator (Fischer 1998), one product with
+the operator per direction.  Linear extrapolation is one point of that span (and
+quadratic, with three changes), so the projected guess's residual is never larger than
+theirs or than the last solution's, at the inlet noise's turns too.
+
 A time at or before the last one (a step redone after a rollback, a restart) clears the
 history: the next two solves are not predicted.
 """
@@ -20,30 +27,30 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["LinearExtrapolation"]
+__all__ = ["LinearExtrapolation", "SolutionProjection"]
 
 
-class LinearExtrapolation:
-    """The change from the last solution to time ``t`` predicted by the last two."""
+class _SolutionHistory:
+    """The last ``depth`` solutions (copies of a rank's owned values) and their times."""
+
+    depth = 2
 
     def __init__(self):
         self._history: list[tuple[float, tuple[np.ndarray, ...]]] = []
-        self.predictions = 0  # increments handed out so far
+        self.predictions = 0  # predictions handed out so far
 
     def reset(self) -> None:
         self._history.clear()
 
-    def increment(self, t: float) -> tuple[np.ndarray, ...] | None:
-        """(x₁ - x₀) (t - t₁)/(t₁ - t₀) for each part, or None without two earlier
-        solutions before ``t`` (a time not after the last clears the history)."""
+    def _before(self, t: float) -> list[tuple[float, tuple[np.ndarray, ...]]] | None:
+        """The kept solutions, oldest first, if at least two are before ``t`` (a time
+        not after the last clears the history); counts a prediction."""
         if self._history and t <= self._history[-1][0]:
             self.reset()
         if len(self._history) < 2:
             return None
-        (t0, x0), (t1, x1) = self._history
-        weight = (t - t1) / (t1 - t0)
         self.predictions += 1
-        return tuple(weight * (b - a) for a, b in zip(x0, x1, strict=True))
+        return self._history
 
     def record(self, t: float, parts: Sequence[np.ndarray]) -> None:
         """Keep the solution at ``t`` (copies); parts of another size clear the history."""
@@ -51,4 +58,39 @@ class LinearExtrapolation:
         if self._history and (t <= self._history[-1][0] or [p.shape for p in parts]
                               != [p.shape for p in self._history[-1][1]]):
             self.reset()
-        self._history = (self._history + [(float(t), parts)])[-2:]
+        self._history = (self._history + [(float(t), parts)])[-self.depth:]
+
+
+class LinearExtrapolation(_SolutionHistory):
+    """The change from the last solution to time ``t`` predicted by the last two."""
+
+    def increment(self, t: float) -> tuple[np.ndarray, ...] | None:
+        """(x₁ - x₀) (t - t₁)/(t₁ - t₀) for each part, or None without two earlier
+        solutions before ``t`` (a time not after the last clears the history)."""
+        history = self._before(t)
+        if history is None:
+            return None
+        (t0, x0), (t1, x1) = history[-2:]
+        weight = (t - t1) / (t1 - t0)
+        return tuple(weight * (b - a) for a, b in zip(x0, x1, strict=True))
+
+
+class SolutionProjection(_SolutionHistory):
+    """The changes between the last ``depth`` solutions, newest first: the directions
+    the Stokes solver projects its guess on (:meth:`StokesSolver.solve`, ``directions``)."""
+
+    def __init__(self, depth: int = 4):
+        if depth < 2:
+            raise ValueError(f"a projection needs at least two solutions, got depth={depth}")
+        super().__init__()
+        self.depth = int(depth)
+
+    def directions(self, t: float) -> list[tuple[np.ndarray, ...]] | None:
+        """[x_n - x_(n-1), x_(n-1) - x_(n-2), ...] from the kept solutions before ``t``, or
+        None with fewer than two (a time not after the last clears the history)."""
+        history = self._before(t)
+        if history is None:
+            return None
+        newest_first = [x for _, x in reversed(history)]
+        return [tuple(b - a for a, b in zip(older, newer, strict=True))
+                for newer, older in zip(newest_first[:-1], newest_first[1:], strict=True)]

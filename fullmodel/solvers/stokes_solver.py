@@ -84,6 +84,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import math
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -97,7 +98,7 @@ from petsc4py import PETSc
 
 from common.logs import get_logger
 from common.memory import node_share_mb, return_freed_memory
-from fullmodel.params import SOLVE_TO_FACTOR_FLOP_RATE
+from fullmodel.params import AMORTIZED_WINDOW_FRACTION, SOLVE_TO_FACTOR_FLOP_RATE
 from fullmodel.solvers.records import SolveRecord, check, record_from_ksp
 from fullmodel.solvers.stokes_refill import OperatorRefill, RefillNotApplicable
 
@@ -176,21 +177,50 @@ class FactorizationMemoryError(MemoryError):
             f"for its largest rank with its pivoting margin); {advice}")
 
 
-def amortized_rebuild_due(costs: Sequence[float]) -> bool:
+def _local_values(v: PETSc.Vec) -> np.ndarray:
+    """A copy of this rank's values of a vector (a nest's blocks one after the other)."""
+    if v.getType() == PETSc.Vec.Type.NEST:
+        return np.concatenate([sub.array_r for sub in v.getNestSubVecs()])
+    return v.array_r.copy()
+
+
+def _add_local_values(v: PETSc.Vec, values: np.ndarray) -> None:
+    """v += values, in the layout of :func:`_local_values`."""
+    if v.getType() == PETSc.Vec.Type.NEST:
+        start = 0
+        for sub in v.getNestSubVecs():
+            n = sub.getLocalSize()
+            sub.array[:] += values[start:start + n]
+            start += n
+        v.stateIncrease()
+    else:
+        v.array[:] += values
+
+
+def amortized_rebuild_due(costs: Sequence[float],
+                          window_fraction: float = AMORTIZED_WINDOW_FRACTION) -> bool:
     """Whether to rebuild a preconditioner before the next solve, given the cost of each
     solve since it was built (``costs[0]`` includes building it).
 
     The mean cost per solve of a cycle of n solves, (c₁ + … + cₙ)/n, falls while the
     next solve costs less than the mean and rises after.  The rule rebuilds once the
-    last solve has cost at least the mean: with costs that do not fall with the
-    factors' age, keeping them can only raise the mean.  Knowing only costs already
-    paid, it stops one solve past the least mean, which it exceeds by (cₙ − m)/n, m the
-    mean before the last solve.  A cost paid at every solve whatever the decision (the
-    refill of the operator, the rest of the time step) shifts every cₙ and the mean alike
-    and does not change the decision.
+    recent solves have cost at least the mean: with costs that do not fall with the
+    factors' age, keeping them can only raise the mean.  "Recent" is the last
+    ``window_fraction`` of the cycle's solves after the first (at least one): a single
+    dear solve (the inlet noise's knots cost a warm solve an iteration or two more) does
+    not trigger a rebuild that fresh factors would not make cheaper, while for costs
+    that grow with age the window lags the optimum by about an eighth of the cycle,
+    where the mean is flat (a few 1e-3 above the least on the profiles of the tests).
+    With ``window_fraction = 0`` it rebuilds after the first solve that costs the mean
+    (the rule until the night of 2026-12-17), one solve past the least mean.  A cost
+    paid at every solve whatever the decision (the refill of the operator, the rest of
+    the time step) shifts every cₙ and the mean alike and does not change the decision.
     """
     n = len(costs)
-    return n >= 2 and costs[-1] >= sum(costs) / n
+    if n < 2:
+        return False
+    recent = costs[n - max(1, int(window_fraction * (n - 1))):]
+    return sum(recent) / len(recent) >= sum(costs) / n
 
 
 @dataclasses.dataclass(frozen=True)
@@ -492,11 +522,12 @@ class StokesSolver:
         the right-hand side.
     rebuild_rule:
         ``"factored"``: when :meth:`update_operator` rebuilds the factorization.
-        ``"amortized"``: once the last solve cost at least the mean cost per solve since
-        the factorization, that factorization included: when the cost grows with the
-        factorization's age, one solve past the rebuild point that minimizes the mean
-        cost per step (:func:`amortized_rebuild_due`).  The costs are counted, not
-        timed: a solve costs its Krylov iterations, the factorization
+        ``"amortized"``: once the last quarter of the solves since the factorization
+        cost at least the mean cost per solve since then, that factorization included:
+        when the cost grows with the factorization's age, near the rebuild point that
+        minimizes the mean cost per step (:func:`amortized_rebuild_due`; ``amortized_window``
+        is that share).  The costs are counted, not timed: a solve costs its Krylov
+        iterations, the factorization
         :attr:`FactorCost.in_iterations` from MUMPS's estimate of its flops, so the
         decisions are the same on every run of the same case (the mesh partition is
         repeatable, ``geometry.chute``).  ``"amortized_seconds"``: the same rule on
@@ -568,6 +599,7 @@ class StokesSolver:
         reuse_preconditioner: bool = False,
         rebuild_rule: str = "amortized",
         solve_to_factor_flop_rate: float = SOLVE_TO_FACTOR_FLOP_RATE,
+        amortized_window: float = AMORTIZED_WINDOW_FRACTION,
         memory_fraction: float = 0.0,
         memory_limit_mb: float = 0.0,
         blr_fallback: float = 0.0,
@@ -615,6 +647,10 @@ class StokesSolver:
         self._solution = None  # (u, p) that the last converged solve wrote its solution into
         self._warm_from_solution = False  # this solve's initial guess is that solution
         self._increment = None  # this solve's predicted change of the solution (solve())
+        self._directions = []  # or the changes its guess is projected on (solve())
+        # ‖b - A x0‖ after / before the projection of the last solve's guess (or None)
+        self.guess_residual_reduction: float | None = None
+        self._guess_time = 0.0  # seconds of the last solve's guess (in its solve_time)
         self._rtol = None  # the configured relative tolerance (after the set-up)
         self._rtol_now = None  # this solve's
         self.rebuild_iterations = int(rebuild_iterations)
@@ -622,6 +658,9 @@ class StokesSolver:
         self.rebuild_reasons: collections.Counter = collections.Counter()
         self._cycle_costs: list[float] = []  # cost of each solve since the factorization
         self.solve_to_factor_flop_rate = float(solve_to_factor_flop_rate)
+        if not 0.0 <= amortized_window < 1.0:
+            raise ValueError(f"amortized_window must be in [0, 1), got {amortized_window!r}")
+        self.amortized_window = float(amortized_window)
         self.memory_fraction = float(memory_fraction)
         self.memory_limit_mb = float(memory_limit_mb)
         self.blr_fallback = float(blr_fallback) if method == "factored" else 0.0
@@ -1026,7 +1065,9 @@ class StokesSolver:
         return self._b
 
     def solve(self, u: fem.Function, p: fem.Function,
-              increment: tuple[np.ndarray, np.ndarray] | None = None) -> SolveRecord:
+              increment: tuple[np.ndarray, np.ndarray] | None = None,
+              directions: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
+              ) -> SolveRecord:
         """Solve for the current right-hand side; write the solution into ``u`` and ``p``.
 
         Returns the :class:`SolveRecord`; raises :class:`SolverError` if the
@@ -1035,7 +1076,10 @@ class StokesSolver:
         (``warm_start``, when ``u`` and ``p`` hold the last solution): a predicted change
         of the solution, (du, dp) at this rank's owned dofs, added to the initial guess
         after the step tolerance is set from the last solution
-        (:mod:`fullmodel.solvers.predictor`).  A solve on a kept
+        (:mod:`fullmodel.solvers.predictor`).  ``directions`` instead: changes
+        (du, dp) whose combination is added to the guess, the one that minimizes the
+        true residual ‖b - A x0‖ on this operator (one product with A per direction;
+        :meth:`_project_guess`).  A solve on a kept
         preconditioner of an earlier operator that does not converge (``"factored"``:
         within ``STALE_MAX_ITERATIONS``) is made again on a preconditioner rebuilt for
         this operator (counted in ``rebuild_reasons["stale"]``; the record sums both).
@@ -1047,7 +1091,11 @@ class StokesSolver:
         self._rtol_now = None  # set from this solve's initial guess, kept for a retry
         self._warm_from_solution = (self._solution is not None and self._solution[0] is u
                                     and self._solution[1] is p)
+        if increment is not None and directions:
+            raise ValueError("give a solve an increment or directions, not both")
         self._increment = increment if self._warm_from_solution else None
+        self._directions = list(directions or ()) if self._warm_from_solution else []
+        self.guess_residual_reduction = None
         record = self._solve_once(u, p, max_iterations=cap)
         if stale and not record.converged:
             log.warning("%s on the preconditioner of an operator %d solve(s) old; rebuilding "
@@ -1063,40 +1111,43 @@ class StokesSolver:
         self._solution = (u, p) if record.converged and self.warm_start else None
         return self._checked(record)
 
-    def _set_tolerance(self, b: PETSc.Vec, x: PETSc.Vec) -> None:
+    def _set_tolerance(self, b: PETSc.Vec, x: PETSc.Vec) -> PETSc.Vec | None:
         """This solve's relative tolerance (against ‖b‖): rtol, or with ``step_rtol`` and
         the last solve's solution as the initial guess x0 (the same u and p it was written
         into), max(rtol, step_rtol ‖b - A x0‖/‖b‖).
         In a time step ‖b - A x0‖ is the flow's change over the step, and its time
         discretization error a fraction Δt·rate of that change; a fraction step_rtol of
         it keeps the solver's error below that, in the linear regime (small changes) as
-        in the nonlinear one.  Computed once per solve: a retry keeps it."""
+        in the nonlinear one.  Computed once per solve: a retry keeps it.  Returns the
+        residual b - A x0 when it computed it (the caller destroys it), else None."""
+        residual = None
         if self._rtol_now is None:
             rtol = self._rtol
             if self.step_rtol > 0 and self._warm_from_solution and \
                     self.ksp.getInitialGuessNonzero():
-                r = b.duplicate()
-                self.ksp.getOperators()[0].mult(x, r)
-                r.aypx(-1.0, b)  # r = b - A x0
+                residual = self._residual(b, x)
                 b_norm = b.norm()
                 if b_norm > 0:
-                    rtol = max(rtol, self.step_rtol * r.norm() / b_norm)
-                r.destroy()
+                    rtol = max(rtol, self.step_rtol * residual.norm() / b_norm)
             self._rtol_now = rtol
         self.ksp.setTolerances(rtol=self._rtol_now)
+        return residual
+
+    def _residual(self, b: PETSc.Vec, x: PETSc.Vec) -> PETSc.Vec:
+        """b - A x with the KSP's operator (a new vector)."""
+        r = b.duplicate()
+        self.ksp.getOperators()[0].mult(x, r)
+        r.aypx(-1.0, b)
+        return r
 
     @property
     def owned_sizes(self) -> tuple[int, int]:
         """(velocity, pressure) values this rank owns: the sizes of a ``solve`` increment."""
         return self._n_u_local, self._n_p_local
 
-    def _add_increment(self, x: PETSc.Vec) -> None:
-        """Add this solve's ``increment`` (once: a retry starts where the first attempt
-        stopped) to the initial guess ``x``, in the KSP's layout."""
-        increment, self._increment = self._increment, None
-        if increment is None or not self.ksp.getInitialGuessNonzero():
-            return
-        du, dp = increment
+    def _add_owned(self, x: PETSc.Vec, du: np.ndarray, dp: np.ndarray,
+                   scale: float = 1.0) -> None:
+        """x += scale (du, dp), owned values of u and p, in the KSP's layout of ``x``."""
         if du.shape != (self._n_u_local,) or dp.shape != (self._n_p_local,):
             raise ValueError(f"increment of shapes {du.shape}, {dp.shape}; this rank owns "
                              f"({self._n_u_local},), ({self._n_p_local},)")
@@ -1105,13 +1156,77 @@ class StokesSolver:
                                                            strict=True))
         if self.monolithic:
             n_u = du.size
-            x.array[:n_u] += du
-            x.array[n_u:] += dp
+            x.array[:n_u] += scale * du
+            x.array[n_u:] += scale * dp
         else:
             sub_u, sub_p = x.getNestSubVecs()
-            sub_u.array[:] += du
-            sub_p.array[:] += dp
+            sub_u.array[:] += scale * du
+            sub_p.array[:] += scale * dp
             x.stateIncrease()
+
+    def _add_prediction(self, b: PETSc.Vec, x: PETSc.Vec,
+                        residual: PETSc.Vec | None) -> None:
+        """Add this solve's ``increment``, or its ``directions``' projection, to the
+        initial guess ``x`` (once: a retry starts where the first attempt stopped).
+        ``residual``: b - A x if the tolerance computed it (destroyed here)."""
+        increment, self._increment = self._increment, None
+        directions, self._directions = self._directions, []
+        try:
+            if not self.ksp.getInitialGuessNonzero():
+                return
+            if increment is not None:
+                self._add_owned(x, *increment)
+            elif directions:
+                if residual is None:
+                    residual = self._residual(b, x)
+                self._project_guess(x, residual, directions)
+        finally:
+            if residual is not None:
+                residual.destroy()
+
+    def _project_guess(self, x: PETSc.Vec, residual: PETSc.Vec,
+                       directions: Sequence[tuple[np.ndarray, np.ndarray]]) -> None:
+        """x += D c with c minimizing ‖r - A D c‖ (r = b - A x, the true residual that
+        right-preconditioned GMRES reduces): the earlier solutions' best combination on
+        this operator (Fischer 1998, CMAME 163, "Projection techniques for iterative
+        solution of Ax = b with successive right-hand sides").  The columns A d are
+        orthonormalized by classical Gram-Schmidt twice (CGS2: one reduction per pass),
+        so nearly parallel directions (the changes of a smooth flow) lose no accuracy;
+        a column that adds less than 1e-10 of its norm is dropped.  Works on this rank's
+        values of the KSP's vectors; sets ``guess_residual_reduction``."""
+        A = self.ksp.getOperators()[0]
+        comm = self.comm
+
+        def dots(rows, v):
+            return comm.allreduce(rows @ v, op=MPI.SUM) if len(rows) else np.zeros(0)
+
+        r = _local_values(residual)
+        r0_norm = math.sqrt(comm.allreduce(float(r @ r)))
+        if r0_norm == 0:
+            self.guess_residual_reduction = 0.0
+            return
+        d_vec, w_vec = x.duplicate(), x.duplicate()
+        basis, images = np.zeros((0, r.size)), np.zeros((0, r.size))  # D, A D orthonormal
+        for du, dp in directions:
+            d_vec.zeroEntries()
+            self._add_owned(d_vec, du, dp)
+            A.mult(d_vec, w_vec)
+            d, w = _local_values(d_vec), _local_values(w_vec)
+            w_norm = math.sqrt(comm.allreduce(float(w @ w)))
+            for _ in range(2):
+                c = dots(images, w)
+                w -= c @ images
+                d -= c @ basis
+            kept = math.sqrt(comm.allreduce(float(w @ w)))
+            if w_norm > 0 and kept > 1e-10 * w_norm:
+                basis = np.vstack([basis, d / kept])
+                images = np.vstack([images, w / kept])
+        d_vec.destroy()
+        w_vec.destroy()
+        c = dots(images, r)
+        _add_local_values(x, c @ basis)
+        r = r - c @ images
+        self.guess_residual_reduction = math.sqrt(comm.allreduce(float(r @ r))) / r0_norm
 
     def _solve_once(self, u: fem.Function, p: fem.Function,
                     max_iterations: int | None = None) -> SolveRecord:
@@ -1131,9 +1246,11 @@ class StokesSolver:
                 x.array[self._n_u_local :] = p.x.array[: self._n_p_local]
         else:
             x = PETSc.Vec().createNest([u.vector, p.vector], comm=self.comm)
-        self._set_tolerance(b, x)
-        self._add_increment(x)
+        # The solve's time includes its guess: the step tolerance's residual and the
+        # projection's operator products.
         t0 = time.perf_counter()
+        self._add_prediction(b, x, self._set_tolerance(b, x))
+        self._guess_time = time.perf_counter() - t0
         self.ksp.solve(b, x)
         solve_time = time.perf_counter() - t0
         if self.monolithic:
@@ -1165,7 +1282,7 @@ class StokesSolver:
             self._cycle_costs.append(cost)
             if record.iterations > AMORTIZED_MAX_ITERATIONS:
                 self._rebuild_next = "iterations"
-            elif amortized_rebuild_due(self._cycle_costs):
+            elif amortized_rebuild_due(self._cycle_costs, self.amortized_window):
                 self._rebuild_next = "amortized"
         else:
             limit = self.rebuild_iterations
@@ -1197,9 +1314,11 @@ class StokesSolver:
         else:
             b_hat = PETSc.Vec().createNest(folded, comm=self.comm)
             x_hat = PETSc.Vec().createNest(guess, comm=self.comm)
-        self._set_tolerance(b_hat, x_hat)
-        self._add_increment(x_hat)
+        # The solve's time includes its guess: the step tolerance's residual and the
+        # projection's operator products.
         t0 = time.perf_counter()
+        self._add_prediction(b_hat, x_hat, self._set_tolerance(b_hat, x_hat))
+        self._guess_time = time.perf_counter() - t0
         self.ksp.solve(b_hat, x_hat)
         solve_time = time.perf_counter() - t0
         if self.monolithic:
@@ -1234,6 +1353,8 @@ class StokesSolver:
                 "rhs_norm": b_norm,
                 "true_relative_residual": true_residual / b_norm if b_norm > 0 else 0.0,
                 "preconditioner_age": self.solves_since_setup,
+                "guess_residual_reduction": self.guess_residual_reduction,
+                "guess_seconds": self._guess_time,
             },
         )
         self._setup_pending = 0.0
