@@ -200,7 +200,11 @@ def chute_case(name: str) -> Case:
         if not (sep and dot) or section not in d:
             raise ValueError(f"chute override {item!r}: expected section.key=value with a "
                              f"section of {sorted(d)}")
-        d[section] = dict(d[section]) | {field: json.loads(value)}
+        try:
+            parsed = json.loads(value)
+        except json.JSONDecodeError:  # a bare word: a string (sides=walls)
+            parsed = value
+        d[section] = dict(d[section]) | {field: parsed}
     return Case.from_dict(d)
 
 

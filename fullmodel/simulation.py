@@ -181,8 +181,9 @@ class Simulation:
         self.p = self.flow.p
         self.stokes, self.constants = self.flow.solver, self.flow.constants
         self._h_factorized = None  # the surface of the factorization in use ('factored')
-        # The Krylov solve's initial guess: the last two flows extrapolated to this step
-        # ('direct' factorizes every step and takes no guess).
+        # The Krylov solve's initial guess: the last two flows extrapolated to this step,
+        # or the last one plus the last changes' best combination ('direct' factorizes
+        # every step and takes no guess).
         self.flow_predictor = None
         if sp.warm_start and sp.stokes != "direct" and sp.stokes_predictor == "linear":
             self.flow_predictor = LinearExtrapolation()

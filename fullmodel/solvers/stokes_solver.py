@@ -1145,9 +1145,8 @@ class StokesSolver:
         """(velocity, pressure) values this rank owns: the sizes of a ``solve`` increment."""
         return self._n_u_local, self._n_p_local
 
-    def _add_owned(self, x: PETSc.Vec, du: np.ndarray, dp: np.ndarray,
-                   scale: float = 1.0) -> None:
-        """x += scale (du, dp), owned values of u and p, in the KSP's layout of ``x``."""
+    def _add_owned(self, x: PETSc.Vec, du: np.ndarray, dp: np.ndarray) -> None:
+        """x += (du, dp), owned values of u and p, in the KSP's layout of ``x``."""
         if du.shape != (self._n_u_local,) or dp.shape != (self._n_p_local,):
             raise ValueError(f"increment of shapes {du.shape}, {dp.shape}; this rank owns "
                              f"({self._n_u_local},), ({self._n_p_local},)")
@@ -1156,12 +1155,12 @@ class StokesSolver:
                                                            strict=True))
         if self.monolithic:
             n_u = du.size
-            x.array[:n_u] += scale * du
-            x.array[n_u:] += scale * dp
+            x.array[:n_u] += du
+            x.array[n_u:] += dp
         else:
             sub_u, sub_p = x.getNestSubVecs()
-            sub_u.array[:] += scale * du
-            sub_p.array[:] += scale * dp
+            sub_u.array[:] += du
+            sub_p.array[:] += dp
             x.stateIncrease()
 
     def _add_prediction(self, b: PETSc.Vec, x: PETSc.Vec,
