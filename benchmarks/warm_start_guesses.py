@@ -117,6 +117,8 @@ class GuessProbe:
         return row
 
     def solve(self, u, p, increment=None, directions=None):
+        if self.history and self.sim.t <= self.history[-1][0]:
+            self.history = []  # a step redone from an earlier time: start again
         row = self.measure(u, p) if len(self.history) >= 2 else None
         record = self._solve(u, p, increment=increment, directions=directions)
         if row is not None:
