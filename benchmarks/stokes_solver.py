@@ -56,6 +56,7 @@ from common.cli import add_output_option
 from common.logs import get_logger
 from common.memory import peak_resident_mb, release_memory, reset_peak_resident, resident_mb
 from fullmodel.solvers import StokesSolver
+from fullmodel.solvers.stokes_solver import component_options
 from fullmodel.stokes import stokes_block_forms
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -159,8 +160,8 @@ def _component_amgs(**options) -> dict:
     """BoomerAMG options for each velocity component's AMG (the "components" velocity
     AMG's prefixes; the single "fieldsplit_u_pc_hypre_boomeramg_" prefix is the systems
     AMG's and does not reach them)."""
-    return {f"fieldsplit_u_fieldsplit_{i}_pc_hypre_boomeramg_{key}": value
-            for i in range(3) for key, value in options.items()}
+    return component_options({f"pc_hypre_boomeramg_{key}": value
+                              for key, value in options.items()})
 
 
 # Levers of issue #11, run beside the default by name (``--methods``), not by default;

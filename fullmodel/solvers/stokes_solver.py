@@ -119,6 +119,7 @@ __all__ = [
     "rigid_body_modes",
     "VELOCITY_AMGS",
     "velocity_amg_options",
+    "component_options",
 ]
 
 METHODS = ("gmres", "minres", "mumps", "factored")
@@ -407,10 +408,15 @@ def velocity_amg_options(velocity_amg: str, symmetric: bool = False) -> dict[str
     options = {"fieldsplit_u_pc_type": "fieldsplit",
                "fieldsplit_u_pc_fieldsplit_type": "additive",
                "fieldsplit_u_pc_fieldsplit_block_size": 3}
-    for i in range(3):
-        options[f"fieldsplit_u_fieldsplit_{i}_ksp_type"] = "preonly"
-        options |= {f"fieldsplit_u_fieldsplit_{i}_{k}": v for k, v in scalar.items()}
+    options |= component_options({"ksp_type": "preonly"} | scalar)
     return options
+
+
+def component_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    """``options`` (relative to a sub-solver's prefix) for each velocity component's
+    solver of the ``"components"`` velocity AMG, under their prefixes."""
+    return {f"fieldsplit_u_fieldsplit_{i}_{key}": value
+            for i in range(3) for key, value in options.items()}
 
 
 def default_options(method: str, velocity_amg: str = "components",
