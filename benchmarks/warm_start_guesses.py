@@ -44,6 +44,7 @@ from common.serialize import json_dumps  # noqa: E402
 from fullmodel.case import Case  # noqa: E402
 from fullmodel.output import write_atomic  # noqa: E402
 from fullmodel.simulation import Simulation  # noqa: E402
+from fullmodel.solvers.predictor import LinearExtrapolation, SolutionProjection  # noqa: E402
 
 SCHEMA = "warm_start_guesses/1"
 DEPTHS = (2, 3, 4, 6, 8)
@@ -70,7 +71,10 @@ class GuessProbe:
                 self.dirichlet[owned[owned < self.n_u]] = True
         self.inlet = (~self.dirichlet) & (x_u < inlet_x)
         self.rest = (~self.dirichlet) & (x_u >= inlet_x)
-        self.history: list[tuple[float, np.ndarray, np.ndarray]] = []
+        # The time loop's own predictors, fed with every solve's flow.
+        self.linear = LinearExtrapolation()
+        self.changes = SolutionProjection(depth=max(DEPTHS))
+        self.t_last: float | None = None
         self.rows: list[dict] = []
         self._solve = self.stokes.solve
         self.stokes.solve = self.solve
@@ -82,29 +86,24 @@ class GuessProbe:
                 "velocity_inlet": _norm(self.comm, ru[self.inlet]) / n0,
                 "velocity_rest": _norm(self.comm, ru[self.rest]) / n0}
 
-    def measure(self, u, p) -> dict:
+    def measure(self, u, p, increment, changes) -> dict:
         S, t = self.stokes, self.sim.t
         b = S._assemble_rhs()
         x = PETSc.Vec().createNest([u.vector.copy(), p.vector.copy()], comm=self.comm)
         r0 = S._residual(b, x)
         n0 = r0.norm()
-        (t0, u0, p0), (t1, u1, p1) = self.history[-2:]
-        row = {"t": t, "t_last": t1, "last_flow": self._split(r0, n0)}
-        w = (t - t1) / (t1 - t0)
+        row = {"t": t, "t_last": self.t_last, "last_flow": self._split(r0, n0)}
         guess = x.copy()
-        S._add_owned(guess, w * (u1 - u0), w * (p1 - p0))
+        S._add_owned(guess, *increment)
         r = S._residual(b, guess)
         row["linear"] = r.norm() / n0
         for vec in (guess, r):
             vec.destroy()
         for depth in DEPTHS:
-            if len(self.history) < depth:
+            if len(changes) < depth - 1:
                 continue
-            kept = self.history[-depth:][::-1]
-            changes = [(a[1] - c[1], a[2] - c[2]) for a, c in zip(kept[:-1], kept[1:],
-                                                                   strict=True)]
             guess, r = x.copy(), r0.copy()
-            S._project_guess(guess, r, changes)
+            S._project_guess(guess, r, changes[: depth - 1])
             row[f"projection{depth}"] = S.guess_residual_reduction
             if depth == 4:
                 projected = S._residual(b, guess)
@@ -117,15 +116,18 @@ class GuessProbe:
         return row
 
     def solve(self, u, p, increment=None, directions=None):
-        if self.history and self.sim.t <= self.history[-1][0]:
-            self.history = []  # a step redone from an earlier time: start again
-        row = self.measure(u, p) if len(self.history) >= 2 else None
+        t = self.sim.t
+        # (a step redone from an earlier time clears both histories)
+        predicted, changes = self.linear.increment(t), self.changes.directions(t)
+        row = None if predicted is None else self.measure(u, p, predicted, changes)
         record = self._solve(u, p, increment=increment, directions=directions)
         if row is not None:
             row["iterations"] = record.iterations
             self.rows.append(row)
-        self.history = (self.history + [(self.sim.t, u.x.array[: self.n_u].copy(),
-                                         p.x.array[: self.n_p].copy())])[-max(DEPTHS):]
+        flow = (u.x.array[: self.n_u], p.x.array[: self.n_p])
+        self.linear.record(t, flow)
+        self.changes.record(t, flow)
+        self.t_last = t
         return record
 
 

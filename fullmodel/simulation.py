@@ -185,10 +185,9 @@ class Simulation:
         # or the last one plus the last changes' best combination ('direct' factorizes
         # every step and takes no guess).
         self.flow_predictor = None
-        if sp.warm_start and sp.stokes != "direct" and sp.stokes_predictor == "linear":
-            self.flow_predictor = LinearExtrapolation()
-        elif sp.warm_start and sp.stokes != "direct" and sp.stokes_predictor == "projection":
-            self.flow_predictor = SolutionProjection(sp.stokes_predictor_depth)
+        if sp.warm_start and sp.stokes != "direct" and sp.stokes_predictor != "none":
+            self.flow_predictor = (LinearExtrapolation() if sp.stokes_predictor == "linear"
+                                   else SolutionProjection(sp.stokes_predictor_depth))
 
         # Free surface.
         self.forms = SurfaceFluxForms(grid, self.u, self.rho, self.h_fun)
@@ -271,11 +270,7 @@ class Simulation:
         factorizations = self.stokes.factorizations
         self.stokes.update_operator(rebuild="surface" if moved else False)
         predictor = self.flow_predictor
-        guess = {}
-        if isinstance(predictor, LinearExtrapolation):
-            guess = {"increment": predictor.increment(self.t)}
-        elif isinstance(predictor, SolutionProjection):
-            guess = {"directions": predictor.directions(self.t)}
+        guess = {} if predictor is None else predictor.guess(self.t)
         # may refactorize (stale)
         self.stokes_record = self.stokes.solve(self.u, self.p, **guess)
         if predictor is not None:

@@ -74,6 +74,10 @@ class LinearExtrapolation(_SolutionHistory):
         weight = (t - t1) / (t1 - t0)
         return tuple(weight * (b - a) for a, b in zip(x0, x1, strict=True))
 
+    def guess(self, t: float) -> dict:
+        """The Stokes solve's keyword for time ``t`` (:meth:`StokesSolver.solve`)."""
+        return {"increment": self.increment(t)}
+
 
 class SolutionProjection(_SolutionHistory):
     """The changes between the last ``depth`` solutions, newest first: the directions
@@ -94,3 +98,7 @@ class SolutionProjection(_SolutionHistory):
         newest_first = [x for _, x in reversed(history)]
         return [tuple(b - a for a, b in zip(older, newer, strict=True))
                 for newer, older in zip(newest_first[:-1], newest_first[1:], strict=True)]
+
+    def guess(self, t: float) -> dict:
+        """The Stokes solve's keyword for time ``t`` (:meth:`StokesSolver.solve`)."""
+        return {"directions": self.directions(t)}

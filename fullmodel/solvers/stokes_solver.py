@@ -1233,6 +1233,16 @@ class StokesSolver:
         r = r - c @ images
         self.guess_residual_reduction = math.sqrt(comm.allreduce(float(r @ r))) / r0_norm
 
+    def _guess_and_solve(self, b: PETSc.Vec, x: PETSc.Vec) -> float:
+        """Set the tolerance, complete the guess ``x`` and solve; the seconds of all three
+        (the guess's share, the step tolerance's residual and the projection's operator
+        products, also in ``_guess_time``)."""
+        t0 = time.perf_counter()
+        self._add_prediction(b, x, self._set_tolerance(b, x))
+        self._guess_time = time.perf_counter() - t0
+        self.ksp.solve(b, x)
+        return time.perf_counter() - t0
+
     def _solve_once(self, u: fem.Function, p: fem.Function,
                     max_iterations: int | None = None) -> SolveRecord:
         """One Krylov (or direct) solve for the current right-hand side, unchecked;
@@ -1251,13 +1261,7 @@ class StokesSolver:
                 x.array[self._n_u_local :] = p.x.array[: self._n_p_local]
         else:
             x = PETSc.Vec().createNest([u.vector, p.vector], comm=self.comm)
-        # The solve's time includes its guess: the step tolerance's residual and the
-        # projection's operator products.
-        t0 = time.perf_counter()
-        self._add_prediction(b, x, self._set_tolerance(b, x))
-        self._guess_time = time.perf_counter() - t0
-        self.ksp.solve(b, x)
-        solve_time = time.perf_counter() - t0
+        solve_time = self._guess_and_solve(b, x)
         if self.monolithic:
             u.x.array[: self._n_u_local] = x.array_r[: self._n_u_local]
             p.x.array[: self._n_p_local] = x.array_r[self._n_u_local :]
@@ -1319,13 +1323,7 @@ class StokesSolver:
         else:
             b_hat = PETSc.Vec().createNest(folded, comm=self.comm)
             x_hat = PETSc.Vec().createNest(guess, comm=self.comm)
-        # The solve's time includes its guess: the step tolerance's residual and the
-        # projection's operator products.
-        t0 = time.perf_counter()
-        self._add_prediction(b_hat, x_hat, self._set_tolerance(b_hat, x_hat))
-        self._guess_time = time.perf_counter() - t0
-        self.ksp.solve(b_hat, x_hat)
-        solve_time = time.perf_counter() - t0
+        solve_time = self._guess_and_solve(b_hat, x_hat)
         if self.monolithic:
             n_u = folded[0].getLocalSize()
             folded[0].array[:] = x_hat.array_r[:n_u]  # the folded vectors take the solution
