@@ -147,8 +147,12 @@ CONFIGS = {
     "new-no-predictor": lambda chute: NEW | {"stokes_predictor": "none"},
     # 'new' before 2026-12-17: dolfinx's block assembly of the operator on every step.
     "new-dolfinx-assembly": lambda chute: NEW | SOLVES_BEFORE_STEP_TOLERANCES
-    | {"operator_assembly": "dolfinx"},
+    | {"operator_assembly": "dolfinx", "stokes_krylov": "gmres"},
+    # 'new' and 'iterative-warm' with right-preconditioned GMRES (before 2026-12-18), which
+    # applies the preconditioner once more per solve to build its solution: the lever alone.
+    "new-gmres": lambda chute: NEW | {"stokes_krylov": "gmres"},
     "iterative-warm": lambda chute: dict(ITERATIVE_WARM),
+    "iterative-warm-gmres": lambda chute: ITERATIVE_WARM | {"stokes_krylov": "gmres"},
     "iterative-warm-no-predictor": lambda chute: ITERATIVE_WARM | {"stokes_predictor": "none"},
     # The guess projected on the last steps' changes (Fischer 1998), not extrapolated.
     "iterative-warm-projection": lambda chute: ITERATIVE_WARM | {"stokes_predictor":
@@ -163,7 +167,7 @@ CONFIGS = {
     "iterative-warm-nodal": lambda chute: ITERATIVE_WARM | {
         "stokes_velocity_amg": "nodal", "operator_assembly": "dolfinx",
         "newton_step_rtol": 0.0, "stokes_predictor": "none",
-        "stokes_block_preconditioner": "diagonal"},
+        "stokes_block_preconditioner": "diagonal", "stokes_krylov": "gmres"},
     # 'iterative-warm' with GMRES's block-diagonal preconditioner (what its "upper" one
     # amounted to before the night of 2026-12-17): the lever alone.
     "iterative-warm-diagonal": lambda chute: ITERATIVE_WARM | {

@@ -54,6 +54,10 @@ VARIANTS = {
     # ... and the Stokes solve from the extrapolated flow: the defaults since then.
     "predictor": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
                    "stokes_predictor": "linear"}, {}),
+    # The same with right-preconditioned GMRES (the defaults before 2026-12-18, which
+    # apply the preconditioner once more per solve to build the solution).
+    "predictor-gmres": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
+                         "stokes_predictor": "linear", "stokes_krylov": "gmres"}, {}),
     "rtol1e-8": (BEFORE | {"rtol": 1e-8, "newton_rtol": 1e-8}, {}),
     "rtol1e-6": (BEFORE | {"rtol": 1e-6, "newton_rtol": 1e-6}, {}),
     "half_dt": (BEFORE, {"cfl": 0.25, "reaction_safety": 0.25, "diffusion_safety": 0.2}),
@@ -63,6 +67,8 @@ VARIANTS = {
     "iterative": ({"stokes": "iterative", "reuse_preconditioner": True}, {}),
     "iterative-diagonal": ({"stokes": "iterative", "reuse_preconditioner": True,
                             "stokes_block_preconditioner": "diagonal"}, {}),
+    "iterative-gmres": ({"stokes": "iterative", "reuse_preconditioner": True,
+                         "stokes_krylov": "gmres"}, {}),
     # The Stokes guess projected on the last steps' changes instead of extrapolated
     # (stokes_predictor "projection"), with the kept factorization and with the block AMG.
     "projection": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,

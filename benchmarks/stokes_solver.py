@@ -186,6 +186,10 @@ LEVERS = {
         "fieldsplit_u_pc_fieldsplit_type": "multiplicative"}, {}),
     # Two Chebyshev steps with the pressure mass matrix instead of four.
     "gmres_mass_chebyshev2": ("gmres", {"fieldsplit_p_ksp_ksp_max_it": 2}, {}),
+    # Right-preconditioned GMRES, the Krylov method before 2026-12-18 (flexible GMRES
+    # since): one more application of the preconditioner per solve, to build the solution.
+    "gmres_plain": ("gmres", {}, {"krylov": "gmres"}),
+    "factored_plain": ("factored", {}, {"krylov": "gmres"}),
     # The velocity block solved exactly (MUMPS): the iterations that are the Schur
     # complement approximation's alone.
     "gmres_exact_velocity": ("gmres", {"fieldsplit_u_pc_type": "lu",
@@ -296,6 +300,7 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
         "p_norm": float(p.vector.norm()),
         "velocity_amg": solver.velocity_amg,
         "block_preconditioner": solver.block_preconditioner,
+        "krylov": solver.ksp.getType(),
         "options": {k: str(v) for k, v in solver.options.items()},
     }
     if warm is not None:

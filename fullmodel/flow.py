@@ -57,7 +57,8 @@ def solver_settings(solver: Solver) -> dict:
             "operator_assembly": solver.operator_assembly,
             "step_rtol": solver.step_rtol,
             "velocity_amg": solver.stokes_velocity_amg,
-            "block_preconditioner": solver.stokes_block_preconditioner}
+            "block_preconditioner": solver.stokes_block_preconditioner,
+            "krylov": solver.stokes_krylov}
 
 
 def wall_bcs(V, chute: Chute, walls=("sides",)):

@@ -111,6 +111,14 @@ class Solver(Record):
                                              "off-diagonal block from the preconditioning "
                                              "matrix, which has none; 1.6-1.9x the "
                                              "iterations)", choices=("upper", "diagonal"))
+    stokes_krylov: str = param("fgmres", "'factored', 'iterative': the Krylov method: "
+                               "'fgmres' (flexible GMRES: it keeps the preconditioned "
+                               "vectors and builds the solution from them, since "
+                               "2026-12-18) or 'gmres' (right-preconditioned GMRES, which "
+                               "spends one more application of the preconditioner on "
+                               "building the solution: a third of a warm solve on kept "
+                               "factors); the same iterates to round-off",
+                               choices=("fgmres", "gmres"))
     blr_tolerance: float = param(0.0, "'factored': MUMPS block low-rank compression of the "
                                  "factors with this dropping tolerance (ICNTL(35), "
                                  "CNTL(7)); the factors are only GMRES's preconditioner, "
@@ -217,11 +225,12 @@ class Solver(Record):
 # baseline), selectable in a case file with these keys (dolfinx's assembly of the
 # operator: the vectorized refill came on 2026-12-17; the systems AMG of the velocity
 # block: the component AMG came later that day; GMRES's block-diagonal preconditioner in
-# effect: the upper-triangular one came on the night of 2026-12-17).
+# effect: the upper-triangular one came on the night of 2026-12-17; GMRES, not the
+# flexible GMRES of 2026-12-18).
 BASELINE_SOLVER = {"stokes": "iterative", "warm_start": False, "reuse_preconditioner": False,
                    "newton_jacobian": "every", "operator_assembly": "dolfinx",
                    **SOLVES_BEFORE_STEP_TOLERANCES, "stokes_velocity_amg": "nodal",
-                   "stokes_block_preconditioner": "diagonal"}
+                   "stokes_block_preconditioner": "diagonal", "stokes_krylov": "gmres"}
 # The reused factorization's rules before 2026-12-16 (refactorized every 2-3 steps once
 # the stripes had grown; benchmarks/results/saturation/report_point_dx1.5/README.md).
 FACTORED_BEFORE_AMORTIZED = {"stokes": "factored", "rebuild_rule": "iterations",

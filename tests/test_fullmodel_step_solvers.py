@@ -318,8 +318,12 @@ def test_a_refactorization_starts_from_the_memory_the_old_one_gave_back(comm, mo
     """The allocator kept a destroyed factorization's pages: the 4.5e5-DOF quench grew
     from 11.9 to 16.3 GB in use at its first refactorization (2026-12-17).  Now, when the
     new factorization starts, the old one's memory is back with the system, and the
-    later factorizations peak where the first one did."""
-    sim = Simulation(_case({}, "periodic", mesh={"nx": 16, "ny": 8, "nz": 4}), comm=comm)
+    later factorizations peak where the first one did.  The chute is big enough that the
+    allocator's noise stays well inside the bound: at 1.6e4 DOFs (the chute until
+    2026-12-18) a factorization's footprint was 53-61 MB and the later peaks moved by up to
+    6.5 MB inside the parallel suite, above its 10 % (two failures in about twelve runs);
+    at 3.6e4 DOFs, 164-247 MB and -29 to +7 MB in isolation (2 ranks, 1 rank)."""
+    sim = Simulation(_case({}, "periodic", mesh={"nx": 24, "ny": 10, "nz": 5}), comm=comm)
     at_factorization = []
     make_ksp = StokesSolver._make_ksp
 

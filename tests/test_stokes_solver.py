@@ -235,10 +235,10 @@ def _owned(f: fem.Function) -> np.ndarray:
                      * f.function_space.dofmap.index_map_bs].copy()
 
 
-def _warm_solve_after_a_motion(comm, method, name, step_rtol, rtol):
+def _warm_solve_after_a_motion(comm, method, name, step_rtol, rtol, **solver_kwargs):
     """The quadratic solution solved once, then the mesh stretched in z: the solver (warm,
-    with step_rtol), u and p, the exact velocity, the last solution's owned values and the
-    exact change since (the quadratic solution is exact in P2-P1)."""
+    with step_rtol and ``solver_kwargs``), u and p, the exact velocity, the last solution's
+    owned values and the exact change since (the quadratic solution is exact in P2-P1)."""
     msh = _box(comm, (2.0, 1.0, 0.5), (4, 2, 2))
     V, Q = _spaces(msh)
     eta = fem.Constant(msh, PETSc.ScalarType(1.0))
@@ -246,7 +246,7 @@ def _warm_solve_after_a_motion(comm, method, name, step_rtol, rtol):
     a, L = _manufactured_problem(V, Q, eta, v_ex, p_ex)
     solver = StokesSolver(V, Q, a, L, _bcs(V), eta, method=method,
                           options={"ksp_rtol": rtol}, prefix=f"t_{name}_{method}_",
-                          warm_start=True, step_rtol=step_rtol)
+                          warm_start=True, step_rtol=step_rtol, **solver_kwargs)
     u, p = fem.Function(V), fem.Function(Q)
     solver.solve(u, p)
     last = (_owned(u), _owned(p))
@@ -324,6 +324,55 @@ def test_directions_project_the_warm_start_on_their_best_combination(comm, metho
     with pytest.raises(ValueError, match="not both"):
         solver.solve(u, p, increment=change, directions=[change])
     solver.destroy()
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("method", ["gmres", "factored"])  # the nest and the monolithic layout
+def test_flexible_gmres_builds_its_solution_without_the_preconditioner(comm, method):
+    """Flexible GMRES (the default Krylov method) and right-preconditioned GMRES minimize
+    the same residual over the same space: the same iterations and the same solution to
+    round-off, from zero and warm after a mesh motion; GMRES applies the preconditioner
+    once more per solve, to build its solution from the Krylov basis, and flexible GMRES
+    does not (PETSc's PCApply events: per solve, iterations against iterations + 1
+    applications of the outer preconditioner, which for "gmres" nests its splits'
+    own)."""
+    PETSc.Log.begin()
+    event = PETSc.Log.Event("PCApply")
+    step_rtol, rtol = 1e-3, 1e-12
+    results = {}
+    for krylov in ("fgmres", "gmres"):
+        solver, u, p, v_ex, last, _ = _warm_solve_after_a_motion(
+            comm, method, f"krylov_{krylov}", step_rtol, rtol, krylov=krylov)
+        assert solver.ksp.getType() == krylov
+        runs = []
+        for warm in (False, True):  # from zero; from the last solution (a time step)
+            u.x.array[: last[0].size], p.x.array[: last[1].size] = last
+            if not warm:
+                u.x.array[:] = p.x.array[:] = 0.0
+                solver._solution = None  # no previous solution: the solve goes to rtol
+            u.x.scatter_forward()
+            p.x.scatter_forward()
+            before = event.getPerfInfo()["count"]
+            record = solver.solve(u, p)
+            runs.append((record.iterations, event.getPerfInfo()["count"] - before,
+                         _owned(u), _owned(p), record))
+            assert record.converged
+        results[krylov] = runs
+        solver.destroy()
+    for (its_f, apply_f, u_f, p_f, rec_f), (its_g, apply_g, u_g, p_g, rec_g) in zip(
+            results["fgmres"], results["gmres"], strict=True):
+        assert its_f == its_g >= 1  # measured: 1-13 iterations
+        assert rec_f.rtol == pytest.approx(rec_g.rtol)
+        # outer applications: its (flexible) against its + 1, each nesting the same count
+        assert apply_f * (its_g + 1) == apply_g * its_f
+        if method == "factored":
+            assert apply_f == its_f
+        for flexible, plain in ((u_f, u_g), (p_f, p_g)):
+            scale = comm.allreduce(float(np.max(np.abs(plain))), op=MPI.MAX)
+            gap = comm.allreduce(float(np.max(np.abs(flexible - plain))), op=MPI.MAX)
+            assert gap <= 10 * max(rec_g.rtol, 1e-12) * scale, (gap, scale)
+    with pytest.raises(ValueError, match="unknown Krylov method"):
+        default_options("gmres", krylov="cg")
 
 
 @pytest.mark.parametrize("method", ["gmres", "mumps"])

@@ -23,7 +23,8 @@ Methods (``method=``):
 
 ``"gmres"`` (default)
     GMRES, right-preconditioned (so ``rtol`` applies to the true residual
-    :math:`\|b - Ax\|/\|b\|`), with the block upper-triangular preconditioner
+    :math:`\|b - Ax\|/\|b\|`; flexible GMRES by default, see ``krylov`` below), with
+    the block upper-triangular preconditioner
     :math:`\begin{pmatrix} \hat A & B^T \\ 0 & -\eta^{-1}\hat M_p\end{pmatrix}^{-1}`
     (PETSc ``fieldsplit`` of Schur type, ``fact_type=upper``, with ``B^T`` taken from
     the operator: until the night of 2026-12-17 PETSc took it from the preconditioning
@@ -47,7 +48,8 @@ Methods (``method=``):
     A direct LU factorization with MUMPS of the monolithic (block-assembled)
     matrix.
 ``"factored"``
-    GMRES (right-preconditioned, true-residual ``rtol``) on the monolithic matrix,
+    GMRES (right-preconditioned, true-residual ``rtol``; flexible by default) on the
+    monolithic matrix,
     preconditioned by a MUMPS factorization of an *earlier* operator: the time
     loop's operator changes only through the mesh motion (ρ enters the right-hand
     side alone), so a factorization made a few steps before is a near-exact
@@ -57,6 +59,17 @@ Methods (``method=``):
     report's 150k-DOF chute: 2 iterations per step against 66 for ``"gmres"``; memory
     that of MUMPS (about 18 kB per DOF, measured), so it is the method up to a few
     10⁵ DOFs per node (``benchmarks/fullmodel_step_cost.py``).
+
+Krylov method of ``"gmres"`` and ``"factored"`` (``krylov=``): ``"fgmres"`` (default,
+since 2026-12-18) or ``"gmres"``.  Both minimize the same true residual over the same
+space (the preconditioner is a fixed linear operator), so their iterates agree to
+round-off.  Right-preconditioned GMRES keeps only the Krylov basis V and builds the
+solution x0 + P⁻¹(V y) at the end, one more application of the preconditioner; flexible
+GMRES keeps the preconditioned vectors Z = P⁻¹V too and builds x0 + Z y.  A warm solve
+on kept factors takes 1-2 iterations, so that last application was a third or more of
+it (one application of the factors costs 15-20 operator products): on the report's full
+chute 57 -> 34 operator products per warm solve (``benchmarks/fullmodel_step_cost.py``).
+The price is one more stored vector per iteration.
 
 The operator and the preconditioner are assembled and set up once by
 :meth:`StokesSolver.assemble_operator` and reused by every :meth:`StokesSolver.solve`
@@ -111,6 +124,7 @@ __all__ = [
     "REBUILD_RULES",
     "StokesSolver",
     "FactorCost",
+    "KRYLOV_METHODS",
     "SOLVE_TO_FACTOR_FLOP_RATE",
     "amortized_rebuild_due",
     "block_low_rank_options",
@@ -123,6 +137,9 @@ __all__ = [
 ]
 
 METHODS = ("gmres", "minres", "mumps", "factored")
+# The Krylov method of "gmres" and "factored" (module docstring): flexible GMRES saves the
+# application of the preconditioner that GMRES spends building its solution.
+KRYLOV_METHODS = ("fgmres", "gmres")
 REBUILD_RULES = ("amortized", "amortized_seconds", "iterations")
 OPERATOR_ASSEMBLIES = ("vectorized", "dolfinx")
 # dolfinx's assembly of each operator layout (the refill's reference and fall-back).
@@ -325,9 +342,9 @@ _PRESSURE_MASS = {
 
 _DEFAULTS: dict[str, dict[str, Any]] = {
     "gmres": {
-        # Right preconditioning: rtol applies to the true residual.  The
-        # preconditioner is a fixed linear operator, so plain (not flexible) GMRES.
-        "ksp_type": "gmres",
+        # ksp_type: default_options' krylov.  Right preconditioning: rtol applies to the
+        # true residual.  The preconditioner is a fixed linear operator; the flexible
+        # variant only keeps P^-1 V, to build the solution without one more application.
         "ksp_pc_side": "right",
         "ksp_gmres_restart": 100,
         "ksp_rtol": 1e-8,
@@ -356,7 +373,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         **_PRESSURE_MASS,
     },
     "factored": {
-        "ksp_type": "gmres",
+        # ksp_type: default_options' krylov (flexible GMRES unless asked otherwise)
         "ksp_pc_side": "right",
         "ksp_gmres_restart": 30,
         "ksp_rtol": 1e-8,
@@ -420,16 +437,24 @@ def component_options(options: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def default_options(method: str, velocity_amg: str = "components",
-                    block_preconditioner: str = "upper") -> dict[str, Any]:
+                    block_preconditioner: str = "upper",
+                    krylov: str = "fgmres") -> dict[str, Any]:
     """A copy of the default PETSc options (relative to the prefix) of ``method``;
     ``"gmres"`` and ``"minres"`` with the velocity AMG ``velocity_amg``, ``"gmres"`` with
-    the block preconditioner ``block_preconditioner`` (:data:`BLOCK_PRECONDITIONERS`)."""
+    the block preconditioner ``block_preconditioner`` (:data:`BLOCK_PRECONDITIONERS`),
+    ``"gmres"`` and ``"factored"`` with the Krylov method ``krylov``
+    (:data:`KRYLOV_METHODS`)."""
     if method not in _DEFAULTS:
         raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
     if block_preconditioner not in BLOCK_PRECONDITIONERS:
         raise ValueError(f"unknown block preconditioner {block_preconditioner!r}; expected "
                          f"one of {BLOCK_PRECONDITIONERS}")
+    if krylov not in KRYLOV_METHODS:
+        raise ValueError(f"unknown Krylov method {krylov!r}; expected one of "
+                         f"{KRYLOV_METHODS}")
     options = dict(_DEFAULTS[method])
+    if method in ("gmres", "factored"):
+        options["ksp_type"] = krylov
     if method in ("gmres", "minres"):
         options |= velocity_amg_options(velocity_amg, symmetric=method == "minres")
     if method == "gmres":
@@ -515,6 +540,10 @@ class StokesSolver:
         ``"gmres"``: ``"upper"`` (the block upper-triangular preconditioner) or
         ``"diagonal"`` (block-diagonal: what ``"upper"`` amounted to before the night of
         2026-12-17, about 1.6-1.9x the iterations); see :data:`BLOCK_PRECONDITIONERS`.
+    krylov:
+        ``"gmres"``, ``"factored"``: ``"fgmres"`` (flexible GMRES, no application of the
+        preconditioner to build the solution) or ``"gmres"`` (before 2026-12-18); the
+        same iterates to round-off (module docstring).
     near_nullspace:
         Attach the rigid-body modes to the velocity preconditioning matrix
         (used by GAMG, ignored by BoomerAMG).
@@ -597,6 +626,7 @@ class StokesSolver:
         velocity_pc: str = "operator",
         velocity_amg: str = "components",
         block_preconditioner: str = "upper",
+        krylov: str = "fgmres",
         near_nullspace: bool = True,
         direct_residual_tol: float = 1e-8,
         periodic: tuple[Any, Any] | None = None,
@@ -639,8 +669,9 @@ class StokesSolver:
         self.prefix = prefix
         self.velocity_amg = velocity_amg
         self.block_preconditioner = block_preconditioner
-        self.options = default_options(method, velocity_amg,
-                                       block_preconditioner) | dict(options or {})
+        self.krylov = krylov
+        self.options = default_options(method, velocity_amg, block_preconditioner,
+                                       krylov) | dict(options or {})
         self.bcs = list(bcs)
         self.velocity_pc = velocity_pc
         self.near_nullspace = near_nullspace
