@@ -326,6 +326,7 @@ def main(argv=None) -> int:
     add_output_option(ap, "JSON output (default benchmarks/results/stokes_solver_np{ranks}"
                       ".json)", type=pathlib.Path, default=None)
     ap.add_argument("--short", action="store_true", help="tiny sizes, one repeat (CI)")
+    ap.add_argument("--note", default="", help="what else ran on the machine (recorded)")
     ap.add_argument("--repeats", type=int, default=2, help="timed solves per case (best kept)")
     ap.add_argument("--mumps-max-dofs", type=float, default=2.5e5)
     ap.add_argument("--Lx", type=float, default=8.0)
@@ -396,6 +397,7 @@ def main(argv=None) -> int:
             "domain": {"Lx": args.Lx, "Ly": args.Ly, "h": args.h, "aspect": args.aspect},
             "petsc": ".".join(map(str, PETSc.Sys.getVersion())),
             "bandwidth": bandwidth,
+            "note": args.note,
             "cases": cases,
         }
         out.parent.mkdir(parents=True, exist_ok=True)
