@@ -333,9 +333,8 @@ def test_flexible_gmres_builds_its_solution_without_the_preconditioner(comm, met
     the same residual over the same space: the same iterations and the same solution to
     round-off, from zero and warm after a mesh motion; GMRES applies the preconditioner
     once more per solve, to build its solution from the Krylov basis, and flexible GMRES
-    does not (PETSc's PCApply events: per solve, iterations against iterations + 1
-    applications of the outer preconditioner, which for "gmres" nests its splits'
-    own)."""
+    does not (PETSc's PCApply events, which count the outer applications alone: the
+    splits' own nest inside them)."""
     PETSc.Log.begin()
     event = PETSc.Log.Event("PCApply")
     step_rtol, rtol = 1e-3, 1e-12
@@ -346,10 +345,11 @@ def test_flexible_gmres_builds_its_solution_without_the_preconditioner(comm, met
         assert solver.ksp.getType() == krylov
         runs = []
         for warm in (False, True):  # from zero; from the last solution (a time step)
-            u.x.array[: last[0].size], p.x.array[: last[1].size] = last
-            if not warm:
+            if warm:
+                u.x.array[: last[0].size], p.x.array[: last[1].size] = last
+            else:
                 u.x.array[:] = p.x.array[:] = 0.0
-                solver._solution = None  # no previous solution: the solve goes to rtol
+                solver._solution = None  # no last solution to stop relative to: to rtol
             u.x.scatter_forward()
             p.x.scatter_forward()
             before = event.getPerfInfo()["count"]
@@ -361,12 +361,10 @@ def test_flexible_gmres_builds_its_solution_without_the_preconditioner(comm, met
         solver.destroy()
     for (its_f, apply_f, u_f, p_f, rec_f), (its_g, apply_g, u_g, p_g, rec_g) in zip(
             results["fgmres"], results["gmres"], strict=True):
-        assert its_f == its_g >= 1  # measured: 1-13 iterations
+        # measured: 43 and 10 iterations ("gmres"), 11 and 3 ("factored", stale factors)
+        assert its_f == its_g >= 1
         assert rec_f.rtol == pytest.approx(rec_g.rtol)
-        # outer applications: its (flexible) against its + 1, each nesting the same count
-        assert apply_f * (its_g + 1) == apply_g * its_f
-        if method == "factored":
-            assert apply_f == its_f
+        assert apply_f == its_f and apply_g == its_g + 1
         for flexible, plain in ((u_f, u_g), (p_f, p_g)):
             scale = comm.allreduce(float(np.max(np.abs(plain))), op=MPI.MAX)
             gap = comm.allreduce(float(np.max(np.abs(flexible - plain))), op=MPI.MAX)

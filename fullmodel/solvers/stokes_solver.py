@@ -67,9 +67,10 @@ round-off.  Right-preconditioned GMRES keeps only the Krylov basis V and builds 
 solution x0 + P⁻¹(V y) at the end, one more application of the preconditioner; flexible
 GMRES keeps the preconditioned vectors Z = P⁻¹V too and builds x0 + Z y.  A warm solve
 on kept factors takes 1-2 iterations, so that last application was a third or more of
-it (one application of the factors costs 15-20 operator products): on the report's full
-chute 57 -> 34 operator products per warm solve (``benchmarks/fullmodel_step_cost.py``).
-The price is one more stored vector per iteration.
+it (one application of the factors costs about 16 operator products): on the report's
+full chute 49-57 -> 33-34 operator products per warm solve, the same 1.8 iterations
+(``benchmarks/fullmodel_step_cost.py``, README).  The price is one more stored vector
+per iteration (0.26 kB per DOF at a from-zero solve's 33 iterations).
 
 The operator and the preconditioner are assembled and set up once by
 :meth:`StokesSolver.assemble_operator` and reused by every :meth:`StokesSolver.solve`
@@ -669,7 +670,6 @@ class StokesSolver:
         self.prefix = prefix
         self.velocity_amg = velocity_amg
         self.block_preconditioner = block_preconditioner
-        self.krylov = krylov
         self.options = default_options(method, velocity_amg, block_preconditioner,
                                        krylov) | dict(options or {})
         self.bcs = list(bcs)
