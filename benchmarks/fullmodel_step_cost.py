@@ -186,7 +186,7 @@ CONFIGS = {
     "new-amortized-seconds": lambda chute: NEW | {"rebuild_rule": "amortized_seconds"},
     # 'new' with block low-rank factors (a cheaper, inexact preconditioner).
     "new-blr1e-4": lambda chute: NEW | {"blr_tolerance": 1e-4},
-    # ... with the projected guess: the cheapest warm solve on kept factors measured.
+    # ... with the projected guess too: the two levers of a warm solve on kept factors.
     "new-blr1e-4-projection": lambda chute: NEW | {"blr_tolerance": 1e-4,
                                                    "stokes_predictor": "projection"},
 }
