@@ -1403,9 +1403,7 @@ class StokesSolver:
         return record
 
     def _true_residual(self, b: PETSc.Vec, x: PETSc.Vec) -> float:
-        r = b.duplicate()
-        self.A.mult(x, r)
-        r.aypx(-1.0, b)
+        r = self._residual(b, x)
         norm = r.norm()
         r.destroy()
         return float(norm)
