@@ -162,6 +162,12 @@ CONFIGS = {
         "stokes_predictor": "projection", "stokes_predictor_depth": 6},
     "new-projection6": lambda chute: NEW | {"stokes_predictor": "projection",
                                             "stokes_predictor_depth": 6},
+    "iterative-warm-projection3": lambda chute: ITERATIVE_WARM | {
+        "stokes_predictor": "projection", "stokes_predictor_depth": 3},
+    "new-projection3": lambda chute: NEW | {"stokes_predictor": "projection",
+                                            "stokes_predictor_depth": 3},
+    "new-projection2": lambda chute: NEW | {"stokes_predictor": "projection",
+                                            "stokes_predictor_depth": 2},
     # The same as before 2026-12-17's last changes: the velocity block's systems AMG and
     # dolfinx's assembly of the nest on every step; and with the component AMG alone.
     "iterative-warm-nodal": lambda chute: ITERATIVE_WARM | {
@@ -186,6 +192,14 @@ CONFIGS = {
     "new-amortized-seconds": lambda chute: NEW | {"rebuild_rule": "amortized_seconds"},
     # 'new' with block low-rank factors (a cheaper, inexact preconditioner).
     "new-blr1e-4": lambda chute: NEW | {"blr_tolerance": 1e-4},
+    # Without the inlet forcing modes' flows in the guess (before 2026-12-18's morning):
+    # the lever alone, with the extrapolated guess and with the projected one.
+    "new-no-inlet": lambda chute: NEW | {"stokes_inlet_responses": False},
+    "iterative-warm-no-inlet": lambda chute: ITERATIVE_WARM | {"stokes_inlet_responses": False},
+    "new-projection-no-inlet": lambda chute: NEW | {"stokes_predictor": "projection",
+                                                    "stokes_inlet_responses": False},
+    "iterative-warm-projection-no-inlet": lambda chute: ITERATIVE_WARM | {
+        "stokes_predictor": "projection", "stokes_inlet_responses": False},
     # ... with the projected guess too: the two levers of a warm solve on kept factors.
     "new-blr1e-4-projection": lambda chute: NEW | {"blr_tolerance": 1e-4,
                                                    "stokes_predictor": "projection"},
@@ -292,6 +306,11 @@ def run_config(case: Case, solver: dict, steps: int, warmup: int, comm,
         "guess_seconds_per_solve": float(np.mean([g.get("guess_seconds", 0.0)
                                                   for g in guesses])),
         "factorizations_in_window": sim.stokes.factorizations - fact0,
+        # the inlet modes' flows (stokes_inlet_responses), warm-up steps included
+        "inlet_responses": None if sim.inlet_responses is None else {
+            "computations": sim.inlet_responses.computations,
+            "iterations": sim.inlet_responses.iterations,
+            "seconds": sim.inlet_responses.seconds},
         "rebuild_reasons": dict(sim.stokes.rebuild_reasons),
         "newton_iterations_mean": float(np.mean([r.newton_iterations for r in rec])),
         "jacobians_per_step": (sim.newton.jacobians - jac0) / steps,

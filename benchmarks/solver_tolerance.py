@@ -58,6 +58,19 @@ VARIANTS = {
     # apply the preconditioner once more per solve to build the solution).
     "predictor-gmres": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
                          "stokes_predictor": "linear", "stokes_krylov": "gmres"}, {}),
+    # The same without the inlet forcing modes' flows in the guess (the defaults before
+    # 2026-12-18's morning), with the kept factorization and with the block AMG.
+    "predictor-no-inlet": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
+                            "stokes_predictor": "linear", "stokes_inlet_responses": False},
+                           {}),
+    "iterative-no-inlet": ({"stokes": "iterative", "reuse_preconditioner": True,
+                            "stokes_predictor": "linear", "stokes_inlet_responses": False},
+                           {}),
+    # The guess projected on the last two changes, with the inlet modes' flows (the
+    # lever for stokes = "iterative"; with the kept factors it did not pay).
+    "projection3": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
+                     "stokes_predictor": "projection", "stokes_predictor_depth": 3,
+                     "stokes_inlet_responses": True}, {}),
     "rtol1e-8": (BEFORE | {"rtol": 1e-8, "newton_rtol": 1e-8}, {}),
     "rtol1e-6": (BEFORE | {"rtol": 1e-6, "newton_rtol": 1e-6}, {}),
     "half_dt": (BEFORE, {"cfl": 0.25, "reaction_safety": 0.25, "diffusion_safety": 0.2}),
@@ -75,6 +88,9 @@ VARIANTS = {
                     "stokes_predictor": "projection"}, {}),
     "iterative-projection": ({"stokes": "iterative", "reuse_preconditioner": True,
                               "stokes_predictor": "projection"}, {}),
+    "iterative-projection3": ({"stokes": "iterative", "reuse_preconditioner": True,
+                               "stokes_predictor": "projection", "stokes_predictor_depth": 3,
+                               "stokes_inlet_responses": True}, {}),
 }
 DEFAULT_VARIANTS = ("rtol1e-10", "step_rtol1e-4", "newton_step_rtol1e-4", "predictor",
                     "half_dt")

@@ -11,6 +11,10 @@ the last step's flow (the reference the step tolerance is a fraction of):
 - ``linear``: the last two flows extrapolated (``stokes_predictor = "linear"``);
 - ``projection{k}``: the last flow plus the combination of the last k flows' changes
   that minimizes the residual (``"projection"`` with ``stokes_predictor_depth = k``);
+- ``linear_inlet``, ``projection{k}_inlet``: the same with the inlet forcing's part of the
+  flow split off (``stokes_inlet_responses``): its change from the inlet modes' flows,
+  computed at the first measured step and after each set-up of the kept preconditioner
+  (as in the time loop), the history's guess for the rest;
 
 and how the residual splits for the last flow and for ``projection4``: the Dirichlet
 rows (the inlet's noisy velocity, the no-slip bottom, the walls), the pressure rows, the
@@ -42,11 +46,16 @@ from fullmodel_step_cost import ITERATIVE_WARM, chute_case  # noqa: E402
 from common.cli import add_output_option  # noqa: E402
 from common.serialize import json_dumps  # noqa: E402
 from fullmodel.case import Case  # noqa: E402
+from fullmodel.inlet_response import InletResponses  # noqa: E402
 from fullmodel.output import write_atomic  # noqa: E402
 from fullmodel.simulation import Simulation  # noqa: E402
-from fullmodel.solvers.predictor import LinearExtrapolation, SolutionProjection  # noqa: E402
+from fullmodel.solvers.predictor import (  # noqa: E402
+    KnownForcing,
+    LinearExtrapolation,
+    SolutionProjection,
+)
 
-SCHEMA = "warm_start_guesses/1"
+SCHEMA = "warm_start_guesses/2"  # 2: the guesses with the inlet forcing split off
 DEPTHS = (2, 3, 4, 6, 8)
 
 
@@ -74,6 +83,13 @@ class GuessProbe:
         # The time loop's own predictors, fed with every solve's flow.
         self.linear = LinearExtrapolation()
         self.changes = SolutionProjection(depth=max(DEPTHS))
+        # ... and with the inlet forcing's part split off (a noisy inlet only)
+        self.responses = self.split_linear = self.split_changes = None
+        if sim.inlet is not None and sim.inlet.forcing_modes:
+            self.responses = InletResponses(sim.inlet, sim.rho, self.stokes)
+            a = sim.inlet.forcing_coefficients
+            self.split_linear = KnownForcing(LinearExtrapolation(), a)
+            self.split_changes = KnownForcing(SolutionProjection(depth=max(DEPTHS)), a)
         self.t_last: float | None = None
         self.rows: list[dict] = []
         self._solve = self.stokes.solve
@@ -111,13 +127,50 @@ class GuessProbe:
                 projected.destroy()
             for vec in (guess, r):
                 vec.destroy()
+        if self.split_linear is not None:
+            self._measure_split(row, b, x, n0)
         for vec in (x, r0):
             vec.destroy()
         return row
 
+    def _measure_split(self, row: dict, b: PETSc.Vec, x: PETSc.Vec, n0: float) -> None:
+        """The guesses with the inlet forcing's part split off, into ``row``."""
+        S, t = self.stokes, self.sim.t
+        increment = self.split_linear.guess(t)["increment"]
+        if increment is not None:
+            guess = x.copy()
+            S._add_owned(guess, *increment)
+            r = S._residual(b, guess)
+            row["linear_inlet"] = r.norm() / n0
+            for vec in (guess, r):
+                vec.destroy()
+        split = self.split_changes.guess(t)
+        changes = split.get("directions") or []
+        if split.get("increment") is None:
+            return
+        for depth in DEPTHS:
+            if len(changes) < depth - 1:
+                continue
+            guess = x.copy()
+            S._add_owned(guess, *split["increment"])
+            r = S._residual(b, guess)
+            n_forced = r.norm()
+            S._project_guess(guess, r, changes[: depth - 1])
+            row[f"projection{depth}_inlet"] = S.guess_residual_reduction * n_forced / n0
+            if depth == 4:
+                projected = S._residual(b, guess)
+                row["projection4_inlet_split"] = self._split(projected, n0)
+                projected.destroy()
+            for vec in (guess, r):
+                vec.destroy()
+
     def solve(self, u, p, increment=None, directions=None):
         t = self.sim.t
         # (a step redone from an earlier time clears both histories)
+        if self.responses is not None and self.responses.due():
+            responses = self.responses.compute()
+            for split in (self.split_linear, self.split_changes):
+                split.set_responses(responses)
         predicted, changes = self.linear.increment(t), self.changes.directions(t)
         row = None if predicted is None else self.measure(u, p, predicted, changes)
         record = self._solve(u, p, increment=increment, directions=directions)
@@ -127,17 +180,21 @@ class GuessProbe:
         flow = (u.x.array[: self.n_u], p.x.array[: self.n_p])
         self.linear.record(t, flow)
         self.changes.record(t, flow)
+        if self.split_linear is not None:
+            self.split_linear.record(t, flow)
+            self.split_changes.record(t, flow)
         self.t_last = t
         return record
 
 
 def _medians(rows: list[dict]) -> dict:
-    keys = ["linear"] + [f"projection{d}" for d in DEPTHS]
+    keys = ["linear"] + [f"projection{d}" for d in DEPTHS] + ["linear_inlet"] + [
+        f"projection{d}_inlet" for d in DEPTHS]
     out = {"steps": len(rows)}
     for k in keys:
         values = [r[k] for r in rows if k in r]
         out[k] = float(np.median(values)) if values else None
-    for part in ("last_flow", "projection4_split"):
+    for part in ("last_flow", "projection4_split", "projection4_inlet_split"):
         values = [r[part] for r in rows if part in r]
         if values:
             out[part] = {k: float(np.median([v[k] for v in values])) for k in values[0]}

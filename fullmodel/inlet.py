@@ -131,19 +131,21 @@ class InletNoise:
         half = 0.5 * np.asarray(omega, dtype=float) * self.correlation_time
         return np.sinc(half / np.pi) ** 4
 
-    def __call__(self, y: np.ndarray, t: float) -> np.ndarray:
-        c = self.coefficients(t)
+    def mode_shapes(self, y: np.ndarray) -> np.ndarray:
+        """(len(y), K): ξ(y, t) = mode_shapes(y) @ coefficients(t), the modes scaled so
+        that the mean square of ξ is one."""
         m = np.arange(self.modes + 1)
         if self.periodic:  # the sines' coefficients follow the cosines' (m = 1..M)
             phase = 2 * np.pi * np.outer(np.asarray(y, float), m) / self.Ly
             basis = np.hstack([np.cos(phase), np.sin(phase[:, 1:])])
-            norm = math.sqrt((2.0 / 3.0) * (1.0 + self.modes))
-            return basis @ c / norm
+            return basis / math.sqrt((2.0 / 3.0) * (1.0 + self.modes))
         basis = np.cos(np.pi * np.outer(np.asarray(y, float), m) / self.Ly)
         # E[c²] = 1 at the knots, 2/3 on average between them; the m = 0 mode has
         # mean square 1 over y, the others 1/2.
-        norm = math.sqrt((2.0 / 3.0) * (1.0 + 0.5 * self.modes))
-        return basis @ c / norm
+        return basis / math.sqrt((2.0 / 3.0) * (1.0 + 0.5 * self.modes))
+
+    def __call__(self, y: np.ndarray, t: float) -> np.ndarray:
+        return self.mode_shapes(y) @ self.coefficients(t)
 
 
 def p2_interpolate(zq: np.ndarray, z: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -214,6 +216,41 @@ class Inlet:
         self.rho_in.x.scatter_forward()
         self.v_in.x.scatter_forward()
         self.time = t
+
+    # -- the forcing's modes (fullmodel.inlet_response) ---------------------------------
+    @property
+    def forcing_modes(self) -> int:
+        """K, the number of modes whose time-dependent coefficients make the inlet data:
+        (1 - ρ_in, v_in) = column state + Σ_k a_k(t) (mode k's data); 0 for a steady
+        inlet (ε = 0, or the steady ``InletMode``)."""
+        if self.eps == 0.0 or not hasattr(self.noise, "mode_shapes"):
+            return 0
+        return self.noise.mode_shapes(np.zeros(1)).shape[1]
+
+    def forcing_coefficients(self, t: float) -> np.ndarray:
+        """a(t) = ε c(t), the K coefficients of the modes at time t."""
+        if not self.forcing_modes:
+            return np.zeros(0)
+        return self.eps * self.noise.coefficients(t)
+
+    def write_mode(self, k: int, rho: fem.Function) -> None:
+        """Mode k's data alone, the derivative of the inlet data by a_k: v_in = ξ_k(y)
+        vx_col(z) x̂, and in ``rho`` (the flow's ρ) 1 - ρ = ξ_k(y) (1 - ρ_col(z)) at the
+        inlet's dofs, 1 - ρ = 0 elsewhere. ``set_time`` restores v_in; ``rho`` is the
+        caller's to restore."""
+        if not 0 <= k < self.forcing_modes:
+            raise ValueError(f"forcing mode {k} of {self.forcing_modes}")
+        col = self.column
+        shape = self.noise.mode_shapes(self._rho_xyz[:, 1])[:, k]
+        rho.x.array[:] = 1.0
+        rho.x.array[self._rho_dofs] = 1.0 - shape * (1.0 - p2_interpolate(
+            self._rho_xyz[:, 2], col.z, col.rho))
+        shape = self.noise.mode_shapes(self._v_xyz[:, 1])[:, k]
+        values = self.v_in.x.array.reshape(-1, 3)
+        values[:] = 0.0
+        values[self._v_dofs, 0] = shape * p2_interpolate(self._v_xyz[:, 2], col.z, col.vx)
+        rho.x.scatter_forward()
+        self.v_in.x.scatter_forward()
 
     def profile_rho(self, z: np.ndarray) -> np.ndarray:
         return p2_interpolate(z, self.column.z, self.column.rho)

@@ -149,12 +149,23 @@ class Solver(Record):
                                   "the step tolerance stays relative to the change since "
                                   "the last step), from the last step's plus the "
                                   "combination of the last stokes_predictor_depth steps' "
-                                  "changes that minimizes the residual ('projection'), or "
+                                  "changes that minimizes the residual ('projection': "
+                                  "with stokes = 'iterative' it pays, 13 -> 10.7 "
+                                  "iterations a step on the report's full chute), or "
                                   "from the last step's ('none')",
                                   choices=("linear", "projection", "none"))
-    stokes_predictor_depth: int = param(4, "'projection': the number of last steps' flows "
+    stokes_predictor_depth: int = param(3, "'projection': the number of last steps' flows "
                                         "whose changes the guess is projected on (one "
-                                        "operator product per change)", range=(2, 20))
+                                        "operator product per change; 4 until 2026-12-18: "
+                                        "with stokes_inlet_responses 3 takes the same "
+                                        "iterations)", range=(2, 20))
+    stokes_inlet_responses: bool = param(True, "with stokes_predictor and a noisy inlet: "
+                                         "the guess adds the exact change of the inlet "
+                                         "forcing's part of the flow (each forcing mode's "
+                                         "flow solved once per preconditioner set-up, "
+                                         "fullmodel.inlet_response), so the noise's kinks "
+                                         "in time cost no iterations; the history "
+                                         "predicts the rest")
     reuse_preconditioner: bool = param(True, "'iterative': keep the AMG set-up of an "
                                        "earlier mesh across steps, rebuilt by the rules "
                                        "below ('factored' always keeps its factorization)")

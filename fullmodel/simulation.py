@@ -32,10 +32,11 @@ refactorizes at the same steps — or once the surface has moved by
 ``rebuild_surface_change``·h0),
 from the previous step's (v, p) (``stokes_predictor = "linear"``: plus the change the last
 two steps extrapolate to; ``"projection"``: plus the combination of the last steps' changes
-that minimizes the residual); Newton becomes a chord iteration.  The tolerances are
-unchanged, so the results agree with fresh factorizations to solver tolerance
-(``tests/test_fullmodel_step_solvers.py``); the baseline configuration is
-``fullmodel.params.BASELINE_SOLVER``.
+that minimizes the residual; with a noisy inlet, ``stokes_inlet_responses``, the inlet
+forcing's part of that change exactly, from each forcing mode's flow); Newton becomes a
+chord iteration.  The tolerances are unchanged, so the results agree with fresh
+factorizations to solver tolerance (``tests/test_fullmodel_step_solvers.py``); the
+baseline configuration is ``fullmodel.params.BASELINE_SOLVER``.
 """
 
 from __future__ import annotations
@@ -58,9 +59,10 @@ from .case import Case
 from .column import ColumnError, solve_column
 from .flow import FlowProblem, solver_settings
 from .inlet import Inlet, InletError, InletMode, InletNoise, inflow_column, p2_interpolate
+from .inlet_response import InletResponses
 from .order_parameter import OrderParameterProblem, cell_peclet
 from .solvers.periodic import PeriodicMap
-from .solvers.predictor import LinearExtrapolation, SolutionProjection
+from .solvers.predictor import KnownForcing, LinearExtrapolation, SolutionProjection
 from .solvers.records import SolverError
 from .solvers.stokes_solver import FactorizationMemoryError
 from .stokes import taylor_hood_spaces
@@ -185,9 +187,15 @@ class Simulation:
         # or the last one plus the last changes' best combination ('direct' factorizes
         # every step and takes no guess).
         self.flow_predictor = None
+        self.inlet_responses = None  # the inlet forcing modes' flows (with the predictor)
         if sp.warm_start and sp.stokes != "direct" and sp.stokes_predictor != "none":
             self.flow_predictor = (LinearExtrapolation() if sp.stokes_predictor == "linear"
                                    else SolutionProjection(sp.stokes_predictor_depth))
+            if sp.stokes_inlet_responses and self.inlet is not None \
+                    and self.inlet.forcing_modes:
+                self.inlet_responses = InletResponses(self.inlet, self.rho, self.stokes)
+                self.flow_predictor = KnownForcing(self.flow_predictor,
+                                                   self.inlet.forcing_coefficients)
 
         # Free surface.
         self.forms = SurfaceFluxForms(grid, self.u, self.rho, self.h_fun)
@@ -269,6 +277,8 @@ class Simulation:
             * self.h0)
         factorizations = self.stokes.factorizations
         self.stokes.update_operator(rebuild="surface" if moved else False)
+        if self.inlet_responses is not None and self.inlet_responses.due():
+            self.flow_predictor.set_responses(self.inlet_responses.compute())
         predictor = self.flow_predictor
         guess = {} if predictor is None else predictor.guess(self.t)
         # may refactorize (stale)

@@ -42,6 +42,23 @@ def test_warm_start_guesses_short(tmp_path):
         parts = row["last_flow"]
         total = sum(v * v for v in parts.values())
         assert total == pytest.approx(1.0, rel=1e-10)  # the split covers every row once
+        depths = [d for d in (2, 3, 4, 6, 8) if f"projection{d}_inlet" in row]
+        for a, b in zip(depths[:-1], depths[1:], strict=True):
+            assert row[f"projection{b}_inlet"] <= row[f"projection{a}_inlet"] * (1 + 1e-10)
+    # With the inlet forcing split off, the extrapolation is the same where the noise is
+    # linear over its three times (no knot since the solve before the last), and better
+    # where a knot lies among them.
+    tau = data["correlation_time"]
+    rows = data["per_step"]
+    spans = {"linear": [], "kinked": []}
+    for before, row in zip(rows[:-1], rows[1:], strict=True):
+        kinked = int(before["t_last"] // tau) != int(row["t"] // tau)
+        spans["kinked" if kinked else "linear"].append(row)
+        if kinked:
+            assert row["linear_inlet"] < row["linear"], row
+        else:
+            assert row["linear_inlet"] == pytest.approx(row["linear"], rel=1e-6), row
+    assert spans["kinked"], "the short run saw no knot of the inlet noise"
 
 
 @pytest.mark.serial

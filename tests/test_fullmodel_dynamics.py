@@ -231,6 +231,46 @@ def test_inlet_data_are_the_column_profile_times_the_forcing():
     assert np.allclose(1 - rho, g * (1 - inlet.profile_rho(z[:, 2])), rtol=0, atol=1e-14)
 
 
+@pytest.mark.parametrize("sides", ["walls", "periodic"])
+def test_inlet_data_are_the_column_state_plus_the_forcing_modes(sides):
+    """(1 - ρ_in, v_in) = the column's + Σ_k a_k(t) (mode k's data), at knots and between
+    them: the split the Stokes guess's inlet responses rest on (fullmodel.inlet_response);
+    a steady inlet has no modes."""
+    case = _case(mesh={"nx": 2, "nz": 3, "sides": sides},
+                 inlet={"eps": 0.1, "seed": 2, "modes": 3})
+    sim = Simulation(case, comm=MPI.COMM_SELF)
+    inlet = sim.inlet
+    assert inlet.forcing_modes == (7 if sides == "periodic" else 4)
+    scratch = fem.Function(sim.Vrho)
+    modes = []
+    for k in range(inlet.forcing_modes):
+        inlet.write_mode(k, scratch)
+        modes.append((1 - scratch.x.array[inlet._rho_dofs],
+                      inlet.v_in.x.array.reshape(-1, 3)[inlet._v_dofs].copy()))
+    z_rho = sim.Vrho.tabulate_dof_coordinates()[inlet._rho_dofs, 2]
+    z_v = sim.V.tabulate_dof_coordinates()[inlet._v_dofs, 2]
+    for t in (0.0, 0.37, 1.0, 2.5):
+        inlet.set_time(t)
+        a = inlet.forcing_coefficients(t)
+        one_minus_rho = (1 - inlet.profile_rho(z_rho)) + sum(
+            a_k * m[0] for a_k, m in zip(a, modes, strict=True))
+        v = sum(a_k * m[1] for a_k, m in zip(a, modes, strict=True))
+        v[:, 0] += inlet.profile_vx(z_v)
+        np.testing.assert_allclose(1 - inlet.rho_in.x.array[inlet._rho_dofs], one_minus_rho,
+                                   rtol=0, atol=1e-14)
+        np.testing.assert_allclose(inlet.v_in.x.array.reshape(-1, 3)[inlet._v_dofs], v,
+                                   rtol=0, atol=1e-14)
+        assert np.max(np.abs(a)) > 0.01
+    with pytest.raises(ValueError, match="forcing mode"):
+        inlet.write_mode(inlet.forcing_modes, scratch)
+    # with the default solver (a warm start, the responses on), only a noisy inlet has them
+    steady, noisy = (Simulation(_case(mesh={"nx": 2, "nz": 3}, solver={"stokes": "factored"},
+                                      inlet={"eps": 0.1, "forcing": forcing}),
+                                comm=MPI.COMM_SELF) for forcing in ("mode", "noise"))
+    assert steady.inlet.forcing_modes == 0 and steady.inlet_responses is None
+    assert noisy.inlet_responses is not None
+
+
 def test_hyperdiffusion_conserves_mass_and_damps_the_two_cell_mode():
     from fullmodel.surface import FreeSurface
 

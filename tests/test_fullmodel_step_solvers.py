@@ -16,6 +16,7 @@ from petsc4py import PETSc
 
 from common.memory import resident_mb
 from fullmodel.case import Case
+from fullmodel.inlet_response import InletResponses
 from fullmodel.params import (
     BASELINE_SOLVER,
     FACTORED_BEFORE_AMORTIZED,
@@ -110,6 +111,63 @@ def test_the_extrapolated_warm_start_gives_the_same_run_in_fewer_iterations(side
                   for k, sim in runs.items()}
     assert iterations["linear"] < iterations["none"], iterations
     assert iterations["projection"] < iterations["none"], iterations
+
+
+@pytest.mark.slow  # 6-50 s: out of the quick subset
+def test_the_inlet_modes_flows_superpose_and_take_the_noise_kinks_out_of_the_guess():
+    """``stokes_inlet_responses``: the flows R_k of the inlet forcing's modes superpose to
+    the flow of the inlet's whole forcing at any time, as the flow's linearity in its data
+    demands (an independent solve, ρ ≡ 1 inside: the inlet's data alone); with them the
+    extrapolated guess of GMRES (block AMG, every solve to rtol) needs fewer iterations at
+    the steps whose extrapolation spans a knot of the noise, and the run is the one
+    without them to solver tolerance."""
+    runs = {}
+    for responses in (False, True):
+        sim = Simulation(_case(SOLVE_TO_RTOL | {"stokes": "iterative",
+                                                "stokes_predictor": "linear",
+                                                "stokes_inlet_responses": responses}),
+                         comm=MPI.COMM_SELF)
+        sim.run()
+        runs[responses] = sim
+    plain, split = runs[False], runs[True]
+    assert plain.inlet_responses is None and split.inlet_responses.computations >= 1
+    _agree(split, plain)
+    tau = split.case.inlet.correlation_time
+    times = [0.0] + [r.t for r in split.records]
+    kinked = [i for i in range(2, len(split.records))  # the solve at times[i]
+              if np.floor(times[i - 2] / tau) != np.floor(times[i] / tau)]
+    assert kinked
+    its = {k: sum(sim.records[i].stokes_iterations for i in kinked)
+           for k, sim in runs.items()}
+    assert its[True] < its[False], its
+    # Superposition at the end's time: the inlet's forcing alone (its data minus the
+    # column's) against Σ a_k(t) R_k on this operator.
+    inlet, stokes, rho = split.inlet, split.stokes, split.rho
+    # at the solves' rtol (the time loop's are at RESPONSE_RTOL: they only make a guess)
+    responses = InletResponses(inlet, rho, stokes, rtol=stokes._rtol).compute()
+    n_u, n_p = stokes.owned_sizes
+    rho_saved = rho.x.array.copy()
+    u, p = fem.Function(split.V), fem.Function(split.Q)
+    flows, eps0 = [], inlet.eps
+    for eps in (eps0, 0.0):  # the noisy inlet's data alone, and the column's
+        inlet.eps = eps
+        inlet.set_time(split.t)
+        rho.x.array[:] = 1.0
+        rho.x.array[inlet._rho_dofs] = inlet.rho_in.x.array[inlet._rho_dofs]
+        u.x.array[:] = 0.0
+        p.x.array[:] = 0.0
+        stokes.solve_detached(u, p)
+        flows.append((u.x.array[:n_u].copy(), p.x.array[:n_p].copy()))
+    rho.x.array[:] = rho_saved
+    inlet.eps = eps0
+    a = inlet.forcing_coefficients(split.t)
+    assert a.shape == (inlet.forcing_modes,) and np.max(np.abs(a)) > 0
+    for part in (0, 1):
+        forced = sum(a_k * r[part] for a_k, r in zip(a, responses, strict=True))
+        difference = flows[0][part] - flows[1][part]
+        assert np.max(np.abs(difference)) > 1e-3 * np.max(np.abs(flows[1][part]))
+        np.testing.assert_allclose(forced, difference, rtol=0,
+                                   atol=1e-7 * np.max(np.abs(difference)))
 
 
 @pytest.mark.slow  # 6-50 s: out of the quick subset

@@ -321,9 +321,45 @@ def test_directions_project_the_warm_start_on_their_best_combination(comm, metho
     assert reductions["hidden"] < 1e-8  # measured 1e-14-1e-13
     assert hidden.iterations == 0 < none.iterations <= random.iterations
     assert reductions["random"] <= 1.0
-    with pytest.raises(ValueError, match="not both"):
-        solver.solve(u, p, increment=change, directions=[change])
+    # An increment and directions together (the inlet forcing's exact change and the
+    # history's): the projection starts from the guess with the increment, here half the
+    # change, and finds the other half along the direction.
+    u.x.array[: last[0].size], p.x.array[: last[1].size] = last
+    u.x.scatter_forward()
+    p.x.scatter_forward()
+    both = solver.solve(u, p, increment=(0.5 * change[0], 0.5 * change[1]),
+                        directions=[change, noise[0]])
+    assert both.info["guess_residual_reduction"] < 1e-8 and both.iterations == 0
+    assert both.rtol == pytest.approx(none.rtol)
     solver.destroy()
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("method", ["gmres", "factored"])  # the nest and the monolithic layout
+def test_a_detached_solve_leaves_the_next_warm_solve_as_it_was(comm, method):
+    """``solve_detached`` (the inlet modes' flows, fullmodel.inlet_response) solves from
+    the values it is given to rtol, and the next warm solve does not see it: the same
+    step tolerance, iterations and solution as without it, and its set-up time still
+    reported."""
+    step_rtol, rtol = 1e-3, 1e-12
+    results = []
+    for detached in (False, True):
+        solver, u, p, v_ex, last, change = _warm_solve_after_a_motion(
+            comm, method, f"detached{int(detached)}", step_rtol, rtol)
+        if detached:
+            u2, p2 = fem.Function(u.function_space), fem.Function(p.function_space)
+            record = solver.solve_detached(u2, p2)  # from zero, on the moved mesh
+            err, nrm = _l2_error(u2, v_ex)
+            assert record.converged and record.rtol == pytest.approx(rtol)
+            assert record.iterations > 0 and err / nrm < 1e-8
+        record = solver.solve(u, p)
+        results.append((record, _owned(u), _owned(p)))
+        solver.destroy()
+    (a, ua, pa), (b, ub, pb) = results
+    assert a.rtol > 100 * rtol and b.rtol == pytest.approx(a.rtol, rel=1e-12)
+    assert b.iterations == a.iterations and (b.setup_time > 0) == (a.setup_time > 0)
+    for x, y in ((ua, ub), (pa, pb)):
+        np.testing.assert_allclose(y, x, rtol=0, atol=1e-10 * np.max(np.abs(x)))
 
 
 @pytest.mark.parallel

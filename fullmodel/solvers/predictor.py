@@ -19,15 +19,21 @@ theirs or than the last solution's, at the inlet noise's turns too.
 
 A time at or before the last one (a step redone after a rollback, a restart) clears the
 history: the next two solves are not predicted.
+
+:class:`KnownForcing` wraps either of them for a solution that is, in part, a known
+combination x = x_free + Σ_k a_k(t) R_k of fixed responses R_k with known coefficients
+a(t) (the inlet's forcing modes, :mod:`fullmodel.inlet_response`): the history keeps
+x_free, and the guess adds the forced part's exact change, R (a(t) - a(t_last)), to the
+prediction of x_free's; kinks of a(t) then cost nothing.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
-__all__ = ["LinearExtrapolation", "SolutionProjection"]
+__all__ = ["KnownForcing", "LinearExtrapolation", "SolutionProjection"]
 
 
 class _SolutionHistory:
@@ -102,3 +108,71 @@ class SolutionProjection(_SolutionHistory):
     def guess(self, t: float) -> dict:
         """The Stokes solve's keyword for time ``t`` (:meth:`StokesSolver.solve`)."""
         return {"directions": self.directions(t)}
+
+
+class KnownForcing:
+    """A history predictor for x = x_free + Σ_k a_k(t) R_k, with a(t) given by
+    ``coefficients`` and the responses R_k (tuples of parts, like the solutions) set
+    by :meth:`set_responses`; until then, ``predictor`` alone."""
+
+    def __init__(self, predictor: _SolutionHistory,
+                 coefficients: Callable[[float], np.ndarray]):
+        self.predictor = predictor
+        self.coefficients = coefficients
+        self.responses: list[tuple[np.ndarray, ...]] | None = None
+        self._last: tuple[float, np.ndarray] | None = None  # (t, a(t)) of the last solve
+
+    @property
+    def predictions(self) -> int:
+        return self.predictor.predictions
+
+    def set_responses(self, responses: Sequence[Sequence[np.ndarray]]) -> None:
+        """New R_k (another mesh's): the kept solutions are split again with them (their
+        x_free had the old ones'); the first set, or one of other shapes, starts the
+        history again."""
+        new = [tuple(np.array(part, copy=True) for part in r) for r in responses]
+        old, self.responses = self.responses, new
+        shapes = [[part.shape for part in r] for r in new]
+        if not old or [[part.shape for part in r] for r in old] != shapes:
+            self.predictor.reset()
+            return
+        history = self.predictor._history
+        for i, (t, parts) in enumerate(history):
+            a = np.asarray(self.coefficients(t), dtype=float)
+            history[i] = (t, tuple(x + f_old - f_new for x, f_old, f_new in zip(
+                parts, _combination(old, a), _combination(new, a), strict=True)))
+
+    def reset(self) -> None:
+        self.predictor.reset()
+        self._last = None
+
+    def _forced(self, a: np.ndarray) -> tuple[np.ndarray, ...]:
+        return _combination(self.responses, a)
+
+    def record(self, t: float, parts: Sequence[np.ndarray]) -> None:
+        if not self.responses:
+            self.predictor.record(t, parts)
+            self._last = None
+            return
+        a = np.asarray(self.coefficients(t), dtype=float)
+        self.predictor.record(t, [x - f for x, f in zip(parts, self._forced(a), strict=True)])
+        self._last = (float(t), a)
+
+    def guess(self, t: float) -> dict:
+        """The wrapped predictor's guess for x_free, with the forced part's change since
+        the last solve added to its ``increment``."""
+        guess = self.predictor.guess(t)  # (a time not after the last clears its history)
+        if not self.responses or self._last is None or t <= self._last[0]:
+            return guess
+        forced = self._forced(np.asarray(self.coefficients(t), dtype=float) - self._last[1])
+        increment = guess.get("increment")
+        if increment is not None:
+            forced = tuple(f + i for f, i in zip(forced, increment, strict=True))
+        return guess | {"increment": forced}
+
+
+def _combination(responses: Sequence[Sequence[np.ndarray]], a: np.ndarray
+                 ) -> tuple[np.ndarray, ...]:
+    """Σ_k a_k R_k for each part."""
+    return tuple(sum(a_k * r[i] for a_k, r in zip(a, responses, strict=True))
+                 for i in range(len(responses[0])))

@@ -1116,7 +1116,8 @@ class StokesSolver:
         (:mod:`fullmodel.solvers.predictor`).  ``directions`` instead: changes
         (du, dp) whose combination is added to the guess, the one that minimizes the
         true residual ‖b - A x0‖ on this operator (one product with A per direction;
-        :meth:`_project_guess`).  A solve on a kept
+        :meth:`_project_guess`); with both, the projection starts from the guess with the
+        increment (one more product).  A solve on a kept
         preconditioner of an earlier operator that does not converge (``"factored"``:
         within ``STALE_MAX_ITERATIONS``) is made again on a preconditioner rebuilt for
         this operator (counted in ``rebuild_reasons["stale"]``; the record sums both).
@@ -1128,8 +1129,6 @@ class StokesSolver:
         self._rtol_now = None  # set from this solve's initial guess, kept for a retry
         self._warm_from_solution = (self._solution is not None and self._solution[0] is u
                                     and self._solution[1] is p)
-        if increment is not None and directions:
-            raise ValueError("give a solve an increment or directions, not both")
         self._increment = increment if self._warm_from_solution else None
         self._directions = list(directions or ()) if self._warm_from_solution else []
         self.guess_residual_reduction = None
@@ -1147,6 +1146,30 @@ class StokesSolver:
                 info={**retry.info, "stale_attempt": record.summary()})
         self._solution = (u, p) if record.converged and self.warm_start else None
         return self._checked(record)
+
+    def solve_detached(self, u: fem.Function, p: fem.Function,
+                       rtol: float | None = None) -> SolveRecord:
+        """A solve outside the time loop's sequence of warm solves (the inlet modes'
+        responses, :mod:`fullmodel.inlet_response`): for the current right-hand side, from
+        the values of ``u`` and ``p`` (with ``warm_start``; else from zero), to the solver's
+        rtol or the larger ``rtol``, on the current preconditioner.  The next
+        :meth:`solve`'s warm start, step tolerance and set-up time, and the rebuild rule's
+        record of solves, are left as they were.  Returns the checked record; raises
+        :class:`SolverError` if it did not converge."""
+        if self.ksp is None:
+            self.assemble_operator()
+        saved = self._solution, self._setup_pending
+        self._solution, self._setup_pending = None, 0.0
+        self._rtol_now = None if rtol is None or self.method == "mumps" else max(
+            float(rtol), self._rtol)
+        self._warm_from_solution = False
+        self._increment, self._directions = None, []
+        try:
+            record = self._solve_once(u, p)
+        finally:
+            self._solution, self._setup_pending = saved
+            self._rtol_now = None
+        return check(self.ksp, record)
 
     def _set_tolerance(self, b: PETSc.Vec, x: PETSc.Vec) -> PETSc.Vec | None:
         """This solve's relative tolerance (against ‖b‖): rtol, or with ``step_rtol`` and
@@ -1212,7 +1235,10 @@ class StokesSolver:
                 return
             if increment is not None:
                 self._add_owned(x, *increment)
-            elif directions:
+                if directions and residual is not None:  # of the guess before it
+                    residual.destroy()
+                    residual = None
+            if directions:
                 if residual is None:
                     residual = self._residual(b, x)
                 self._project_guess(x, residual, directions)
