@@ -18,7 +18,8 @@ The responses belong to one mesh.  They are computed at the first solve and agai
 each preconditioner set-up of a solver that keeps its preconditioner across steps (then
 the solves are cheap: one or two iterations on fresh factors), each started from the
 last response of its mode; between set-ups the mesh moves, but little at the inlet,
-where h = h0 is held.  Measured on the report's full chute (2 ranks, 20 steps, τ = 2):
+where h = h0 is held.  Measured on the report's full chute (2 ranks, 20 steps, τ = 2;
+a scratch probe):
 responses kept from the first step and recomputed at every step gave guesses whose
 residuals agree to 3 digits.
 """
