@@ -163,11 +163,14 @@ CONFIGS = {
     "new-projection6": lambda chute: NEW | {"stokes_predictor": "projection",
                                             "stokes_predictor_depth": 6},
     "iterative-warm-projection3": lambda chute: ITERATIVE_WARM | {
-        "stokes_predictor": "projection", "stokes_predictor_depth": 3},
+        "stokes_predictor": "projection", "stokes_predictor_depth": 3,
+        "stokes_inlet_responses": True},
     "new-projection3": lambda chute: NEW | {"stokes_predictor": "projection",
-                                            "stokes_predictor_depth": 3},
+                                            "stokes_predictor_depth": 3,
+                                            "stokes_inlet_responses": True},
     "new-projection2": lambda chute: NEW | {"stokes_predictor": "projection",
-                                            "stokes_predictor_depth": 2},
+                                            "stokes_predictor_depth": 2,
+                                            "stokes_inlet_responses": True},
     # The same as before 2026-12-17's last changes: the velocity block's systems AMG and
     # dolfinx's assembly of the nest on every step; and with the component AMG alone.
     "iterative-warm-nodal": lambda chute: ITERATIVE_WARM | {
@@ -192,8 +195,16 @@ CONFIGS = {
     "new-amortized-seconds": lambda chute: NEW | {"rebuild_rule": "amortized_seconds"},
     # 'new' with block low-rank factors (a cheaper, inexact preconditioner).
     "new-blr1e-4": lambda chute: NEW | {"blr_tolerance": 1e-4},
-    # Without the inlet forcing modes' flows in the guess (before 2026-12-18's morning):
-    # the lever alone, with the extrapolated guess and with the projected one.
+    # With and without the inlet forcing modes' flows in the guess (opt-in; the default of
+    # 2026-12-18's morning, when fullmodel_step_cost_inlet_responses.json was run: its
+    # 'new' and 'iterative-warm' had them, see each record's solver): the lever alone,
+    # with the extrapolated guess and with the projected one.
+    "new-inlet": lambda chute: NEW | {"stokes_inlet_responses": True},
+    "iterative-warm-inlet": lambda chute: ITERATIVE_WARM | {"stokes_inlet_responses": True},
+    "new-projection-inlet": lambda chute: NEW | {"stokes_predictor": "projection",
+                                                 "stokes_inlet_responses": True},
+    "iterative-warm-projection-inlet": lambda chute: ITERATIVE_WARM | {
+        "stokes_predictor": "projection", "stokes_inlet_responses": True},
     "new-no-inlet": lambda chute: NEW | {"stokes_inlet_responses": False},
     "iterative-warm-no-inlet": lambda chute: ITERATIVE_WARM | {"stokes_inlet_responses": False},
     "new-projection-no-inlet": lambda chute: NEW | {"stokes_predictor": "projection",

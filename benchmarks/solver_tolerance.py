@@ -58,8 +58,13 @@ VARIANTS = {
     # apply the preconditioner once more per solve to build the solution).
     "predictor-gmres": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
                          "stokes_predictor": "linear", "stokes_krylov": "gmres"}, {}),
-    # The same without the inlet forcing modes' flows in the guess (the defaults before
-    # 2026-12-18's morning), with the kept factorization and with the block AMG.
+    # The same with and without the inlet forcing modes' flows in the guess (opt-in; on by
+    # default on 2026-12-18's morning, when solver_tolerance_inlet_responses*.json ran: their
+    # 'predictor' and 'iterative' had them), with the kept factors and with the block AMG.
+    "predictor-inlet": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
+                         "stokes_predictor": "linear", "stokes_inlet_responses": True}, {}),
+    "iterative-inlet": ({"stokes": "iterative", "reuse_preconditioner": True,
+                         "stokes_predictor": "linear", "stokes_inlet_responses": True}, {}),
     "predictor-no-inlet": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
                             "stokes_predictor": "linear", "stokes_inlet_responses": False},
                            {}),

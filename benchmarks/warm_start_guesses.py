@@ -13,13 +13,14 @@ the last step's flow (the reference the step tolerance is a fraction of):
   that minimizes the residual (``"projection"`` with ``stokes_predictor_depth = k``);
 - ``linear_inlet``, ``projection{k}_inlet``: the same with the inlet forcing's part of the
   flow split off (``stokes_inlet_responses``): its change from the inlet modes' flows,
-  computed at the first measured step and after each set-up of the kept preconditioner
+  computed at the first solve and after each set-up of the kept preconditioner
   (as in the time loop), the history's guess for the rest;
 
-and how the residual splits for the last flow and for ``projection4``: the Dirichlet
-rows (the inlet's noisy velocity, the no-slip bottom, the walls), the pressure rows, the
-other velocity rows within ``--inlet-x`` of the inlet and beyond.  Every step is flagged
-when a knot of the inlet noise (t_k = k τ) lies between the step and the one before.
+and how the residual splits for the last flow, ``projection4`` and ``projection4_inlet``:
+the Dirichlet rows (the inlet's noisy velocity, the no-slip bottom, the walls), the
+pressure rows, the other velocity rows within ``--inlet-x`` of the inlet and beyond.
+Every step is flagged when a knot of the inlet noise (t_k = k τ) lies between the step
+and the one before.
 The solves themselves are the run's (``stokes_predictor = "none"``: from the last flow),
 so the guesses do not change the run.  Writes JSON: per step, and the medians over the
 steps after the first four, with and without a knot.
@@ -109,57 +110,48 @@ class GuessProbe:
         r0 = S._residual(b, x)
         n0 = r0.norm()
         row = {"t": t, "t_last": self.t_last, "last_flow": self._split(r0, n0)}
-        guess = x.copy()
-        S._add_owned(guess, *increment)
-        r = S._residual(b, guess)
-        row["linear"] = r.norm() / n0
-        for vec in (guess, r):
-            vec.destroy()
-        for depth in DEPTHS:
-            if len(changes) < depth - 1:
-                continue
-            guess, r = x.copy(), r0.copy()
-            S._project_guess(guess, r, changes[: depth - 1])
-            row[f"projection{depth}"] = S.guess_residual_reduction
-            if depth == 4:
-                projected = S._residual(b, guess)
-                row["projection4_split"] = self._split(projected, n0)
-                projected.destroy()
-            for vec in (guess, r):
-                vec.destroy()
-        if self.split_linear is not None:
-            self._measure_split(row, b, x, n0)
+        row["linear"] = self._guess_residual(b, x, increment) / n0
+        self._projections(row, b, x, None, changes, n0, "")
+        if self.split_linear is not None:  # the inlet forcing's part split off
+            split_increment = self.split_linear.guess(t)["increment"]
+            if split_increment is not None:
+                row["linear_inlet"] = self._guess_residual(b, x, split_increment) / n0
+            split = self.split_changes.guess(t)
+            if split.get("increment") is not None:
+                self._projections(row, b, x, split["increment"],
+                                  split.get("directions") or [], n0, "_inlet")
         for vec in (x, r0):
             vec.destroy()
         return row
 
-    def _measure_split(self, row: dict, b: PETSc.Vec, x: PETSc.Vec, n0: float) -> None:
-        """The guesses with the inlet forcing's part split off, into ``row``."""
-        S, t = self.stokes, self.sim.t
-        increment = self.split_linear.guess(t)["increment"]
-        if increment is not None:
-            guess = x.copy()
-            S._add_owned(guess, *increment)
-            r = S._residual(b, guess)
-            row["linear_inlet"] = r.norm() / n0
-            for vec in (guess, r):
-                vec.destroy()
-        split = self.split_changes.guess(t)
-        changes = split.get("directions") or []
-        if split.get("increment") is None:
-            return
+    def _guess_residual(self, b: PETSc.Vec, x: PETSc.Vec, increment) -> float:
+        """‖b - A (x + increment)‖."""
+        guess = x.copy()
+        self.stokes._add_owned(guess, *increment)
+        r = self.stokes._residual(b, guess)
+        norm = r.norm()
+        for vec in (guess, r):
+            vec.destroy()
+        return norm
+
+    def _projections(self, row: dict, b: PETSc.Vec, x: PETSc.Vec, increment, changes,
+                     n0: float, suffix: str) -> None:
+        """row["projection{depth}{suffix}"]: the residual of x (+ increment) projected on
+        the first depth - 1 changes, relative to n0; at depth 4 also its split."""
+        S = self.stokes
         for depth in DEPTHS:
             if len(changes) < depth - 1:
                 continue
             guess = x.copy()
-            S._add_owned(guess, *split["increment"])
+            if increment is not None:
+                S._add_owned(guess, *increment)
             r = S._residual(b, guess)
-            n_forced = r.norm()
+            start = r.norm()
             S._project_guess(guess, r, changes[: depth - 1])
-            row[f"projection{depth}_inlet"] = S.guess_residual_reduction * n_forced / n0
+            row[f"projection{depth}{suffix}"] = S.guess_residual_reduction * start / n0
             if depth == 4:
                 projected = S._residual(b, guess)
-                row["projection4_inlet_split"] = self._split(projected, n0)
+                row[f"projection4{suffix}_split"] = self._split(projected, n0)
                 projected.destroy()
             for vec in (guess, r):
                 vec.destroy()

@@ -159,13 +159,16 @@ class Solver(Record):
                                         "operator product per change; 4 until 2026-12-18: "
                                         "with stokes_inlet_responses 3 takes the same "
                                         "iterations)", range=(2, 20))
-    stokes_inlet_responses: bool = param(True, "with stokes_predictor and a noisy inlet: "
+    stokes_inlet_responses: bool = param(False, "with stokes_predictor and a noisy inlet: "
                                          "the guess adds the exact change of the inlet "
                                          "forcing's part of the flow (each forcing mode's "
                                          "flow solved once per preconditioner set-up, "
                                          "fullmodel.inlet_response), so the noise's kinks "
                                          "in time cost no iterations; the history "
-                                         "predicts the rest")
+                                         "predicts the rest.  Opt-in: over the report's "
+                                         "chute run it saves 1.5 % (kept factors) and 9 % "
+                                         "(iterative) of the GMRES iterations, about what "
+                                         "the responses cost once")
     reuse_preconditioner: bool = param(True, "'iterative': keep the AMG set-up of an "
                                        "earlier mesh across steps, rebuilt by the rules "
                                        "below ('factored' always keeps its factorization)")

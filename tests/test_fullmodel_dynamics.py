@@ -263,8 +263,10 @@ def test_inlet_data_are_the_column_state_plus_the_forcing_modes(sides):
         assert np.max(np.abs(a)) > 0.01
     with pytest.raises(ValueError, match="forcing mode"):
         inlet.write_mode(inlet.forcing_modes, scratch)
-    # with the default solver (a warm start, the responses on), only a noisy inlet has them
-    steady, noisy = (Simulation(_case(mesh={"nx": 2, "nz": 3}, solver={"stokes": "factored"},
+    # with the responses asked for (a warm start on kept factors), only a noisy inlet has them
+    steady, noisy = (Simulation(_case(mesh={"nx": 2, "nz": 3},
+                                      solver={"stokes": "factored",
+                                              "stokes_inlet_responses": True},
                                       inlet={"eps": 0.1, "forcing": forcing}),
                                 comm=MPI.COMM_SELF) for forcing in ("mode", "noise"))
     assert steady.inlet.forcing_modes == 0 and steady.inlet_responses is None

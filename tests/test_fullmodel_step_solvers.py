@@ -316,8 +316,11 @@ def test_reused_factorizations_agree_on_one_and_two_ranks(comm, sides):
     prices a factorization from MUMPS's flop estimate, which depends on the rank count
     (6.5e7 on 2 ranks against 8.4e7 on 1 for the periodic chute), so the two runs may
     refactorize at different steps; they agree to the step tolerance's share (1.9e-8
-    h0 measured, periodic)."""
-    for solver, tol in ((SOLVE_TO_RTOL, 1e-9), ({}, 0.1 * STEP_RTOL)):
+    h0 measured, periodic).  The same with the inlet forcing split off the projected guess
+    (``stokes_inlet_responses``: responses solved on each rank count's operator)."""
+    split = {"stokes_inlet_responses": True, "stokes_predictor": "projection"}
+    for solver, tol in ((SOLVE_TO_RTOL, 1e-9), ({}, 0.1 * STEP_RTOL),
+                        (split, 0.1 * STEP_RTOL)):
         world = Simulation(_case(solver, sides, time={"t_end": 2.0}), comm=comm)
         world.run()
         alone = Simulation(_case(solver, sides, time={"t_end": 2.0}), comm=MPI.COMM_SELF)
