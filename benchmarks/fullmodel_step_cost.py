@@ -195,26 +195,21 @@ CONFIGS = {
     "new-amortized-seconds": lambda chute: NEW | {"rebuild_rule": "amortized_seconds"},
     # 'new' with block low-rank factors (a cheaper, inexact preconditioner).
     "new-blr1e-4": lambda chute: NEW | {"blr_tolerance": 1e-4},
-    # With and without the inlet forcing modes' flows in the guess (opt-in; the default of
-    # 2026-12-18's morning, when fullmodel_step_cost_inlet_responses.json was run: its
-    # 'new' and 'iterative-warm' had them, see each record's solver): the lever alone,
-    # with the extrapolated guess and with the projected one.
-    "new-inlet": lambda chute: NEW | {"stokes_inlet_responses": True},
-    "iterative-warm-inlet": lambda chute: ITERATIVE_WARM | {"stokes_inlet_responses": True},
-    "new-projection-inlet": lambda chute: NEW | {"stokes_predictor": "projection",
-                                                 "stokes_inlet_responses": True},
-    "iterative-warm-projection-inlet": lambda chute: ITERATIVE_WARM | {
-        "stokes_predictor": "projection", "stokes_inlet_responses": True},
-    "new-no-inlet": lambda chute: NEW | {"stokes_inlet_responses": False},
-    "iterative-warm-no-inlet": lambda chute: ITERATIVE_WARM | {"stokes_inlet_responses": False},
-    "new-projection-no-inlet": lambda chute: NEW | {"stokes_predictor": "projection",
-                                                    "stokes_inlet_responses": False},
-    "iterative-warm-projection-no-inlet": lambda chute: ITERATIVE_WARM | {
-        "stokes_predictor": "projection", "stokes_inlet_responses": False},
     # ... with the projected guess too: the two levers of a warm solve on kept factors.
     "new-blr1e-4-projection": lambda chute: NEW | {"blr_tolerance": 1e-4,
                                                    "stokes_predictor": "projection"},
 }
+# With and without the inlet forcing modes' flows in the guess (opt-in; the default of
+# 2026-12-18's morning, when fullmodel_step_cost_inlet_responses.json was run: its 'new'
+# and 'iterative-warm' had them, see each record's solver): the lever alone, with the
+# extrapolated guess and with the projected one ('new-inlet', 'new-projection-no-inlet', ...).
+for _split, _suffix in ((True, "inlet"), (False, "no-inlet")):
+    for _prefix, _base in (("new", NEW), ("iterative-warm", ITERATIVE_WARM)):
+        CONFIGS[f"{_prefix}-{_suffix}"] = (
+            lambda chute, base=_base, split=_split: base | {"stokes_inlet_responses": split})
+        CONFIGS[f"{_prefix}-projection-{_suffix}"] = (
+            lambda chute, base=_base, split=_split: base | {
+                "stokes_predictor": "projection", "stokes_inlet_responses": split})
 
 
 def chute_case(name: str) -> Case:

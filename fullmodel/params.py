@@ -150,9 +150,9 @@ class Solver(Record):
                                   "the last step), from the last step's plus the "
                                   "combination of the last stokes_predictor_depth steps' "
                                   "changes that minimizes the residual ('projection': "
-                                  "with stokes = 'iterative' it pays, 13 -> 10.7 "
-                                  "iterations a step on the report's full chute), or "
-                                  "from the last step's ('none')",
+                                  "with stokes = 'iterative' and stokes_inlet_responses "
+                                  "13 -> 10.7 GMRES iterations a step over the report's "
+                                  "full chute run), or from the last step's ('none')",
                                   choices=("linear", "projection", "none"))
     stokes_predictor_depth: int = param(3, "'projection': the number of last steps' flows "
                                         "whose changes the guess is projected on (one "
