@@ -162,12 +162,7 @@ CONFIGS = {
         "stokes_predictor": "projection", "stokes_predictor_depth": 6},
     "new-projection6": lambda chute: NEW | {"stokes_predictor": "projection",
                                             "stokes_predictor_depth": 6},
-    "iterative-warm-projection3": lambda chute: ITERATIVE_WARM | {
-        "stokes_predictor": "projection", "stokes_predictor_depth": 3,
-        "stokes_inlet_responses": True},
-    "new-projection3": lambda chute: NEW | {"stokes_predictor": "projection",
-                                            "stokes_predictor_depth": 3,
-                                            "stokes_inlet_responses": True},
+    # (depth 3, the default, with the inlet split: 'new-projection-inlet' below)
     "new-projection2": lambda chute: NEW | {"stokes_predictor": "projection",
                                             "stokes_predictor_depth": 2,
                                             "stokes_inlet_responses": True},

@@ -1166,9 +1166,8 @@ class StokesSolver:
         self._increment, self._directions = None, []
         try:
             record = self._solve_once(u, p)
-        finally:
+        finally:  # (solve() sets its own _rtol_now)
             self._solution, self._setup_pending = saved
-            self._rtol_now = None
         return check(self.ksp, record)
 
     def _set_tolerance(self, b: PETSc.Vec, x: PETSc.Vec) -> PETSc.Vec | None:
