@@ -65,6 +65,8 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
   before 2026-12-16, :data:`fullmodel.params.FACTORED_BEFORE_AMORTIZED` (after a solve
   of more than 5 iterations, or once the surface has moved by 5 % of h0);
 - ``new-blr1e-4``: ``new`` with MUMPS block low-rank factors (``blr_tolerance`` 1e-4);
+- ``new-lu``, ``new-ldlt``: ``new`` with MUMPS's LU (the default) and with its LDLᵀ of the
+  symmetric indefinite matrix (``stokes_factorization``);
 - ``new-amortized-last`` (``new-projection-amortized-last``): ``new`` (with the projected
   guess) with the amortized rule deciding on the last solve's cost alone
   (``amortized_window = 0``), as before the night of 2026-12-17, not on the last quarter
@@ -193,6 +195,9 @@ CONFIGS = {
     # ... with the projected guess too: the two levers of a warm solve on kept factors.
     "new-blr1e-4-projection": lambda chute: NEW | {"blr_tolerance": 1e-4,
                                                    "stokes_predictor": "projection"},
+    # 'new' with MUMPS's LU and with its LDL^T of the symmetric indefinite matrix.
+    "new-lu": lambda chute: NEW | {"stokes_factorization": "lu"},
+    "new-ldlt": lambda chute: NEW | {"stokes_factorization": "ldlt"},
 }
 # With and without the inlet forcing modes' flows in the guess (opt-in; the default of
 # 2026-12-18's morning, when fullmodel_step_cost_inlet_responses.json was run: its 'new'
@@ -336,7 +341,8 @@ def run_config(case: Case, solver: dict, steps: int, warmup: int, comm,
             "factorization_in_iterations_model": cost.in_iterations,
             "solve_to_factor_flop_rate": (cost.iteration_flops / per_iteration)
             / (cost.flops / factor_s),
-            "solve_to_factor_flop_rate_used": cost.solve_to_factor_flop_rate}
+            "solve_to_factor_flop_rate_used": cost.solve_to_factor_flop_rate,
+            "ldlt": cost.symmetric}
     keys, rho = sim.rho_by_key()
     state = {"h": sim.surface.h.copy(), "rho": rho, "h0": sim.h0, "t": sim.t}
     info = {"stokes_dofs": sim.stokes.dofs, "rho_dofs": sim.Vrho.dofmap.index_map.size_global,

@@ -76,6 +76,11 @@ VARIANTS = {
     "projection3": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
                      "stokes_predictor": "projection", "stokes_predictor_depth": 3,
                      "stokes_inlet_responses": True}, {}),
+    # The defaults with MUMPS's LU and with its LDL^T of the symmetric indefinite matrix.
+    "predictor-lu": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
+                      "stokes_predictor": "linear", "stokes_factorization": "lu"}, {}),
+    "predictor-ldlt": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
+                        "stokes_predictor": "linear", "stokes_factorization": "ldlt"}, {}),
     "rtol1e-8": (BEFORE | {"rtol": 1e-8, "newton_rtol": 1e-8}, {}),
     "rtol1e-6": (BEFORE | {"rtol": 1e-6, "newton_rtol": 1e-6}, {}),
     "half_dt": (BEFORE, {"cfl": 0.25, "reaction_safety": 0.25, "diffusion_safety": 0.2}),

@@ -44,6 +44,8 @@ def solver_settings(solver: Solver) -> dict:
     options = {}
     if SOLVERS[solver.stokes] == "factored" and solver.blr_tolerance > 0:
         options = block_low_rank_options(solver.blr_tolerance)
+    if SOLVERS[solver.stokes] in ("factored", "mumps") and solver.stokes_factorization == "ldlt":
+        options["pc_type"] = "cholesky"  # MUMPS's LDL^T (SYM = 2: the matrix is indefinite)
     return {"solver": solver.stokes, "rtol": solver.rtol, "options": options,
             "warm_start": solver.warm_start,
             "reuse_preconditioner": solver.reuse_preconditioner,

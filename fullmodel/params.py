@@ -24,6 +24,13 @@ CLOSURES = ("paper", "traction_free")
 # The rule's optimum is flat: a factor of 2 off moves the rebuild period by sqrt(2) and
 # the mean cost by a few per cent.
 SOLVE_TO_FACTOR_FLOP_RATE = 0.055
+# ... and MUMPS's LDL^T factorization (solver.stokes_factorization = "ldlt") runs at this
+# fraction of LU's flop rate, while a substitution on its factors runs at LU's: measured
+# 0.65 (report's full chute, 1.5e5 DOFs: 6.5e10 flops in 3.77 s against LU's 1.24e11 in
+# 4.65 s), 0.69 (a grown-stripe state, 8e4 DOFs) and 0.56 (the default chute, 1.3e9
+# flops), 2 ranks (benchmarks/results/fullmodel_step_cost_ldlt*.json); priced at LU's
+# rate, the rule refactorized 5 times in 24 steps of the grown stripes against LU's 2.
+LDLT_FACTOR_FLOP_RATE = 0.65
 # "amortized": the share of a cycle's last solves whose mean cost is compared with the
 # cycle's mean (fullmodel.solvers.stokes_solver.amortized_rebuild_due).  On costs that
 # fluctuate around a constant (1, 1, 2 or 3 iterations at random, a factorization priced
@@ -119,6 +126,11 @@ class Solver(Record):
                                "building the solution: a third of a warm solve on kept "
                                "factors); the same iterates to round-off",
                                choices=("fgmres", "gmres"))
+    stokes_factorization: str = param("lu", "'factored', 'direct': MUMPS's factorization of "
+                                      "the monolithic Stokes matrix: 'lu' or 'ldlt' (LDL^T "
+                                      "of the symmetric indefinite matrix, MUMPS SYM = 2, "
+                                      "with two-by-two pivots: about half the factor "
+                                      "memory and flops of LU)", choices=("lu", "ldlt"))
     blr_tolerance: float = param(0.0, "'factored': MUMPS block low-rank compression of the "
                                  "factors with this dropping tolerance (ICNTL(35), "
                                  "CNTL(7)); the factors are only GMRES's preconditioner, "

@@ -285,6 +285,40 @@ def test_factor_cost_counts_a_dense_factorization_exactly():
     A.destroy()
 
 
+def test_factor_cost_counts_a_dense_symmetric_factorization_exactly():
+    """LDLᵀ of a dense symmetric indefinite n × n matrix: one triangle, n(n + 1)/2
+    entries, and n³/3 flops to leading order (half of LU's); an application of the factors
+    reads each entry twice (L, then Lᵀ), so an iteration costs 4 flops per entry."""
+    n = 60
+    rng = np.random.default_rng(2)
+    M = rng.random((n, n))
+    signs = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)  # indefinite, as a saddle point is
+    M = M + M.T + n * np.diag(signs)
+    A = PETSc.Mat().createAIJ((n, n), nnz=n, comm=MPI.COMM_SELF)
+    A.setValues(range(n), range(n), M.ravel())
+    A.assemble()
+    A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+    ksp = PETSc.KSP().create(MPI.COMM_SELF)
+    ksp.setOperators(A)
+    ksp.setType("preonly")
+    pc = ksp.getPC()
+    pc.setType("cholesky")
+    pc.setFactorSolverType("mumps")
+    pc.setUp()
+    cost = mumps_factor_cost(pc.getFactorMatrix(), A, symmetric=True)
+    assert cost.nnz == n * n
+    assert cost.effective_entries == n * (n + 1) // 2 and cost.entries >= n * (n + 1) // 2
+    for flops in (cost.flops, cost.effective_flops):
+        assert flops == pytest.approx(n ** 3 / 3, rel=0.1)
+    assert cost.iteration_flops == 4 * cost.entries + 2 * cost.nnz
+    b, x = A.createVecs()
+    b.setArray(rng.random(n))
+    ksp.solve(b, x)
+    assert np.allclose(M @ x.array, b.array, rtol=0, atol=1e-12 * np.abs(b.array).max())
+    ksp.destroy()
+    A.destroy()
+
+
 def test_factored_solve_on_a_moved_mesh_meets_its_tolerance():
     sim = Simulation(_case({}), comm=MPI.COMM_SELF)
     sim.advance()
@@ -326,6 +360,47 @@ def test_reused_factorizations_agree_on_one_and_two_ranks(comm, sides):
         alone = Simulation(_case(solver, sides, time={"t_end": 2.0}), comm=MPI.COMM_SELF)
         alone.run()
         _agree(world, alone, tol=tol)
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("sides", ["walls", "periodic"])
+def test_ldlt_factors_give_the_lu_run_in_half_the_factor_entries(comm, sides):
+    """MUMPS's LDLᵀ of the symmetric indefinite Stokes matrix (walls: the operator with
+    its Dirichlet rows and columns eliminated; periodic: Pᵀ A P) in place of LU: every
+    solve to its rtol gives LU's run to 1e-9 on 1 and 2 ranks (each run on its own rank
+    count), in about half LU's factor entries and flops (one triangle; the two-by-two
+    pivots' fill is MUMPS's own)."""
+    runs = {}
+    for factorization in ("lu", "ldlt"):
+        sim = Simulation(_case(SOLVE_TO_RTOL | {"stokes_factorization": factorization},
+                               sides, time={"t_end": 2.0}), comm=comm)
+        sim.run()
+        runs[factorization] = sim
+    lu, ldlt = runs["lu"], runs["ldlt"]
+    assert ldlt.stokes.ksp.getPC().getType() == "cholesky"
+    assert lu.stokes.ksp.getPC().getType() == "lu"
+    _agree(ldlt, lu, tol=1e-9)
+    # (the amortized rule prices the two factorizations differently, so they may be
+    # refactorized at different steps; on fresh factors both solve in one iteration)
+    assert ldlt.records[0].stokes_iterations == lu.records[0].stokes_iterations == 1
+    a, b = ldlt.stokes.factor_cost, lu.stokes.factor_cost
+    assert a.symmetric and not b.symmetric
+    assert 0.4 < a.entries / b.entries < 0.65
+    assert 0.35 < a.flops / b.flops < 0.65
+
+
+@pytest.mark.parametrize("sides", ["walls", "periodic"])
+def test_a_direct_ldlt_solve_is_the_lu_solve(sides):
+    """``stokes = "direct"`` with LDLᵀ: its true residual is checked like LU's (the solve
+    would fail on a matrix that is not symmetric), and the flows agree to round-off."""
+    flows = []
+    for factorization in ("lu", "ldlt"):
+        sim = Simulation(_case(FRESH | {"stokes_factorization": factorization}, sides),
+                         comm=MPI.COMM_SELF)
+        record = sim.solve_flow()
+        assert record.converged and record.info["true_relative_residual"] < 1e-10
+        flows.append(sim.u.x.array.copy())
+    assert np.max(np.abs(flows[1] - flows[0])) < 1e-10 * np.max(np.abs(flows[0]))
 
 
 @pytest.mark.parallel

@@ -112,7 +112,11 @@ from petsc4py import PETSc
 
 from common.logs import get_logger
 from common.memory import node_share_mb, return_freed_memory
-from fullmodel.params import AMORTIZED_WINDOW_FRACTION, SOLVE_TO_FACTOR_FLOP_RATE
+from fullmodel.params import (
+    AMORTIZED_WINDOW_FRACTION,
+    LDLT_FACTOR_FLOP_RATE,
+    SOLVE_TO_FACTOR_FLOP_RATE,
+)
 from fullmodel.solvers.records import SolveRecord, check, record_from_ksp
 from fullmodel.solvers.stokes_refill import OperatorRefill, RefillNotApplicable
 
@@ -252,8 +256,9 @@ class FactorCost:
     space of the factors, all ranks).  The factorization's effective counts
     (RINFOG(3), INFOG(29)) also depend on the numerical pivoting — two runs whose states
     differed by 1e-15 had effective flops 6 % apart on 2 ranks — and are kept for the
-    record.  An application of the factors uses each entry once (2 flops), an iteration
-    adds one product with the operator (``nnz``)."""
+    record.  An application of the factors uses each entry once (2 flops; twice for the
+    one triangle of an LDLᵀ factorization, ``symmetric``), an iteration adds one product
+    with the operator (``nnz``)."""
 
     flops: float
     entries: float
@@ -261,15 +266,20 @@ class FactorCost:
     effective_flops: float
     effective_entries: float
     solve_to_factor_flop_rate: float = SOLVE_TO_FACTOR_FLOP_RATE
+    symmetric: bool = False
 
     @property
     def iteration_flops(self) -> float:
-        return 2.0 * self.entries + 2.0 * self.nnz
+        return (4.0 if self.symmetric else 2.0) * self.entries + 2.0 * self.nnz
 
     @property
     def in_iterations(self) -> float:
-        """The factorization's cost in Krylov iterations on its factors."""
-        return self.solve_to_factor_flop_rate * self.flops / self.iteration_flops
+        """The factorization's cost in Krylov iterations on its factors (an LDLᵀ
+        factorization's flops at :data:`~fullmodel.params.LDLT_FACTOR_FLOP_RATE` of LU's
+        rate)."""
+        rate = self.solve_to_factor_flop_rate / (LDLT_FACTOR_FLOP_RATE if self.symmetric
+                                                 else 1.0)
+        return rate * self.flops / self.iteration_flops
 
 
 def _mumps_count(value: float) -> float:
@@ -278,15 +288,17 @@ def _mumps_count(value: float) -> float:
 
 
 def mumps_factor_cost(factor: PETSc.Mat, operator: PETSc.Mat,
-                      solve_to_factor_flop_rate: float = SOLVE_TO_FACTOR_FLOP_RATE
-                      ) -> FactorCost:
-    """The :class:`FactorCost` of a MUMPS factorization of ``operator`` (collective)."""
+                      solve_to_factor_flop_rate: float = SOLVE_TO_FACTOR_FLOP_RATE,
+                      symmetric: bool = False) -> FactorCost:
+    """The :class:`FactorCost` of a MUMPS factorization of ``operator`` (collective);
+    ``symmetric``: an LDLᵀ factorization (its entries are one triangle's)."""
     nnz = float(operator.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"])
     return FactorCost(flops=float(factor.getMumpsRinfog(1)),
                       entries=_mumps_count(factor.getMumpsInfog(3)), nnz=nnz,
                       effective_flops=float(factor.getMumpsRinfog(3)),
                       effective_entries=_mumps_count(factor.getMumpsInfog(29)),
-                      solve_to_factor_flop_rate=solve_to_factor_flop_rate)
+                      solve_to_factor_flop_rate=solve_to_factor_flop_rate,
+                      symmetric=symmetric)
 
 # Reason code of a direct solve whose true residual exceeds ``direct_residual_tol``
 # (outside PETSc's range of KSP reasons).
@@ -1020,9 +1032,10 @@ class StokesSolver:
             # bound for compressed factors too).
             self._factor_estimate_mb = self.comm.allreduce(factor.getMumpsInfo(15),
                                                            op=MPI.MAX)
-        if self.monolithic and pc.getType() == "lu":
+        if self.monolithic and pc.getType() in ("lu", "cholesky"):
             self.factor_cost = mumps_factor_cost(pc.getFactorMatrix(), self.A,
-                                                 self.solve_to_factor_flop_rate)
+                                                 self.solve_to_factor_flop_rate,
+                                                 symmetric=pc.getType() == "cholesky")
         if self.reuse:
             # The factorization (AMG hierarchy) stays while update_operator() changes the
             # operator; the splits' own PCs would otherwise rebuild on the changed blocks.
