@@ -65,6 +65,9 @@ Configurations (``fullmodel.params.Solver`` keys over the chute's case):
   before 2026-12-16, :data:`fullmodel.params.FACTORED_BEFORE_AMORTIZED` (after a solve
   of more than 5 iterations, or once the surface has moved by 5 % of h0);
 - ``new-blr1e-4``: ``new`` with MUMPS block low-rank factors (``blr_tolerance`` 1e-4);
+- ``new-step_rtol1e-4``, ``iterative-warm-step_rtol1e-4``, ``new-projection-inlet-step_rtol1e-4``:
+  ``new``, ``iterative-warm``, ``new-projection-inlet`` with the Stokes step tolerance of
+  before 2026-12-18 (1e-4; ``fullmodel.params.STOKES_STEP_RTOL`` is 1e-3 since);
 - ``new-lu``, ``new-ldlt``: ``new`` with MUMPS's LU (the default) and with its LDLᵀ of the
   symmetric indefinite matrix (``stokes_factorization``);
 - ``new-amortized-last`` (``new-projection-amortized-last``): ``new`` (with the projected
@@ -195,6 +198,12 @@ CONFIGS = {
     # ... with the projected guess too: the two levers of a warm solve on kept factors.
     "new-blr1e-4-projection": lambda chute: NEW | {"blr_tolerance": 1e-4,
                                                    "stokes_predictor": "projection"},
+    # 'new' and 'iterative-warm' with the Stokes step tolerance of before 2026-12-18 (1e-4,
+    # ten times tighter), and the same with the projected guess, the inlet forcing split off.
+    "new-step_rtol1e-4": lambda chute: NEW | {"step_rtol": 1e-4},
+    "new-projection-inlet-step_rtol1e-4": lambda chute: NEW | {
+        "step_rtol": 1e-4, "stokes_predictor": "projection", "stokes_inlet_responses": True},
+    "iterative-warm-step_rtol1e-4": lambda chute: ITERATIVE_WARM | {"step_rtol": 1e-4},
     # 'new' with MUMPS's LU and with its LDL^T of the symmetric indefinite matrix.
     "new-lu": lambda chute: NEW | {"stokes_factorization": "lu"},
     "new-ldlt": lambda chute: NEW | {"stokes_factorization": "ldlt"},

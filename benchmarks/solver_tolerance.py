@@ -43,7 +43,9 @@ from fullmodel.params import SOLVES_BEFORE_STEP_TOLERANCES
 from fullmodel.runner import run_case
 
 # name: (solver keys, time keys) over the report's full chute.  BEFORE: every solve to its
-# own rtol from the last step's state, the tolerances before 2026-12-17.
+# own rtol from the last step's state, the tolerances before 2026-12-17.  A variant that
+# does not set a key has the Solver default of the day it runs (step_rtol: 1e-3 since
+# 2026-12-18, 1e-4 before; each record's "variants" lists the keys it set).
 BEFORE = SOLVES_BEFORE_STEP_TOLERANCES
 VARIANTS = {
     "rtol1e-10": (BEFORE, {}),
@@ -51,7 +53,9 @@ VARIANTS = {
     "step_rtol1e-3": (BEFORE | {"step_rtol": 1e-3}, {}),
     # Both step tolerances (the Newton one since the evening of 2026-12-17).
     "newton_step_rtol1e-4": (BEFORE | {"step_rtol": 1e-4, "newton_step_rtol": 1e-4}, {}),
-    # ... and the Stokes solve from the extrapolated flow: the defaults since then.
+    # ... and the Stokes solve from the extrapolated flow: the defaults from then to
+    # 2026-12-18 ("defaults": today's).
+    "defaults": ({}, {}),
     "predictor": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
                    "stokes_predictor": "linear"}, {}),
     # The same with right-preconditioned GMRES (the defaults before 2026-12-18, which
@@ -81,6 +85,18 @@ VARIANTS = {
                       "stokes_predictor": "linear", "stokes_factorization": "lu"}, {}),
     "predictor-ldlt": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,
                         "stokes_predictor": "linear", "stokes_factorization": "ldlt"}, {}),
+    # The Stokes step tolerance ten times looser, with the defaults' guess and with the
+    # projected one (the inlet forcing split off): 2026-12-18.
+    "predictor-step_rtol1e-3": ({"step_rtol": 1e-3, "newton_step_rtol": 1e-4,
+                                 "stokes_predictor": "linear"}, {}),
+    "projection3-step_rtol1e-3": ({"step_rtol": 1e-3, "newton_step_rtol": 1e-4,
+                                   "stokes_predictor": "projection",
+                                   "stokes_predictor_depth": 3,
+                                   "stokes_inlet_responses": True}, {}),
+    "iterative-step_rtol1e-4": ({"stokes": "iterative", "reuse_preconditioner": True,
+                                 "step_rtol": 1e-4}, {}),
+    "iterative-step_rtol1e-3": ({"stokes": "iterative", "reuse_preconditioner": True,
+                                 "step_rtol": 1e-3}, {}),
     "rtol1e-8": (BEFORE | {"rtol": 1e-8, "newton_rtol": 1e-8}, {}),
     "rtol1e-6": (BEFORE | {"rtol": 1e-6, "newton_rtol": 1e-6}, {}),
     "half_dt": (BEFORE, {"cfl": 0.25, "reaction_safety": 0.25, "diffusion_safety": 0.2}),

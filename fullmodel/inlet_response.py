@@ -40,9 +40,9 @@ log = get_logger(__name__)
 
 
 # The responses' relative tolerance: they only build a guess, whose error a warm solve's
-# stop (STEP_RTOL = 1e-4 of the flow's change, which a knot's forcing change dominates)
-# leaves a hundred times room for; the block AMG needs 42 iterations a mode to 1e-10 from
-# zero on the report's full chute (19 s for 9 modes), about 25 to this.
+# stop (STOKES_STEP_RTOL = 1e-3 of the flow's change, which a knot's forcing change
+# dominates) leaves a thousand times room for; the block AMG needs 42 iterations a mode
+# to 1e-10 from zero on the report's full chute (19 s for 9 modes), about 25 to this.
 RESPONSE_RTOL = 1e-6
 
 

@@ -40,8 +40,9 @@ LDLT_FACTOR_FLOP_RATE = 0.65
 # Warm solves from a projected guess (stokes_predictor "projection", 1-3 iterations) made
 # the last solve's rule refactorize 4 times in the report's full chute run, to no gain.
 AMORTIZED_WINDOW_FRACTION = 0.25
-# Solver.step_rtol: a warm Stokes solve stops at this fraction of the flow's change over
-# the step (see the parameter).  On the report's full chute (t = 0-160, 2 ranks;
+# Solver.newton_step_rtol, and Solver.step_rtol from 2026-12-17 to 2026-12-18: a warm
+# Stokes solve stops at this fraction of the flow's change over the step (see the
+# parameter).  On the report's full chute (t = 0-160, 2 ranks;
 # benchmarks/results/solver_tolerance.json): GMRES 3.8 -> 2.1 iterations per step, 6 -> 3
 # factorizations, 184-196 -> 159-176 s; the end state moves by 1.7e-5 of the modulation
 # and the chute's numbers by <= 1.3e-5, against the time step's own error (all limits
@@ -50,6 +51,14 @@ AMORTIZED_WINDOW_FRACTION = 0.25
 # iterations per step on that chute, the end state 1.5e-4 of the modulation from the run
 # at rtol, against the time step's 1.45e-2 (solver_tolerance_newton_predictor.json).
 STEP_RTOL = 1e-4
+# Solver.step_rtol since 2026-12-18: ten times STEP_RTOL.  Alone (every Newton solve to
+# rtol; solver_tolerance.json, step_rtol1e-3) it moves the report chute's end state by
+# 1.7e-4 of the modulation (1.7e-5 at 1e-4) and its rate by 6.4e-5: 85 times less than
+# the time step's own error.  With the defaults (solver_tolerance_step_rtol1e-3.json,
+# the reference every solve to rtol): 1.95 -> 1.39 GMRES iterations per step on the kept
+# factors, 93.0 -> 78.0 s; the end state 1.39e-4 -> 1.16e-4 of the modulation from the
+# reference (Newton's step tolerance dominates), the far-end rms -2.1e-4 -> -1.8e-4.
+STOKES_STEP_RTOL = 1e-3
 # Every step's solves to their own rtol (no step tolerances, as before 2026-12-17): the
 # setting of a test or study that compares runs at solver tolerance.
 SOLVE_TO_RTOL = {"step_rtol": 0.0, "newton_step_rtol": 0.0}
@@ -97,12 +106,12 @@ class Solver(Record):
                         "factorization every step)", choices=("factored", "iterative", "direct"))
     rtol: float = param(1e-10, "relative tolerance of the Stokes Krylov solve (true residual "
                         "against the right-hand side)", range=(1e-16, 1e-2))
-    step_rtol: float = param(STEP_RTOL, "with warm_start: a step's Stokes solve may also "
-                             "stop once its residual is this fraction of its initial "
+    step_rtol: float = param(STOKES_STEP_RTOL, "with warm_start: a step's Stokes solve may "
+                             "also stop once its residual is this fraction of its initial "
                              "residual, the flow's change since the last step (the time "
                              "step's error is a fraction Δt·rate of that change; never "
-                             "below rtol·‖b‖); 0 = rtol alone, as before 2026-12-17",
-                             range=(0.0, 0.1))
+                             "below rtol·‖b‖); 1e-4 from 2026-12-17 to 2026-12-18; 0 = "
+                             "rtol alone, as before", range=(0.0, 0.1))
     stokes_velocity_amg: str = param("components", "'iterative': the velocity block's AMG: "
                                      "'components' (a scalar BoomerAMG V-cycle on each "
                                      "velocity component's diagonal block: a third of the "

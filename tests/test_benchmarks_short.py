@@ -93,8 +93,9 @@ def test_fullmodel_step_cost_benchmark_short(tmp_path):
                       "--configs", "baseline,new,new")["chutes"]["default"]
     # A configuration named twice runs twice (the machine's drift between the two).
     assert set(chute["simulated_time_speedup"]) == {"baseline", "new", "new (run 2)"}
-    # 'new' stops each warm solve at STEP_RTOL of the step's change (the baseline at rtol):
-    # the states differ by a small fraction of that, by design (2.4e-8 h0 measured).
+    # 'new' stops each warm solve at a fraction of the step's change (STOKES_STEP_RTOL,
+    # Newton's STEP_RTOL; the baseline at rtol), and both runs of it alike: they differ by
+    # a small fraction of the tighter one (2.4e-8 h0 measured with 1e-4 for both).
     assert chute["state_difference"]["new (run 2)"]["max_dh_over_h0"] < 0.01 * STEP_RTOL
     for name, cfg in chute["configs"].items():
         for key in ("seconds_per_step", "seconds_per_simulated_time", "timers_per_step",

@@ -22,6 +22,7 @@ from fullmodel.params import (
     FACTORED_BEFORE_AMORTIZED,
     SOLVE_TO_RTOL,
     STEP_RTOL,
+    STOKES_STEP_RTOL,
 )
 from fullmodel.simulation import Simulation
 from fullmodel.solvers.stokes_solver import (
@@ -62,11 +63,13 @@ def test_reused_factorizations_reproduce_fresh_ones(sides):
     new = Simulation(_case(SOLVE_TO_RTOL, sides), comm=MPI.COMM_SELF)
     new.run()
     _agree(new, fresh)
-    # ... and with it: 1.2e-7 h0 from the fresh solves (walls), by design; the report's
-    # chute moves by 1.7e-5 of its modulation (benchmarks/results/solver_tolerance.json)
+    # ... and with it: 6.3e-7 h0 from the fresh solves (walls; 1.2e-7 with the Stokes step
+    # tolerance of before 2026-12-18, 1e-4), by design; the report's chute moves by 1.2e-4
+    # of its modulation (benchmarks/results/solver_tolerance_step_rtol1e-3.json)
     default = Simulation(_case({}, sides), comm=MPI.COMM_SELF)
     default.run()
-    assert default.case.solver.step_rtol == STEP_RTOL > 0
+    assert default.case.solver.step_rtol == STOKES_STEP_RTOL > 0
+    assert default.case.solver.newton_step_rtol == STEP_RTOL > 0
     _agree(default, fresh, tol=0.1 * STEP_RTOL)
     assert sum(r.stokes_iterations for r in default.records) < sum(
         r.stokes_iterations for r in new.records)
