@@ -26,10 +26,11 @@ CLOSURES = ("paper", "traction_free")
 SOLVE_TO_FACTOR_FLOP_RATE = 0.055
 # ... and MUMPS's LDL^T factorization (solver.stokes_factorization = "ldlt") runs at this
 # fraction of LU's flop rate, while a substitution on its factors runs at LU's: measured
-# 0.65 (report's full chute, 1.5e5 DOFs: 6.5e10 flops in 3.77 s against LU's 1.24e11 in
-# 4.65 s), 0.69 (a grown-stripe state, 8e4 DOFs) and 0.56 (the default chute, 1.3e9
-# flops), 2 ranks (benchmarks/results/fullmodel_step_cost_ldlt*.json); priced at LU's
-# rate, the rule refactorized 5 times in 24 steps of the grown stripes against LU's 2.
+# 0.64 (report's full chute, 1.5e5 DOFs: 6.5e10 flops in 4.02 s against LU's 1.24e11 in
+# 4.88 s), 0.62 and 0.68 (a grown-stripe state, 8e4 DOFs, two runs) and 0.63 (the
+# default chute, 1.3e9 flops), 2 ranks (benchmarks/results/fullmodel_step_cost_ldlt*.json);
+# priced at LU's rate, the rule refactorized 5 times in 24 steps of the grown stripes
+# against LU's 2 (..._ldlt_nonlinear_lu_rate.json), at this one 3.
 LDLT_FACTOR_FLOP_RATE = 0.65
 # "amortized": the share of a cycle's last solves whose mean cost is compared with the
 # cycle's mean (fullmodel.solvers.stokes_solver.amortized_rebuild_due).  On costs that

@@ -263,23 +263,32 @@ def test_the_counted_rule_takes_the_same_decisions_on_every_run():
         cost.solve_to_factor_flop_rate * cost.flops / (2 * cost.entries + 2 * cost.nnz))
 
 
+def _dense_mumps_factorization(M: np.ndarray, pc_type: str):
+    """(A, KSP): the AIJ matrix of a dense square array and its MUMPS factorization, set
+    up ("lu", or "cholesky" for a symmetric M)."""
+    n = M.shape[0]
+    A = PETSc.Mat().createAIJ((n, n), nnz=n, comm=MPI.COMM_SELF)
+    A.setValues(range(n), range(n), M.ravel())
+    A.assemble()
+    if pc_type == "cholesky":
+        A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+    ksp = PETSc.KSP().create(MPI.COMM_SELF)
+    ksp.setOperators(A)
+    ksp.setType("preonly")
+    ksp.getPC().setType(pc_type)
+    ksp.getPC().setFactorSolverType("mumps")
+    ksp.getPC().setUp()
+    return A, ksp
+
+
 def test_factor_cost_counts_a_dense_factorization_exactly():
     """A dense n × n matrix has n² entries in its LU factors, whatever the ordering, and
     its elimination costs 2n³/3 flops to leading order: MUMPS's counts, as read (the
     analysis estimates the space of the factors, at least their entries)."""
     n = 60
     rng = np.random.default_rng(1)
-    A = PETSc.Mat().createAIJ((n, n), nnz=n, comm=MPI.COMM_SELF)
-    A.setValues(range(n), range(n), (rng.random((n, n)) + n * np.eye(n)).ravel())
-    A.assemble()
-    ksp = PETSc.KSP().create(MPI.COMM_SELF)
-    ksp.setOperators(A)
-    ksp.setType("preonly")
-    pc = ksp.getPC()
-    pc.setType("lu")
-    pc.setFactorSolverType("mumps")
-    pc.setUp()
-    cost = mumps_factor_cost(pc.getFactorMatrix(), A)
+    A, ksp = _dense_mumps_factorization(rng.random((n, n)) + n * np.eye(n), "lu")
+    cost = mumps_factor_cost(ksp.getPC().getFactorMatrix(), A)
     assert cost.nnz == n * n
     assert cost.effective_entries == n * n and cost.entries >= n * n  # the estimate: space
     for flops in (cost.flops, cost.effective_flops):  # estimated, effective
@@ -297,18 +306,8 @@ def test_factor_cost_counts_a_dense_symmetric_factorization_exactly():
     M = rng.random((n, n))
     signs = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)  # indefinite, as a saddle point is
     M = M + M.T + n * np.diag(signs)
-    A = PETSc.Mat().createAIJ((n, n), nnz=n, comm=MPI.COMM_SELF)
-    A.setValues(range(n), range(n), M.ravel())
-    A.assemble()
-    A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-    ksp = PETSc.KSP().create(MPI.COMM_SELF)
-    ksp.setOperators(A)
-    ksp.setType("preonly")
-    pc = ksp.getPC()
-    pc.setType("cholesky")
-    pc.setFactorSolverType("mumps")
-    pc.setUp()
-    cost = mumps_factor_cost(pc.getFactorMatrix(), A, symmetric=True)
+    A, ksp = _dense_mumps_factorization(M, "cholesky")
+    cost = mumps_factor_cost(ksp.getPC().getFactorMatrix(), A, symmetric=True)
     assert cost.nnz == n * n
     assert cost.effective_entries == n * (n + 1) // 2 and cost.entries >= n * (n + 1) // 2
     for flops in (cost.flops, cost.effective_flops):
