@@ -13,7 +13,11 @@ Per run: its wall time and where it went (Stokes solve, Stokes set-up with the
 factorizations, Newton), Stokes and Newton iterations, the factorizations; the chute's
 numbers at t = 160 that the report states (far-end rms_y(h), corr(h, A) there, the h
 range, the downstream amplification rate over 0.25–0.9 Lx); and the end state's largest
-difference from the reference, in h0 and relative to the modulation.  Writes
+difference from the reference, in h0 and relative to the modulation; and the unit of
+the SpMV-equivalents, one product with the run's Stokes operator at its end state,
+measured right after the run (``spmv_unit_s``, best of three rounds of ten; the
+set-up it needs is not timed), with the Stokes solve per step in it
+(``stokes_solve_spmv_equivalents_per_step``).  Writes
 ``solver_tolerance.json``; run folders go to DIR/<variant>[_<k>] (``--repeat``: the
 variants run in turn N times, so that the machine's drift falls on all of them).
 ``--from-runs`` analyses the folders DIR/<variant>[_<k>] of earlier calls (their cases
@@ -41,6 +45,7 @@ from fullmodel.case import Case
 from fullmodel.output import read_series, step_costs, write_atomic
 from fullmodel.params import SOLVES_BEFORE_STEP_TOLERANCES
 from fullmodel.runner import run_case
+from fullmodel.simulation import Simulation
 
 # name: (solver keys, time keys) over the report's full chute.  BEFORE: every solve to its
 # own rtol from the last step's state, the tolerances before 2026-12-17.  A variant that
@@ -151,12 +156,29 @@ def chute_numbers(series: dict) -> dict:
                                                      FIT_WINDOW[1] * x[-1]))}
 
 
+def spmv_unit(case: Case, folder: pathlib.Path, comm) -> float:
+    """Seconds of one product with the Stokes operator of the run in ``folder`` at its end
+    state (collective): the run's case rebuilt from its checkpoint, the operator and its
+    preconditioner set up (not timed), the best of three rounds of ten products."""
+    sim = Simulation(case, comm=comm)
+    try:
+        sim.read_checkpoint(folder / "checkpoint.h5")
+        sim.stokes.assemble_operator()
+        return min(sim.stokes.matvec_time(10) for _ in range(3))
+    finally:
+        sim.stokes.destroy()
+
+
 def analyse(folder: pathlib.Path) -> dict:
     series = read_series(folder)
     costs = step_costs(np.asarray(series["steps"]), list(series["columns"]))
     summary = json.loads((folder / "summary.json").read_text())
     n = costs["count"]
+    unit = summary.get("spmv_unit_s")
+    solve = costs["timers_per_step"]["stokes_solve"]
     return {"steps": n, "wall_s": costs["seconds_per_step"] * n,
+            "spmv_unit_s": unit,
+            "stokes_solve_spmv_equivalents_per_step": solve / unit if unit else None,
             "seconds": {k: v * n for k, v in costs["timers_per_step"].items()},
             "stokes_iterations_per_step": costs["stokes_iterations_mean"],
             "newton_iterations_per_step": costs["newton_iterations_mean"],
@@ -212,9 +234,11 @@ def main(argv=None) -> int:
                 return 2
         else:
             code, summary, error = run_case(case, overwrite=True, comm=comm)
+            unit = spmv_unit(case, folder, comm) if code == 0 else None
             if comm.rank == 0:
                 write_atomic(folder / "summary.json", json_dumps(
-                    (summary or {}) | {"exit_code": code, "error": error}, indent=1))
+                    (summary or {}) | {"exit_code": code, "error": error,
+                                       "spmv_unit_s": unit}, indent=1))
             if code != 0:
                 if comm.rank == 0:
                     print(f"error: {name}: the run failed: {error}", file=sys.stderr)

@@ -294,11 +294,17 @@ def test_solver_tolerance_short(tmp_path):
     for r in runs.values():
         assert r["numbers"]["t"] == pytest.approx(6.0) and r["stokes_factorizations"] >= 1
         assert r["seconds"]["newton"] > 0 and r["stokes_iterations_per_step"] >= 1
+        # the SpMV unit, measured after the run on its end state, and the solves in it
+        assert 0 < r["spmv_unit_s"] < r["seconds"]["stokes_solve"] / r["steps"]
+        assert r["stokes_solve_spmv_equivalents_per_step"] == pytest.approx(
+            r["seconds"]["stokes_solve"] / r["steps"] / r["spmv_unit_s"])
     again = subprocess.run([sys.executable, script, "--short", "--from-runs", "--output",
                             str(out)], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-3000:]
     redone = json.loads((out / "solver_tolerance.json").read_text())
     assert [r["numbers"] for r in redone["runs"]] == [r["numbers"] for r in data["runs"]]
+    assert [r["spmv_unit_s"] for r in redone["runs"]] == [r["spmv_unit_s"]
+                                                           for r in data["runs"]]
     bad = subprocess.run([sys.executable, script, "--short", "--output", str(tmp_path / "bad"),
                           "--repeat", "0"], cwd=ROOT, capture_output=True, text=True,
                          timeout=120)
