@@ -174,7 +174,8 @@ class Solver(Record):
                                   "changes that minimizes the residual ('projection': "
                                   "with stokes = 'iterative' and stokes_inlet_responses "
                                   "13 -> 10.7 GMRES iterations a step over the report's "
-                                  "full chute run), or from the last step's ('none')",
+                                  "full chute run at step_rtol 1e-4), or from the last "
+                                  "step's ('none')",
                                   choices=("linear", "projection", "none"))
     stokes_predictor_depth: int = param(3, "'projection': the number of last steps' flows "
                                         "whose changes the guess is projected on (one "
@@ -188,9 +189,9 @@ class Solver(Record):
                                          "fullmodel.inlet_response), so the noise's kinks "
                                          "in time cost no iterations; the history "
                                          "predicts the rest.  Opt-in: over the report's "
-                                         "chute run it saves 1.5 % (kept factors) and 9 % "
-                                         "(iterative) of the GMRES iterations, about what "
-                                         "the responses cost once")
+                                         "chute run (step_rtol 1e-4) it saved 1.5 % (kept "
+                                         "factors) and 9 % (iterative) of the GMRES "
+                                         "iterations, about what the responses cost once")
     reuse_preconditioner: bool = param(True, "'iterative': keep the AMG set-up of an "
                                        "earlier mesh across steps, rebuilt by the rules "
                                        "below ('factored' always keeps its factorization)")
