@@ -8,7 +8,9 @@ elsewhere, a smooth body force:
 .. math:: \int 2\eta D(v):D(w) - p\nabla\cdot w - q\nabla\cdot v \,dx = \int f\cdot w\,dx .
 
 For every size (``--sizes``: numbers of layers ``nz``; ``nx = Lx nz / (aspect h)``,
-``ny = Ly nz / (aspect h)``, about ``200 nz³`` DOFs with the defaults) and method
+``ny = Ly nz / (aspect h)``, about ``200 nz³`` DOFs with the defaults; ``--dx-over-h``
+fixes the cell width instead, ``aspect = dx/h · nz``, so the sizes refine the depth
+only) and method
 (``--methods``: ``gmres``, ``minres``, the same two with the velocity AMG before
 2026-12-17 (``gmres_nodal_amg``, ``minres_nodal_amg``), ``gmres`` with the
 block-diagonal preconditioner it amounted to before the night of 2026-12-17 (``gmres_diagonal``) and
@@ -190,6 +192,13 @@ LEVERS = {
     # since): one more application of the preconditioner per solve, to build the solution.
     "gmres_plain": ("gmres", {}, {"krylov": "gmres"}),
     "factored_plain": ("factored", {}, {"krylov": "gmres"}),
+    # The column multigrid cycle (fullmodel/solvers/column_multigrid.py): exact column
+    # solves, horizontal coarsening while the columns are closer than half the depth, and
+    # a depth-integrated coarse space.
+    "gmres_columns": ("gmres", {}, {"velocity_amg": "columns"}),
+    # ... with dolfinx's assembly instead of the refill: the memory of the solver alone.
+    "gmres_columns_dolfinx_assembly": ("gmres", {}, {"velocity_amg": "columns",
+                                                     "operator_assembly": "dolfinx"}),
     # The velocity block solved exactly (MUMPS): the iterations that are the Schur
     # complement approximation's alone.
     "gmres_exact_velocity": ("gmres", {"fieldsplit_u_pc_type": "lu",
@@ -299,6 +308,7 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
         "u_norm": float(u.vector.norm()),
         "p_norm": float(p.vector.norm()),
         "velocity_amg": solver.velocity_amg,
+        "columns": solver._columns.stats if solver._columns is not None else None,
         "block_preconditioner": solver.block_preconditioner,
         "krylov": solver.ksp.getType(),
         "options": {k: str(v) for k, v in solver.options.items()},
@@ -333,6 +343,10 @@ def main(argv=None) -> int:
     ap.add_argument("--Ly", type=float, default=4.0)
     ap.add_argument("--h", type=float, default=1.0)
     ap.add_argument("--aspect", type=float, default=2.0, help="cell width / cell height")
+    ap.add_argument("--dx-over-h", type=float, default=None,
+                    help="instead of --aspect: cell width / layer depth, the same at every "
+                         "size (aspect = this x nz): refinement in depth at a fixed "
+                         "horizontal resolution")
     ap.add_argument("--mesh", choices=["chute", "box"], default="chute")
     args = ap.parse_args(argv)
     comm = MPI.COMM_WORLD
@@ -356,16 +370,18 @@ def main(argv=None) -> int:
     order = sorted(args.methods, key=lambda m: m in factored)
     for method in order:
         for nz in args.sizes:
+            aspect = args.aspect if args.dx_over_h is None else args.dx_over_h * nz
             regions = Regions(comm)
             with regions("mesh"):
                 msh, V, Q, a, L, bcs, eta, cells = chute_problem(
-                    comm, nz, args.Lx, args.Ly, args.h, args.aspect, args.mesh)
+                    comm, nz, args.Lx, args.Ly, args.h, aspect, args.mesh)
             with regions("forms"):
                 a = [[fem.form(b) if b is not None else None for b in row] for row in a]
                 L = [fem.form(b) for b in L]
             dofs = (V.dofmap.index_map.size_global * V.dofmap.index_map_bs
                     + Q.dofmap.index_map.size_global)
-            base = {"nz": nz, "cells": list(cells), "ranks": comm.size,
+            base = {"nz": nz, "cells": list(cells), "aspect": aspect,
+                    "dx_over_h": aspect / nz, "ranks": comm.size,
                     "time_mesh": regions.times["mesh"]}
             if method in factored and dofs > args.mumps_max_dofs:
                 reason = (f"skipped: {dofs} DOFs > {args.mumps_max_dofs:.3g} "
@@ -394,7 +410,8 @@ def main(argv=None) -> int:
             "ranks": comm.size,
             "short": args.short,
             "mesh": args.mesh,
-            "domain": {"Lx": args.Lx, "Ly": args.Ly, "h": args.h, "aspect": args.aspect},
+            "domain": {"Lx": args.Lx, "Ly": args.Ly, "h": args.h, "aspect": args.aspect,
+                       "dx_over_h": args.dx_over_h},
             "petsc": ".".join(map(str, PETSc.Sys.getVersion())),
             "bandwidth": bandwidth,
             "note": args.note,

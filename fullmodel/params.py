@@ -118,8 +118,12 @@ class Solver(Record):
                                      "velocity component's diagonal block: a third of the "
                                      "cost per V-cycle, 2.2x faster solves at 5.9e5 DOFs) or "
                                      "'nodal' (one systems-AMG V-cycle on the whole block; "
-                                     "the default before 2026-12-17)",
-                                     choices=("components", "nodal"))
+                                     "the default before 2026-12-17) or 'columns' (exact "
+                                     "column solves, horizontal coarsening and a "
+                                     "depth-integrated coarse space; opt-in since "
+                                     "2026-12-18: about a quarter fewer iterations and "
+                                     "SpMV-equivalents, README)",
+                                     choices=("components", "nodal", "columns"))
     stokes_block_preconditioner: str = param("upper", "'iterative': GMRES's block "
                                              "preconditioner: 'upper' (block upper-"
                                              "triangular, since the night of 2026-12-17) or "

@@ -92,6 +92,7 @@ class PeriodicMap:
         self.n_owned, self.n_reduced = n_owned, n_reduced
         self.size_global = comm.allreduce(n_reduced) * bs
         self.images_global = n_images
+        self.kept_nodes = keep  # owned nodes that are reduced unknowns (in order)
         self._keep = np.repeat(keep, bs)  # owned entries (scalars) that are reduced unknowns
         columns = (bs * reduced[:, None] + np.arange(bs)).ravel().astype(PETSc.IntType)
         indptr = np.arange(n_owned * bs + 1, dtype=PETSc.IntType)

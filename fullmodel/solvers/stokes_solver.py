@@ -117,6 +117,8 @@ from fullmodel.params import (
     LDLT_FACTOR_FLOP_RATE,
     SOLVE_TO_FACTOR_FLOP_RATE,
 )
+from fullmodel.solvers.boomeramg import BOOMERAMG as _BOOMERAMG
+from fullmodel.solvers.column_multigrid import ColumnMultigrid
 from fullmodel.solvers.records import SolveRecord, check, record_from_ksp
 from fullmodel.solvers.stokes_refill import OperatorRefill, RefillNotApplicable
 
@@ -304,35 +306,6 @@ def mumps_factor_cost(factor: PETSc.Mat, operator: PETSc.Mat,
 # (outside PETSc's range of KSP reasons).
 TRUE_RESIDUAL_TOO_LARGE = -100
 
-# One BoomerAMG V-cycle: with velocity_amg = "nodal" on the vector P2 velocity block, nodal
-# ("systems") coarsening on the 3 components of each node; with "components" the same
-# options (but the nodal coarsening) on each component's block.  HMIS coarsening with ext+i
-# interpolation truncated to 4 entries, no aggressive coarsening, one hybrid
-# Gauss-Seidel sweep down (forward) and up (backward).  Strong threshold 0.7:
-# on chute meshes with cells 2, 4, 8 times wider than high it gave 44, 41, 37
-# outer iterations where 0.5 gave 49, 61, 86 (the vertical couplings dominate); for the
-# component AMGs at aspect 8 (1.1e5 DOFs), 54 against 90 with 0.5 and 120 with 0.25.
-# (Those counts are the block-diagonal preconditioner's that "upper" amounted to before
-# the night of 2026-12-17; with the triangular one, component AMGs: 0.7 gives 30-34 at
-# aspect 2 and 8, 0.4 gives 29-32 at aspect 2 but 39-44 at aspect 8.)
-_BOOMERAMG = {
-    "pc_type": "hypre",
-    "pc_hypre_type": "boomeramg",
-    "pc_hypre_boomeramg_max_iter": 1,
-    "pc_hypre_boomeramg_tol": 0.0,
-    "pc_hypre_boomeramg_coarsen_type": "HMIS",
-    "pc_hypre_boomeramg_interp_type": "ext+i",
-    "pc_hypre_boomeramg_P_max": 4,
-    # Drop interpolation weights below 0.3 of a row's largest: same iterations,
-    # lower operator complexity (solve 7.4 s -> 6.6 s at 1.1e5 DOFs).
-    "pc_hypre_boomeramg_truncfactor": 0.3,
-    "pc_hypre_boomeramg_agg_nl": 0,
-    "pc_hypre_boomeramg_strong_threshold": 0.7,
-    "pc_hypre_boomeramg_nodal_coarsen": 4,
-    "pc_hypre_boomeramg_relax_type_down": "SOR/Jacobi",
-    "pc_hypre_boomeramg_relax_type_up": "backward-SOR/Jacobi",
-    "pc_hypre_boomeramg_relax_type_coarse": "Gaussian-elimination",
-}
 # MINRES needs a symmetric positive preconditioner: symmetric smoothing.
 _BOOMERAMG_SYMMETRIC = _BOOMERAMG | {
     "pc_hypre_boomeramg_relax_type_down": "symmetric-SOR/Jacobi",
@@ -406,7 +379,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 
-VELOCITY_AMGS = ("components", "nodal")
+VELOCITY_AMGS = ("components", "nodal", "columns")
 # "gmres": "upper", the block upper-triangular preconditioner, or "diagonal", the
 # block-diagonal one that "upper" amounted to before the night of 2026-12-17 (its B^T
 # block was the preconditioning matrix's, which is zero), selectable to rerun the past.
@@ -427,10 +400,17 @@ def velocity_amg_options(velocity_amg: str, symmetric: bool = False) -> dict[str
     20.2 s, 2.9 against 3.9 kB per DOF).
     ``"nodal"``: one systems-AMG V-cycle on the whole block (the default before
     2026-12-17).
+    ``"columns"`` (``"gmres"`` only): the column multigrid cycle of
+    :mod:`fullmodel.solvers.column_multigrid`, which :class:`StokesSolver` attaches as a
+    Python PC once the split exists.
     """
     if velocity_amg not in VELOCITY_AMGS:
         raise ValueError(f"unknown velocity AMG {velocity_amg!r}; expected one of "
                          f"{VELOCITY_AMGS}")
+    if velocity_amg == "columns":
+        # The column multigrid cycle (column_multigrid), attached by StokesSolver after the
+        # split is set up: "none" until then, so PETSc builds nothing for it.
+        return {"fieldsplit_u_pc_type": "none"}
     amg = _BOOMERAMG_SYMMETRIC if symmetric else _BOOMERAMG
     if velocity_amg == "nodal":
         return {f"fieldsplit_u_{k}": v for k, v in amg.items()}
@@ -549,6 +529,13 @@ class StokesSolver:
         ``"gmres"``, ``"minres"``: the velocity block's AMG, ``"components"`` (a scalar
         V-cycle on each component's diagonal block) or ``"nodal"`` (one systems-AMG
         V-cycle on the whole block; before 2026-12-17); see :func:`velocity_amg_options`.
+        ``"gmres"`` also ``"columns"``: the multigrid cycle of exact column solves,
+        horizontal coarsening and a depth-integrated coarse space
+        (:mod:`fullmodel.solvers.column_multigrid`).
+    column_options:
+        ``"columns"``: keywords of :class:`~fullmodel.solvers.column_multigrid.ColumnMultigrid`
+        (``weight``, ``couple_components``, ``profile_iterations``, ``coarsen_below``,
+        ``coarse_options``).
     block_preconditioner:
         ``"gmres"``: ``"upper"`` (the block upper-triangular preconditioner) or
         ``"diagonal"`` (block-diagonal: what ``"upper"`` amounted to before the night of
@@ -654,6 +641,7 @@ class StokesSolver:
         blr_fallback: float = 0.0,
         operator_assembly: str = "vectorized",
         step_rtol: float = 0.0,
+        column_options: Mapping[str, Any] | None = None,
     ):
         if method not in METHODS:
             raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
@@ -664,6 +652,9 @@ class StokesSolver:
         if velocity_amg not in VELOCITY_AMGS:
             raise ValueError(f"unknown velocity AMG {velocity_amg!r}; expected one of "
                              f"{VELOCITY_AMGS}")
+        if velocity_amg == "columns" and method != "gmres":
+            raise ValueError("velocity_amg 'columns' is a preconditioner of method 'gmres', "
+                             f"not {method!r}")
         if not 0.0 <= memory_fraction <= 1.0:
             raise ValueError(f"memory_fraction must be in [0, 1], got {memory_fraction!r}")
         if memory_limit_mb < 0 or blr_fallback < 0:
@@ -681,6 +672,8 @@ class StokesSolver:
         self.method = method
         self.prefix = prefix
         self.velocity_amg = velocity_amg
+        self.column_options = dict(column_options or {})
+        self._columns: ColumnMultigrid | None = None
         self.block_preconditioner = block_preconditioner
         self.options = default_options(method, velocity_amg, block_preconditioner,
                                        krylov) | dict(options or {})
@@ -1002,8 +995,10 @@ class StokesSolver:
             pc.setUp()
             self.pc_setup_seconds = time.perf_counter() - t_setup
             if not self.monolithic:
-                for sub in pc.getFieldSplitSubKSP():
+                for index, sub in enumerate(pc.getFieldSplitSubKSP()):
                     sub.setFromOptions()
+                    if index == 0 and self.velocity_amg == "columns":
+                        self._attach_columns(sub.getPC())
                     sub.setUp()
                     if sub.getPC().getType() == "fieldsplit":
                         # The velocity components' AMGs: set up now, not at the first
@@ -1053,6 +1048,21 @@ class StokesSolver:
         self._rebuild_next = False
         self._first_iterations = None
         self._cycle_costs = []
+
+    def _attach_columns(self, pc: PETSc.PC) -> None:
+        """The velocity split's PC as the column multigrid cycle
+        (:mod:`fullmodel.solvers.column_multigrid`), on the rows' node coordinates."""
+        if self._columns is None:
+            n_owned = self.V.dofmap.index_map.size_local
+            coordinates = self.V.tabulate_dof_coordinates()[:n_owned]
+            if self.periodic is not None:
+                coordinates = coordinates[self.periodic[0].kept_nodes]
+            self._columns = ColumnMultigrid(coordinates, self.comm,
+                                           bs=self.V.dofmap.index_map_bs,
+                                           **self.column_options,
+                                           prefix=f"{self.prefix}columns_coarse_")
+        pc.setType(PETSc.PC.Type.PYTHON)
+        pc.setPythonContext(self._columns)
 
     def update_operator(self, rebuild: bool | str = False) -> float:
         """The operator for the current mesh and coefficients; returns the seconds taken.

@@ -1,0 +1,180 @@
+"""The column multigrid preconditioner (``velocity_amg = "columns"``,
+``fullmodel/solvers/column_multigrid.py``): its blocks are the columns' exact inverses,
+its columns are the dofs at one (x, y) on any partition, and GMRES with it converges to
+the direct solution in iterations bounded under refinement in depth, with cells wider
+and narrower than the layer is deep, alone and inside the time loop, walls and periodic
+sides, on 1 and 2 ranks."""
+
+import numpy as np
+import pytest
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+
+from benchmarks.stokes_solver import chute_problem
+from fullmodel.case import Case
+from fullmodel.params import SOLVE_TO_RTOL
+from fullmodel.simulation import Simulation
+from fullmodel.solvers import StokesSolver
+from fullmodel.solvers.column_multigrid import _invert_blocks, column_keys
+
+
+def test_column_blocks_are_inverted_exactly_with_their_profiles():
+    """Blocks of sizes 1-7, rows given in shuffled order with global ids out of order, a
+    Dirichlet row in one block and a block whose component 0 is Dirichlet throughout:
+    every row's inverse row is numpy's inverse of its block, and its profiles are the
+    block's inverse applied to the unit load on the free rows of each component (on the
+    Dirichlet rows too where a component has no free row), scaled to a peak of 1."""
+    rng = np.random.default_rng(7)
+    bs = 2
+    sizes = [1, 3, 4, 7, 2, 4]
+    gid, block, component, entries, dense = [], [], [], [], {}
+    next_id = 100
+    for b, size in enumerate(sizes):
+        ids = next_id + np.arange(size) * 3
+        next_id += 3 * size + 5
+        m = rng.normal(size=(size, size))
+        matrix = m @ m.T + size * np.eye(size)
+        dense[b] = (ids, matrix)
+        gid += list(ids)
+        block += [1000 + 17 * b] * size
+        component += [i % bs for i in range(size)]
+        entries += [(ids[i], ids[j], matrix[i, j]) for i in range(size) for j in range(size)]
+    gid, block, component = np.array(gid), np.array(block), np.array(component)
+    dirichlet = np.zeros(gid.size, bool)
+    dirichlet[np.flatnonzero(block == 1000 + 17 * 2)[1]] = True  # one row of block 2
+    dirichlet[(block == 1000 + 17 * 4) & (component == 0)] = True  # block 4: all of comp 0
+    shuffle = rng.permutation(gid.size)
+    ei, ej, ev = (np.array(v) for v in zip(*entries, strict=True))
+    order = rng.permutation(ei.size)
+    lengths, cols, vals, profiles = _invert_blocks(
+        gid[shuffle], block[shuffle], component[shuffle], dirichlet[shuffle],
+        ei[order], ej[order], ev[order], bs)
+    starts = np.concatenate(([0], np.cumsum(lengths)))
+    for ids, matrix in dense.values():
+        inverse = np.linalg.inv(matrix)
+        rows = [int(np.flatnonzero(gid[shuffle] == i)[0]) for i in ids]
+        expected_profiles = np.zeros((len(ids), bs))
+        comp = component[np.isin(gid, ids)]
+        bc = dirichlet[np.isin(gid, ids)]
+        for k in range(bs):
+            free = ~bc & (comp == k)
+            load = free if free.any() else comp == k
+            expected_profiles[:, k] = inverse @ load
+        peak = np.abs(expected_profiles).max(axis=0)
+        expected_profiles /= np.where(peak > 0, peak, 1.0)
+        for i, r in enumerate(rows):
+            assert lengths[r] == len(ids)
+            got = dict(zip(cols[starts[r]:starts[r + 1]], vals[starts[r]:starts[r + 1]],
+                           strict=True))
+            np.testing.assert_allclose([got[j] for j in ids], inverse[i], rtol=1e-12,
+                                       atol=1e-14)
+            np.testing.assert_allclose(profiles[r], expected_profiles[i], rtol=1e-12,
+                                       atol=1e-14)
+
+
+def test_column_keys_group_the_nodes_at_one_position():
+    """Nodes whose (x, y) agree to round-off share a column; others do not."""
+    xy = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.0 + 1e-13], [0.5 - 1e-13, 0.0],
+                   [0.5, 0.25], [1e-6, 0.0]])
+    column, owner = column_keys(xy, MPI.COMM_SELF)
+    assert column[0] == column[2] and column[1] == column[3]
+    assert len({column[0], column[1], column[4], column[5]}) == 4
+    assert owner.size == 4 and np.all(owner == 0)
+
+
+def _solve(comm, nz, aspect, velocity_amg, method="gmres", Lx=16.0, Ly=8.0):
+    _, V, Q, a, L, bcs, eta, _ = chute_problem(comm, nz, Lx, Ly, 1.0, aspect, "chute")
+    options = {} if method == "mumps" else {"ksp_rtol": 1e-10}
+    solver = StokesSolver(V, Q, a, L, bcs, eta, method=method, options=options,
+                          velocity_amg=velocity_amg, prefix=f"col_{velocity_amg}_{method}_")
+    u, p = fem.Function(V), fem.Function(Q)
+    record = solver.solve(u, p)
+    l2 = [comm.allreduce(fem.assemble_scalar(fem.form(ufl.inner(f, f) * ufl.dx)), op=MPI.SUM)
+          for f in (u, p)]
+    stats = dict(solver._columns.stats) if solver._columns is not None else {}
+    solver.destroy()
+    return record, u, p, np.sqrt(l2), stats
+
+
+# (Lx, Ly, [(nz, aspect), (nz, aspect)]): cells 4/3 of the layer's depth wide, where
+# the depth-integrated coarse space alone does (no horizontal coarsening); cells 1/2 and
+# 1/4 of the depth wide, coarsened horizontally once and twice before it.
+REGIMES = {"wide cells": (16.0, 8.0, [(3, 4.0), (6, 8.0)]),
+           "narrow cells": (4.0, 2.0, [(4, 2.0), (8, 2.0)])}
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("regime", REGIMES)
+def test_columns_converge_to_the_direct_solution_in_bounded_iterations(comm, regime):
+    """At two refinements in depth (the cells' width fixed): the direct solution to 1e-8,
+    in fewer GMRES iterations than the component AMG, the same number at both within 3; a
+    block is a column's 2 nz + 1 nodes, one component; the column grid is coarsened while
+    its spacing (half a cell) is below half the depth; on one rank and on all, the same
+    solution to 1e-8 and iterations within 2."""
+    Lx, Ly, sizes = REGIMES[regime]
+    iterations = {}
+    for nz, aspect in sizes:
+        record, u, p, norms, stats = _solve(comm, nz, aspect, "columns", Lx=Lx, Ly=Ly)
+        assert record.converged and record.info["true_relative_residual"] < 1e-10
+        _, u_ref, p_ref, _, _ = _solve(comm, nz, aspect, "components", "mumps", Lx=Lx, Ly=Ly)
+        assert (u.vector - u_ref.vector).norm() < 1e-8 * u_ref.vector.norm()
+        assert (p.vector - p_ref.vector).norm() < 1e-8 * p_ref.vector.norm()
+        components, *_ = _solve(comm, nz, aspect, "components", Lx=Lx, Ly=Ly)
+        assert record.iterations < components.iterations, (record.iterations,
+                                                           components.iterations)
+        assert stats["block_size_max"] == 2 * nz + 1  # a P2 column's nodes, one component
+        spacing = [level["column_spacing"] for level in stats["levels"]]
+        assert all(s < 0.5 for s in spacing[:-1]) and spacing[-1] >= 0.5 - 1e-6, spacing
+        expected, width = 1, aspect / nz / 2  # the P2 columns: half a cell apart
+        while width < 0.5 - 1e-9:
+            expected, width = expected + 1, 2 * width
+        assert len(spacing) == expected and (regime == "wide cells") == (expected == 1)
+        iterations[nz] = record.iterations
+        one, *_, norms_one, _ = _solve(MPI.COMM_SELF, nz, aspect, "columns", Lx=Lx, Ly=Ly)
+        assert abs(one.iterations - record.iterations) <= 2
+        np.testing.assert_allclose(norms, norms_one, rtol=1e-8)
+    assert max(iterations.values()) - min(iterations.values()) <= 3, iterations
+
+
+def test_columns_are_refused_outside_gmres():
+    _, V, Q, a, L, bcs, eta, _ = chute_problem(MPI.COMM_SELF, 2, 8.0, 4.0, 1.0, 4.0, "chute")
+    with pytest.raises(ValueError, match="columns"):
+        StokesSolver(V, Q, a, L, bcs, eta, method="minres", velocity_amg="columns")
+
+
+def _case(amg, sides, mesh, t_end):
+    return Case.from_dict({
+        "mesh": mesh | {"sides": sides},
+        "inlet": {"J0": 2.0, "eps": 0.05, "seed": 3, "column_cells": 48},
+        "initial": {"amplitude": 0.05, "mode_y": 2},
+        "time": {"t_end": t_end, "dt_initial": 0.2},
+        "solver": SOLVE_TO_RTOL | {"stokes": "iterative", "stokes_velocity_amg": amg}})
+
+
+# Cells 1.5 and 0.19 times as wide as the layer is deep (h0 = 2.67), and the run's end
+# (the narrow cells' CFL limit takes 15 steps per time unit).
+MESHES = {"wide cells": ({"Lx": 24.0, "Ly": 12.0, "nx": 6, "ny": 3, "nz": 3}, 3.0),
+          "narrow cells": ({"Lx": 6.0, "Ly": 3.0, "nx": 12, "ny": 6, "nz": 3}, 1.0)}
+
+
+@pytest.mark.parametrize("sides", ["walls", "periodic"])
+@pytest.mark.parametrize("mesh", MESHES)
+def test_the_time_loop_with_columns_is_the_run_with_the_component_amg(sides, mesh):
+    """The iterative time loop (kept preconditioner, warm starts) gives the component
+    AMG's run to solver tolerance with the column preconditioner, walls and periodic
+    sides (whose reduced dofs are the rows), with and without horizontal coarsening, in
+    fewer Stokes iterations."""
+    runs = {}
+    for amg in ("components", "columns"):
+        sim = Simulation(_case(amg, sides, *MESHES[mesh]), comm=MPI.COMM_SELF)
+        sim.run()
+        runs[amg] = sim
+    a, b = runs["components"], runs["columns"]
+    assert a.step_count == b.step_count
+    assert np.max(np.abs(a.surface.h - b.surface.h)) < 1e-8 * a.h0
+    assert np.max(np.abs(a.rho_by_key()[1] - b.rho_by_key()[1])) < 1e-8
+    its = {k: sum(r.stokes_iterations for r in sim.records) for k, sim in runs.items()}
+    assert its["columns"] < its["components"], its
+    levels = len(b.stokes._columns.stats["levels"])
+    assert (levels > 1) == (mesh == "narrow cells"), levels
