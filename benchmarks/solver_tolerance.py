@@ -113,6 +113,9 @@ VARIANTS = {
                             "stokes_block_preconditioner": "diagonal"}, {}),
     "iterative-gmres": ({"stokes": "iterative", "reuse_preconditioner": True,
                          "stokes_krylov": "gmres"}, {}),
+    # ... with the column multigrid as the velocity block's preconditioner (opt-in).
+    "iterative-columns": ({"stokes": "iterative", "reuse_preconditioner": True,
+                           "stokes_velocity_amg": "columns"}, {}),
     # The Stokes guess projected on the last steps' changes instead of extrapolated
     # (stokes_predictor "projection"), with the kept factorization and with the block AMG.
     "projection": ({"step_rtol": 1e-4, "newton_step_rtol": 1e-4,

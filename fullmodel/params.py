@@ -121,8 +121,8 @@ class Solver(Record):
                                      "the default before 2026-12-17) or 'columns' (exact "
                                      "column solves, horizontal coarsening and a "
                                      "depth-integrated coarse space; opt-in since "
-                                     "2026-12-18: about a quarter fewer iterations and "
-                                     "SpMV-equivalents, README)",
+                                     "2026-12-18: a quarter fewer iterations, 30-45 % fewer "
+                                     "SpMV-equivalents from zero, README)",
                                      choices=("components", "nodal", "columns"))
     stokes_block_preconditioner: str = param("upper", "'iterative': GMRES's block "
                                              "preconditioner: 'upper' (block upper-"

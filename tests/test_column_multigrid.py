@@ -137,10 +137,17 @@ def test_columns_converge_to_the_direct_solution_in_bounded_iterations(comm, reg
     assert max(iterations.values()) - min(iterations.values()) <= 3, iterations
 
 
-def test_columns_are_refused_outside_gmres():
+def test_columns_are_refused_by_minres_and_moot_for_a_factorization():
+    """MINRES needs a symmetric cycle: refused; a factorization has no velocity
+    preconditioner, so a case's "columns" with ``stokes = "factored"`` runs as before."""
     _, V, Q, a, L, bcs, eta, _ = chute_problem(MPI.COMM_SELF, 2, 8.0, 4.0, 1.0, 4.0, "chute")
     with pytest.raises(ValueError, match="columns"):
         StokesSolver(V, Q, a, L, bcs, eta, method="minres", velocity_amg="columns")
+    solver = StokesSolver(V, Q, a, L, bcs, eta, method="mumps", velocity_amg="columns",
+                          prefix="col_moot_")
+    record = solver.solve(fem.Function(V), fem.Function(Q))
+    assert record.converged and solver._columns is None
+    solver.destroy()
 
 
 def _case(amg, sides, mesh, t_end):

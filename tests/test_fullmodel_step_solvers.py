@@ -503,8 +503,12 @@ _SCRIPT = textwrap.dedent("""
 # are; see test_reused_factorizations_agree_on_one_and_two_ranks) and the iterative solver
 # at rtol alone (AMG differs with the rank count,
 # so with the step tolerance its solves stop at different iterates: 3e-7 of h apart).
-@pytest.mark.parametrize("solver", [{}, {"stokes": "iterative"} | SOLVE_TO_RTOL],
-                         ids=["factored", "iterative"])
+# The iterative solver with the column multigrid too (the owner ranks' column blocks and
+# the coarse levels' owners change with the rank count).
+@pytest.mark.parametrize("solver", [{}, {"stokes": "iterative"} | SOLVE_TO_RTOL,
+                                    {"stokes": "iterative", "stokes_velocity_amg": "columns"}
+                                    | SOLVE_TO_RTOL],
+                         ids=["factored", "iterative", "columns"])
 @pytest.mark.slow  # 6-50 s: out of the quick subset
 def test_three_and_four_ranks_give_the_one_rank_results(tmp_path, solver):
     case = _case(solver, time={"t_end": 1.5}).to_dict()

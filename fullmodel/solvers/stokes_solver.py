@@ -652,9 +652,10 @@ class StokesSolver:
         if velocity_amg not in VELOCITY_AMGS:
             raise ValueError(f"unknown velocity AMG {velocity_amg!r}; expected one of "
                              f"{VELOCITY_AMGS}")
-        if velocity_amg == "columns" and method != "gmres":
+        if velocity_amg == "columns" and method == "minres":
+            # (the factorizations have no velocity preconditioner: the choice is moot there)
             raise ValueError("velocity_amg 'columns' is a preconditioner of method 'gmres', "
-                             f"not {method!r}")
+                             "not of 'minres' (its cycle is not symmetric)")
         if not 0.0 <= memory_fraction <= 1.0:
             raise ValueError(f"memory_fraction must be in [0, 1], got {memory_fraction!r}")
         if memory_limit_mb < 0 or blr_fallback < 0:
