@@ -257,7 +257,8 @@ class FluxBranch:
         while hi - lo > 1e-12 * hi:
             mid = 0.5 * (lo + hi)
             lo, hi = (lo, mid) if self.flux(mid) is not None else (mid, hi)
-        self.h_fold, self.J_fold = hi, self.flux(hi)
+        self._fold_state = base_state(hi, self.physics, self.N)
+        self.h_fold, self.J_fold = hi, self._fold_state.J
 
     def flux(self, h: float) -> float | None:
         try:
@@ -288,7 +289,13 @@ class FluxBranch:
         start = base_state(top, self.physics, self.N)
         h0 = brentq(lambda h: self._flux_from(h, start) - J0, self.h_fold, top, xtol=1e-14,
                     rtol=1e-14)
-        return base_state(h0, self.physics, self.N, rho_guess=start.rho)
+        try:
+            return base_state(h0, self.physics, self.N, rho_guess=start.rho)
+        except StabilityError:
+            # J0 just above the fold (J - J_fold ~ sqrt(h - h_fold): 1.0001 J_fold is 1e-10
+            # above h_fold at δ0 = 1.8), where Newton from the far state stalls at round-off
+            # on some machines: from the fold's own state.
+            return base_state(h0, self.physics, self.N, rho_guess=self._fold_state.rho)
 
 
 def base_state_for_flux(J0: float, physics: Physics, N: int = 24) -> BaseState:

@@ -73,6 +73,20 @@ def test_mass_mode_and_symmetries():
     assert abs(layer.growth(0.0, 0.3).imag) < 1e-14  # kx = 0: the operator is real
 
 
+@pytest.mark.parametrize("delta0", [1.0, 1.4, 1.8])
+def test_a_flux_just_above_the_fold_has_its_column(delta0):
+    """The report's exact B = 0 line samples J0 = 1.0001 J_fold, where J - J_fold ~
+    sqrt(h - h_fold) puts h0 about 1e-10 above the fold: the state exists, above the fold,
+    and carries J0 to the resolution of h there (Newton from the branch's far state
+    stalled at round-off on one machine, which ended the main job, 2026-12-18)."""
+    branch = st.FluxBranch(Physics(**(REPORT | {"delta0": delta0})), 16)
+    J0 = 1.0001 * branch.J_fold
+    state = branch.state(J0)
+    assert state.h0 >= branch.h_fold
+    assert abs(state.J / J0 - 1) < 1e-3
+    assert state.A > 0
+
+
 def test_wave_speed_is_the_slope_of_the_flux_along_the_branch():
     """At long waves the slow mode is quasi-static: c = dJ/dh of the uniform states, here
     from fullmodel.column's FEM columns (an independent code path)."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import traceback
 
 from mpi4py import MPI
 
@@ -52,7 +53,18 @@ def main(argv=None) -> int:
             if comm.rank == 0:
                 print(f"python -m comparison.report: {exc}", file=sys.stderr)
             return 2
-        compute_all(cfg, args.output, sections=args.sections, comm=comm)
+        try:
+            compute_all(cfg, args.output, sections=args.sections, comm=comm)
+        except Exception:
+            if comm.size == 1:
+                raise
+            # The other ranks may wait in a collective for this one (a section's rank-0
+            # part failed inside a broadcast): end the job rather than hang it.
+            traceback.print_exc()
+            sys.stderr.write(f"python -m comparison.report: rank {comm.rank} failed "
+                             "(above): aborting the job\n")
+            sys.stderr.flush()
+            comm.Abort(1)
     if args.command in ("run", "render") and comm.rank == 0:
         try:
             path = render(args.output)
