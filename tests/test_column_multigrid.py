@@ -16,7 +16,7 @@ from fullmodel.case import Case
 from fullmodel.params import SOLVE_TO_RTOL
 from fullmodel.simulation import Simulation
 from fullmodel.solvers import StokesSolver
-from fullmodel.solvers.column_multigrid import _invert_blocks, column_keys
+from fullmodel.solvers.column_multigrid import ColumnGrid, _invert_blocks
 
 
 def test_column_blocks_are_inverted_exactly_with_their_profiles():
@@ -77,7 +77,8 @@ def test_column_keys_group_the_nodes_at_one_position():
     """Nodes whose (x, y) agree to round-off share a column; others do not."""
     xy = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.0 + 1e-13], [0.5 - 1e-13, 0.0],
                    [0.5, 0.25], [1e-6, 0.0]])
-    column, owner = column_keys(xy, MPI.COMM_SELF)
+    grid = ColumnGrid(xy, MPI.COMM_SELF)
+    column, owner = grid.column, grid.owner
     assert column[0] == column[2] and column[1] == column[3]
     assert len({column[0], column[1], column[4], column[5]}) == 4
     assert owner.size == 4 and np.all(owner == 0)

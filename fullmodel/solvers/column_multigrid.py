@@ -60,7 +60,7 @@ from fullmodel.solvers.boomeramg import BOOMERAMG
 
 log = get_logger(__name__)
 
-__all__ = ["ColumnGrid", "ColumnMultigrid", "column_keys", "COARSE_AMG"]
+__all__ = ["ColumnGrid", "ColumnMultigrid", "COARSE_AMG"]
 
 
 def _ranges(lengths: np.ndarray) -> np.ndarray:
@@ -146,13 +146,6 @@ COARSE_AMG: dict[str, Any] = {"ksp_type": "preonly"} | {
     "pc_hypre_boomeramg_strong_threshold": 0.25}
 
 
-def column_keys(xy: np.ndarray, comm: MPI.Comm) -> tuple[np.ndarray, np.ndarray]:
-    """The global column of each local node from its ``(x, y)`` (collective), and the
-    owner rank of every global column (the lowest rank holding one of its nodes)."""
-    grid = ColumnGrid(xy, comm)
-    return grid.column, grid.owner
-
-
 class ColumnGrid:
     """The columns of a layered mesh from its nodes' ``(x, y)`` (collective): the global
     column of every local node (``column``), and per global column its owner rank (the
@@ -226,7 +219,8 @@ def _block_entries(A: PETSc.Mat, row_block: np.ndarray, split_rows: np.ndarray,
     from one product with ``A``."""
     r0, r1 = A.getOwnershipRange()
     n = r1 - r0
-    indptr, indices, values = A.getDiagonalBlock().getValuesCSR()
+    diagonal_block = A.getDiagonalBlock()
+    indptr, indices, values = diagonal_block.getValuesCSR()
     off_diagonal = np.zeros(n, dtype=np.int64)
     pieces = []
     for a in range(0, n, chunk):
@@ -245,7 +239,7 @@ def _block_entries(A: PETSc.Mat, row_block: np.ndarray, split_rows: np.ndarray,
     x.array[:] = 1.0 + 0.5 * np.cos(0.7 * np.arange(r0, r1))
     A.mult(x, y)
     seq_x, seq_part = _seq(x), _seq(owned_part)
-    A.getDiagonalBlock().mult(seq_x, seq_part)
+    diagonal_block.mult(seq_x, seq_part)
     scale = float(np.abs(y.array_r).max(initial=1.0))
     remote = np.abs(y.array_r - owned_part.array_r) > 1e-14 * scale
     for v in (seq_x, seq_part, x, y, owned_part):
@@ -434,7 +428,6 @@ class ColumnMultigrid:
         self.coarse_options = COARSE_AMG | dict(coarse_options or {})
         self.prefix = prefix
         self.grid = ColumnGrid(coordinates[:, :2], comm)
-        self.column, self.owner = self.grid.column, self.grid.owner
         z = coordinates[:, 2]
         self.depth = (comm.allreduce(float(z.max(initial=-np.inf)), op=MPI.MAX)
                       - comm.allreduce(float(z.min(initial=np.inf)), op=MPI.MIN))
@@ -450,14 +443,14 @@ class ColumnMultigrid:
         A = pc.getOperators()[1]
         comm, bs = self.comm, self.bs
         n = A.getLocalSize()[0]
-        if n != self.column.size * bs:
-            raise ValueError(f"the column preconditioner has {self.column.size} nodes of "
+        if n != self.grid.column.size * bs:
+            raise ValueError(f"the column preconditioner has {self.grid.column.size} nodes of "
                              f"{bs} rows, the operator {n} local rows")
         component = np.tile(np.arange(bs), n // bs)
-        row_column = np.repeat(self.column, bs)
-        row_owner = self.owner[row_column]
+        row_column = np.repeat(self.grid.column, bs)
+        row_owner = self.grid.owner[row_column]
         ix, iy, x_lines, y_lines, owner = (self.grid.ix, self.grid.iy, self.grid.x_lines,
-                                           self.grid.y_lines, self.owner)
+                                           self.grid.y_lines, self.grid.owner)
         height = self._height
         split_rows = self.grid.split[row_column]  # coarser levels: every column on one rank
         level_stats = []
@@ -536,7 +529,7 @@ class ColumnMultigrid:
             self._coarse_setup(np.where(dirichlet[:, None], profile, responses))
         return_freed_memory()  # the set-up's index arrays, back to the system
         self.stats = {
-            "columns": int(self.owner.size),
+            "columns": int(self.grid.owner.size),
             "levels": level_stats,
             "lambda_max": level_stats[0]["lambda_max"],
             "block_size_max": level_stats[0]["block_size_max"],
@@ -612,7 +605,7 @@ class ColumnMultigrid:
             for key in self.coarse_options:
                 opts.delValue(self.prefix + key)
         self.coarse = coarse
-        if getattr(self, "_bottom", None) is not None:
+        if self._bottom is not None:
             for v in (self._bottom.t, self._bottom.rc, self._bottom.ec):
                 v.destroy()
         self._bottom = _Level(A, self._bottom_D, P)
@@ -655,7 +648,7 @@ class ColumnMultigrid:
     def _destroy(self) -> None:
         for i, level in enumerate(self.levels):
             level.destroy(own_operator=i > 0)  # the finest operator is the caller's
-        if getattr(self, "_bottom", None) is not None:
+        if self._bottom is not None:
             if self.levels:
                 self._bottom.A.destroy()
             for obj in (self._bottom.D, self._bottom.t, self._bottom.rc, self._bottom.ec):
