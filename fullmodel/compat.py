@@ -20,8 +20,9 @@ version-specific calls themselves: they are written where they are used, with th
   (``fullmodel/solvers/stokes_refill.py``: ``msh.geometry.dofmap.array``,
   ``_cpp.la.petsc.create_index_sets``, ``element.needs_dof_transformations``, basix's
   reference numbering, and PETSc 3.18's ``MatSetPreallocationCOO``/``MatSetValuesCOO``
-  through ctypes, which petsc4py 3.18 does not wrap; it checks itself against dolfinx's
-  assembly and steps aside when it does not apply); the point location
+  through ctypes (``fullmodel/solvers/petsc_library.py``, with ``MatProductClear`` for the
+  column multigrid's Galerkin products), which petsc4py 3.18 does not wrap; it checks
+  itself against dolfinx's assembly and steps aside when it does not apply); the point location
   (``dolfinx.geometry.BoundingBoxTree``, ``compute_collisions``,
   ``compute_colliding_cells``, ``Function.eval``): ``fullmodel/remesh.py``.
 

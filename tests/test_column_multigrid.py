@@ -1,5 +1,5 @@
 """The column multigrid preconditioner (``velocity_amg = "columns"``,
-``fullmodel/solvers/column_multigrid.py``): its blocks are the columns' exact inverses,
+``fullmodel/solvers/column_multigrid.py``): its blocks are the columns' exact factors,
 its columns are the dofs at one (x, y) on any partition, and GMRES with it converges to
 the direct solution in iterations bounded under refinement in depth, with cells wider
 and narrower than the layer is deep, alone and inside the time loop, walls and periodic
@@ -16,14 +16,25 @@ from fullmodel.case import Case
 from fullmodel.params import SOLVE_TO_RTOL
 from fullmodel.simulation import Simulation
 from fullmodel.solvers import StokesSolver
-from fullmodel.solvers.column_multigrid import ColumnGrid, _invert_blocks
+from fullmodel.solvers.column_multigrid import ColumnGrid, _aij, _factor_blocks
+from fullmodel.solvers.petsc_library import PTAP_ALGORITHMS, galerkin_product
 
 
-def test_column_blocks_are_inverted_exactly_with_their_profiles():
-    """Blocks of sizes 1-7, rows given in shuffled order with global ids out of order, a
-    Dirichlet row in one block and a block whose component 0 is Dirichlet throughout:
-    every row's inverse row is numpy's inverse of its block, and its profiles are the
-    block's inverse applied to the unit load on the free rows of each component (on the
+def _solve_with(order, factor, b):
+    """The factored blocks' solution for ``b`` (in the rows' given order)."""
+    rhs, x = factor.createVecRight(), factor.createVecLeft()
+    rhs.array[:] = b[order]
+    factor.solve(rhs, x)
+    out = np.empty_like(b)
+    out[order] = x.array_r
+    return out
+
+
+def test_column_blocks_are_factored_exactly_with_their_profiles():
+    """Blocks of sizes 1-7, rows given in shuffled order with global ids and heights out of
+    order, a Dirichlet row in one block and a block whose component 0 is Dirichlet
+    throughout: the factors solve every block as numpy does, and the profiles are the
+    block's solution for the unit load on the free rows of each component (on the
     Dirichlet rows too where a component has no free row), scaled to a peak of 1."""
     rng = np.random.default_rng(7)
     bs = 2
@@ -41,36 +52,71 @@ def test_column_blocks_are_inverted_exactly_with_their_profiles():
         component += [i % bs for i in range(size)]
         entries += [(ids[i], ids[j], matrix[i, j]) for i in range(size) for j in range(size)]
     gid, block, component = np.array(gid), np.array(block), np.array(component)
+    height = rng.permutation(gid.size).astype(float)
     dirichlet = np.zeros(gid.size, bool)
     dirichlet[np.flatnonzero(block == 1000 + 17 * 2)[1]] = True  # one row of block 2
     dirichlet[(block == 1000 + 17 * 4) & (component == 0)] = True  # block 4: all of comp 0
     shuffle = rng.permutation(gid.size)
     ei, ej, ev = (np.array(v) for v in zip(*entries, strict=True))
     order = rng.permutation(ei.size)
-    lengths, cols, vals, profiles = _invert_blocks(
+    rows, factor, profiles = _factor_blocks(
         gid[shuffle], block[shuffle], component[shuffle], dirichlet[shuffle],
-        ei[order], ej[order], ev[order], bs)
-    starts = np.concatenate(([0], np.cumsum(lengths)))
+        height[shuffle], ei[order], ej[order], ev[order], bs)
+    b = rng.normal(size=gid.size)
+    x = _solve_with(rows, factor, b)
+    factor.destroy()
     for ids, matrix in dense.values():
-        inverse = np.linalg.inv(matrix)
-        rows = [int(np.flatnonzero(gid[shuffle] == i)[0]) for i in ids]
+        mine = [int(np.flatnonzero(gid[shuffle] == i)[0]) for i in ids]
+        np.testing.assert_allclose(x[mine], np.linalg.solve(matrix, b[mine]), rtol=1e-11,
+                                   atol=1e-13)
         expected_profiles = np.zeros((len(ids), bs))
         comp = component[np.isin(gid, ids)]
         bc = dirichlet[np.isin(gid, ids)]
         for k in range(bs):
             free = ~bc & (comp == k)
             load = free if free.any() else comp == k
-            expected_profiles[:, k] = inverse @ load
+            expected_profiles[:, k] = np.linalg.solve(matrix, load.astype(float))
         peak = np.abs(expected_profiles).max(axis=0)
         expected_profiles /= np.where(peak > 0, peak, 1.0)
-        for i, r in enumerate(rows):
-            assert lengths[r] == len(ids)
-            got = dict(zip(cols[starts[r]:starts[r + 1]], vals[starts[r]:starts[r + 1]],
-                           strict=True))
-            np.testing.assert_allclose([got[j] for j in ids], inverse[i], rtol=1e-12,
-                                       atol=1e-14)
-            np.testing.assert_allclose(profiles[r], expected_profiles[i], rtol=1e-12,
-                                       atol=1e-14)
+        np.testing.assert_allclose(profiles[mine], expected_profiles, rtol=1e-11,
+                                   atol=1e-13)
+
+
+def test_a_column_in_height_order_is_factored_without_fill():
+    """A P2 column's coupling pattern (vertices at the layers' heights, midpoints between:
+    each node to the nodes of the layers it touches), rows given out of order: ordered by
+    height, its LU factors have exactly the operator's entries, and solve it."""
+    rng = np.random.default_rng(3)
+    layers, columns = 6, 5
+    nodes = 2 * layers + 1
+    z = np.arange(nodes) / 2.0  # vertices at integers, midpoints at halves
+    near = np.abs(z[:, None] - z[None, :]) <= 1.0 + 1e-12
+    near &= ~((z[:, None] % 1 == 0.5) & (z[None, :] % 1 == 0.5)
+              & (np.abs(z[:, None] - z[None, :]) == 1.0))  # midpoints of two layers
+    gid, block, ei, ej, ev, dense = [], [], [], [], [], []
+    for c in range(columns):
+        m = np.where(near, rng.normal(size=near.shape), 0.0)
+        matrix = m + m.T + 4 * nodes * np.eye(nodes)  # diagonally dominant, the pattern's
+        gid += list(c * nodes + rng.permutation(nodes))
+        block += [c] * nodes
+        i, j = np.nonzero(matrix)
+        ei += list(c * nodes + i)
+        ej += list(c * nodes + j)
+        ev += list(matrix[i, j])
+        dense.append(matrix)
+    gid, block = np.array(gid), np.array(block)
+    height = np.array([z[g % nodes] for g in gid])
+    rows, factor, _ = _factor_blocks(gid, block, np.zeros(gid.size, dtype=np.int64),
+                                     np.zeros(gid.size, bool), height, np.array(ei),
+                                     np.array(ej), np.array(ev), 1)
+    assert factor.getInfo()["nz_used"] == len(ev)
+    b = rng.normal(size=gid.size)
+    x = _solve_with(rows, factor, b)
+    factor.destroy()
+    where = np.argsort(gid)  # gid is a permutation of the rows
+    for c, matrix in enumerate(dense):
+        at = where[c * nodes + np.arange(nodes)]
+        np.testing.assert_allclose(x[at], np.linalg.solve(matrix, b[at]), rtol=1e-11)
 
 
 def test_column_keys_group_the_nodes_at_one_position():
@@ -186,3 +232,30 @@ def test_the_time_loop_with_columns_is_the_run_with_the_component_amg(sides, mes
     assert its["columns"] < its["components"], its
     levels = len(b.stokes._columns.stats["levels"])
     assert (levels > 1) == (mesh == "narrow cells"), levels
+
+
+@pytest.mark.parallel
+def test_the_galerkin_product_is_the_triple_product_by_every_algorithm(comm):
+    """PᵀAP by each of PETSc's algorithms, with the product's kept data freed, is the
+    dense triple product of the same matrices (a random sparse A and P, split by rows)."""
+    rng = np.random.default_rng(11)
+    n, m = 40, 13
+    dense_A = np.where(rng.random((n, n)) < 0.15, rng.normal(size=(n, n)), 0.0)
+    dense_P = np.where(rng.random((n, m)) < 0.2, rng.random((n, m)), 0.0)
+
+    def distributed(dense):
+        rows = np.array_split(np.arange(dense.shape[0]), comm.size)[comm.rank]
+        columns = np.array_split(np.arange(dense.shape[1]), comm.size)[comm.rank]
+        i, j = np.nonzero(dense[rows])
+        return _aij(comm, rows.size, columns.size, i, j, dense[rows][i, j])
+
+    A, P = distributed(dense_A), distributed(dense_P)
+    expected = dense_P.T @ dense_A @ dense_P
+    for algorithm in PTAP_ALGORITHMS:
+        C = galerkin_product(A, P, algorithm)
+        r0, r1 = C.getOwnershipRange()
+        got = np.array([[C.getValue(i, j) for j in range(m)] for i in range(r0, r1)])
+        np.testing.assert_allclose(got, expected[r0:r1], rtol=1e-12, atol=1e-12)
+        C.destroy()
+    with pytest.raises(ValueError, match="unknown PtAP algorithm"):
+        galerkin_product(A, P, "fastest")

@@ -21,9 +21,10 @@ and on the coarsest column level the depth integration :math:`P` with one Boomer
 V-cycle on :math:`P^T A P` as its cycle.  Here
 
 - :math:`D_k` is :math:`A_k`'s block diagonal over the columns, one block per column and
-  component (``couple_components``: one per column), inverted exactly by the column's
+  component (``couple_components``: one per column), factored exactly by the column's
   owner rank (the lowest rank holding one of its dofs), so a column split between ranks
-  is still solved whole;
+  is still solved whole; ordered by height, a column's block is banded and its LU
+  factors fill nothing outside the band (cost and memory linear in its depth);
 - :math:`\omega_k` = ``weight`` / λ_max(D_k⁻¹A_k), λ_max from power iterations;
 - :math:`P` has one basis function per column and force direction ``k``: the layer's
   response to a depth-uniform unit force in direction ``k`` (``profile_iterations``
@@ -57,16 +58,11 @@ from petsc4py import PETSc
 from common.logs import get_logger
 from common.memory import return_freed_memory
 from fullmodel.solvers.boomeramg import BOOMERAMG
+from fullmodel.solvers.petsc_library import PTAP_ALGORITHMS, galerkin_product
 
 log = get_logger(__name__)
 
 __all__ = ["ColumnGrid", "ColumnMultigrid", "COARSE_AMG"]
-
-
-def _ranges(lengths: np.ndarray) -> np.ndarray:
-    """0, 1, …, l-1 for every l of ``lengths``, concatenated."""
-    starts = np.repeat(np.cumsum(lengths) - lengths, lengths)
-    return np.arange(int(np.sum(lengths))) - starts
 
 
 def _values_at(A: PETSc.Mat, local: np.ndarray, indices: np.ndarray) -> np.ndarray:
@@ -90,53 +86,91 @@ def _values_at(A: PETSc.Mat, local: np.ndarray, indices: np.ndarray) -> np.ndarr
     return out
 
 
-def _invert_blocks(gid, block, component, dirichlet, ei, ej, ev, bs):
-    """The inverse of every block of rows (global ids ``gid``, block keys ``block``) from
-    the entries ``(ei, ej, ev)`` inside the blocks; per row, in ``gid``'s order: the
-    length, columns and values of its row of the inverse, and its ``bs`` profiles (the
-    block's response to a unit force in each direction, zero at Dirichlet rows unless
-    the block's component is Dirichlet throughout, scaled to a peak of 1)."""
+def _factor_blocks(gid, block, component, dirichlet, height, ei, ej, ev, bs):
+    """The LU factors of every block of rows (global ids ``gid``, block keys ``block``)
+    from the entries ``(ei, ej, ev)`` inside the blocks, and every row's ``bs`` profiles
+    (the block's response to a unit force in each direction, zero at Dirichlet rows
+    unless the block's component is Dirichlet throughout, scaled to a peak of 1).
+
+    The rows are ordered block by block, in each by ``height`` (and component): a
+    column's operator is then banded (a P2 node couples only to the nodes of its cells,
+    at most a layer above and below) and its LU factors in that order fill nothing
+    outside the band, about 5 entries a row where the dense inverse had 2 nz + 1.
+    Returns the rows' order (indices into ``gid``), the factored sequential matrix in
+    that order, and the profiles in ``gid``'s order."""
     m = gid.size
-    sorter = np.argsort(gid)
-    local_i = sorter[np.searchsorted(gid, ei, sorter=sorter)]
-    local_j = sorter[np.searchsorted(gid, ej, sorter=sorter)]
-    order = np.argsort(block, kind="stable")
-    keys, starts, sizes = np.unique(block[order], return_index=True, return_counts=True)
-    which_block = np.empty(m, dtype=np.int64)
+    order = np.lexsort((component, height, block))
     position = np.empty(m, dtype=np.int64)
-    which_block[order] = np.repeat(np.arange(keys.size), sizes)
-    position[order] = np.arange(m) - np.repeat(starts, sizes)
-    lengths = sizes[which_block]
-    row_start = np.concatenate(([0], np.cumsum(lengths)))
-    cols = np.empty(row_start[-1], dtype=PETSc.IntType)
-    vals = np.empty(row_start[-1])
+    position[order] = np.arange(m)
+    sorter = np.argsort(gid)
+    local_i = position[sorter[np.searchsorted(gid, ei, sorter=sorter)]]
+    local_j = position[sorter[np.searchsorted(gid, ej, sorter=sorter)]]
+    factor = _aij(PETSc.COMM_SELF, m, m, local_i, local_j, ev)
+    natural = factor.getOrdering("natural")
+    factor.factorLU(*natural, {"fill": 1.0})
+    for ordering in natural:
+        ordering.destroy()
+    # The profiles: each direction's unit load on the free rows of its component (on
+    # all its rows in a block where it has no free row), solved for every block at once.
+    keys, which_block = np.unique(block, return_inverse=True)
     free = ~dirichlet
     has_free = np.zeros((keys.size, bs), bool)
     np.logical_or.at(has_free, (which_block[free], component[free]), True)
-    profiles = np.zeros((m, bs))
-    for size in np.unique(sizes):
-        chosen = np.flatnonzero(sizes == size)
-        slot = np.full(keys.size, -1, dtype=np.int64)
-        slot[chosen] = np.arange(chosen.size)
-        dense = np.zeros((chosen.size, size, size))
-        here = slot[which_block[local_i]] >= 0
-        dense[slot[which_block[local_i[here]]], position[local_i[here]],
-              position[local_j[here]]] = ev[here]
-        inverse = np.linalg.inv(dense)
-        members = order[starts[chosen][:, None] + np.arange(size)]  # by position
-        member_gid = gid[members]
-        for k in range(bs):
-            load = (component[members] == k) & (free[members] | ~has_free[chosen][:, [k]])
-            profiles[members, k] = np.einsum("bij,bj->bi", inverse, load)
-        for i in range(size):
-            rows = members[:, i]
-            dst = row_start[rows][:, None] + np.arange(size)
-            cols[dst] = member_gid
-            vals[dst] = inverse[:, i, :]
+    load, response = factor.createVecRight(), factor.createVecLeft()
+    profiles = np.empty((m, bs))
+    for k in range(bs):
+        on = (component == k) & (free | ~has_free[which_block, k])
+        load.array[:] = on[order]
+        factor.solve(load, response)
+        profiles[order, k] = response.array_r
+    load.destroy()
+    response.destroy()
     peak = np.zeros((keys.size, bs))
     np.maximum.at(peak, which_block, np.abs(profiles))
     profiles /= np.where(peak[which_block] > 0, peak[which_block], 1.0)
-    return lengths, cols, vals, profiles
+    return order, factor, profiles
+
+
+class _ColumnSolves:
+    """ω D⁻¹ applied as a matrix would be (``mult``, ``mult_add``): the columns' rows
+    scattered to their owner rank, solved with its factors (:func:`_factor_blocks`) and
+    scattered back (each row is in exactly one rank's factors)."""
+
+    def __init__(self, template: PETSc.Vec, rows: np.ndarray, factor: PETSc.Mat):
+        self.factor, self.weight = factor, 1.0
+        self.rhs, self.solution = factor.createVecRight(), factor.createVecLeft()
+        where = PETSc.IS().createGeneral(rows.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
+        self.scatter = PETSc.Scatter().create(template, where, self.rhs, None)
+        where.destroy()
+
+    def scale(self, weight: float) -> None:
+        self.weight *= weight
+
+    def _solve(self, r: PETSc.Vec) -> None:
+        self.scatter.scatter(r, self.rhs, addv=PETSc.InsertMode.INSERT,
+                             mode=PETSc.ScatterMode.FORWARD)
+        self.factor.solve(self.rhs, self.solution)
+        self.solution.scale(self.weight)
+
+    def mult(self, r: PETSc.Vec, y: PETSc.Vec) -> None:
+        """y = ω D⁻¹ r."""
+        self._solve(r)
+        self.scatter.scatter(self.solution, y, addv=PETSc.InsertMode.INSERT,
+                             mode=PETSc.ScatterMode.REVERSE)
+
+    def mult_add(self, r: PETSc.Vec, y: PETSc.Vec) -> None:
+        """y += ω D⁻¹ r."""
+        self._solve(r)
+        self.scatter.scatter(self.solution, y, addv=PETSc.InsertMode.ADD,
+                             mode=PETSc.ScatterMode.REVERSE)
+
+    def entries(self, comm: MPI.Comm) -> float:
+        """The factors' entries on all ranks (collective)."""
+        return comm.allreduce(float(self.factor.getInfo()["nz_used"]), op=MPI.SUM)
+
+    def destroy(self) -> None:
+        for obj in (self.scatter, self.rhs, self.solution, self.factor):
+            obj.destroy()
 
 # The coarsest operator is a 2D one on the column grid, nearly isotropic: BoomerAMG's 2D
 # strength threshold and scalar coarsening, and otherwise the velocity AMG's options.
@@ -276,10 +310,10 @@ def _seq(v: PETSc.Vec) -> PETSc.Vec:
 
 def _block_smoother(A: PETSc.Mat, row_block: np.ndarray, row_owner: np.ndarray,
                     height: np.ndarray, bs: int, split_rows: np.ndarray):
-    """``A``'s block diagonal over ``row_block`` (keys per local row), each block inverted
-    by the rank ``row_owner`` names (collective): ``D⁻¹`` as a matrix in ``A``'s layout,
-    the Dirichlet rows (no off-diagonal entry), the blocks' own profiles
-    (:func:`_invert_blocks`), each row's vertical level (its rank by ``height`` among its
+    """``A``'s block diagonal over ``row_block`` (keys per local row), each block factored
+    by the rank ``row_owner`` names (collective): ``D⁻¹`` as :class:`_ColumnSolves`, the
+    Dirichlet rows (no off-diagonal entry), the blocks' own profiles
+    (:func:`_factor_blocks`), each row's vertical level (its rank by ``height`` among its
     block's rows of its component) and the largest block."""
     comm = A.getComm().tompi4py()
     r0, r1 = A.getOwnershipRange()
@@ -298,37 +332,26 @@ def _block_smoother(A: PETSc.Mat, row_block: np.ndarray, row_owner: np.ndarray,
     counts = [len(r[0]) for r in received]
     gid, blk, comp, bc, z, ei, ej, ev = (_joined([r[k] for r in received]) for k in range(8))
     del received
-    lengths, cols, vals, profiles = _invert_blocks(gid, blk, comp, bc, ei, ej, ev, bs)
-    order = np.lexsort((z, comp, blk))
-    group = np.unique(blk[order] * bs + comp[order], return_index=True,
+    order, factor, profiles = _factor_blocks(gid, blk, comp, bc, z, ei, ej, ev, bs)
+    del ei, ej, ev
+    by_level = np.lexsort((z, comp, blk))
+    group = np.unique(blk[by_level] * bs + comp[by_level], return_index=True,
                       return_inverse=True)
     levels = np.empty(gid.size, dtype=np.int64)
-    levels[order] = np.arange(gid.size) - group[1][group[2]]
+    levels[by_level] = np.arange(gid.size) - group[1][group[2]]
+    sizes = np.unique(blk, return_counts=True)[1]
+    largest = comm.allreduce(int(sizes.max(initial=0)), op=MPI.MAX)
     bounds = np.concatenate(([0], np.cumsum(counts)))
-    starts = np.concatenate(([0], np.cumsum(lengths)))
-    replies = [(lengths[a:b], cols[starts[a]:starts[b]], vals[starts[a]:starts[b]],
-                profiles[a:b], levels[a:b])
-               for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-    answers = _exchange(comm, replies)
-    row_lengths = np.zeros(n, dtype=np.int64)
+    answers = _exchange(comm, [(profiles[a:b], levels[a:b])
+                               for a, b in zip(bounds[:-1], bounds[1:], strict=True)])
     profile = np.empty((n, bs))
     level = np.empty(n, dtype=np.int64)
-    pieces = []
-    for rank, (length, c, v, prof, lev) in enumerate(answers):
+    for rank, (prof, lev) in enumerate(answers):
         rows = np.flatnonzero(row_owner == rank)
-        row_lengths[rows], profile[rows], level[rows] = length, prof, lev
-        pieces.append((rows, length, c, v))
-    row_start = np.concatenate(([0], np.cumsum(row_lengths)))
-    row_cols = np.empty(row_start[-1], dtype=PETSc.IntType)
-    row_vals = np.empty(row_start[-1])
-    for rows, length, c, v in pieces:
-        dst = np.repeat(row_start[rows], length) + _ranges(length)
-        row_cols[dst], row_vals[dst] = c, v
-    D = PETSc.Mat().createAIJ(((n, None), (n, None)), comm=comm,
-                              csr=(row_start.astype(PETSc.IntType),
-                                   row_cols, row_vals))
-    D.assemble()
-    largest = comm.allreduce(int(row_lengths.max(initial=0)), op=MPI.MAX)
+        profile[rows], level[rows] = prof, lev
+    template = A.createVecLeft()
+    D = _ColumnSolves(template, gid[order], factor)
+    template.destroy()
     return D, dirichlet, profile, level, largest
 
 
@@ -342,7 +365,7 @@ def _lambda_max(A: PETSc.Mat, D: PETSc.Mat, iterations: int = 12) -> float:
     for _ in range(iterations):
         x.scale(1.0 / x.norm())
         A.mult(x, ax)
-        D.mult(ax, y)  # y = D^-1 A x
+        D.mult(ax, y)  # y = D^-1 A x (D holds no ω yet)
         estimate = ax.dot(y) / ax.dot(x)  # (x, D⁻¹A x)_A / (x, x)_A
         x, y = y, x
     for v in (x, ax, y):
@@ -394,7 +417,7 @@ class ColumnMultigrid:
         dx/h = 0.67, with two levels).
     couple_components:
         One block per column with its three components coupled (three times the
-        entries of ``D⁻¹``; 24 iterations where the uncoupled blocks needed 25).
+        entries in the factors; 24 iterations where the uncoupled blocks needed 25).
     profile_iterations:
         Richardson steps for the layer's responses that make the depth-integrated
         coarse space (0: the columns' own responses ``D⁻¹ e_k``, 28 iterations where 4
@@ -402,6 +425,11 @@ class ColumnMultigrid:
     coarsen_below:
         Coarsen the column grid horizontally while its spacing is below this fraction of
         the layer's depth (0: never, the two-level cycle).
+    galerkin_algorithm:
+        PETSc's PtAP algorithm for the Galerkin operators (:data:`PTAP_ALGORITHMS`):
+        ``"allatonce"`` for the least memory (the solver at the set-up's peak, 5.9e5
+        DOFs on 2 ranks: 2.85 kB per DOF, set-up 9.5-14 s), ``"nonscalable"`` for the
+        fastest set-up (3.16 kB, 7.2 s); see :func:`galerkin_product`.
     coarse_options:
         PETSc options of the coarsest solver over :data:`COARSE_AMG`.
     prefix:
@@ -411,6 +439,7 @@ class ColumnMultigrid:
     def __init__(self, coordinates: np.ndarray, comm: MPI.Comm, bs: int = 3,
                  weight: float = 1.5, couple_components: bool = False,
                  profile_iterations: int = 4, coarsen_below: float = 0.5,
+                 galerkin_algorithm: str = "allatonce",
                  coarse_options: Mapping[str, Any] | None = None,
                  prefix: str = "columns_coarse_"):
         if not 0.0 < weight < 2.0:
@@ -419,6 +448,10 @@ class ColumnMultigrid:
         if profile_iterations < 0 or coarsen_below < 0:
             raise ValueError("profile_iterations and coarsen_below must be >= 0, got "
                              f"{profile_iterations!r}, {coarsen_below!r}")
+        if galerkin_algorithm not in PTAP_ALGORITHMS:
+            raise ValueError(f"unknown galerkin_algorithm {galerkin_algorithm!r}; one of "
+                             f"{PTAP_ALGORITHMS}")
+        self.galerkin_algorithm = galerkin_algorithm
         coordinates = np.asarray(coordinates, dtype=float)
         self.comm, self.bs = comm, int(bs)
         self.weight = float(weight)
@@ -504,7 +537,7 @@ class ColumnMultigrid:
             keep = w > 0
             P = _aij(comm, n, my_columns * stride, rows[keep], dof[keep], w[keep])
             self.levels.append(_Level(A, D, P))
-            A = A.ptap(P)
+            A = galerkin_product(A, P, self.galerkin_algorithm)
             # The coarse level's rows: its owned columns, levels, components, in order.
             first = comm.exscan(my_columns) or 0
             n = my_columns * stride
@@ -530,14 +563,14 @@ class ColumnMultigrid:
         return_freed_memory()  # the set-up's index arrays, back to the system
         self.stats = {
             "columns": int(self.grid.owner.size),
+            "galerkin_algorithm": self.galerkin_algorithm,
             "levels": level_stats,
             "lambda_max": level_stats[0]["lambda_max"],
             "block_size_max": level_stats[0]["block_size_max"],
             "coarse_rows": int(self.Ac.getSize()[0]),
             "coarse_entries": float(self.Ac.getInfo(INFO)["nz_used"]),
-            "block_inverse_entries": float(sum(lv.D.getInfo(INFO)["nz_used"]
-                                               for lv in self.levels)
-                                           + self._bottom_D.getInfo(INFO)["nz_used"]),
+            "block_factor_entries": sum(lv.D.entries(comm) for lv in self.levels)
+            + self._bottom_D.entries(comm),
             "operator_entries": level_stats[0]["entries"],
         }
         log.info("column multigrid: %d column level(s) (%s rows; column spacing %s of the "
@@ -591,7 +624,7 @@ class ColumnMultigrid:
         P = PETSc.Mat().createAIJ(sizes, comm=comm, csr=(p_indptr, p_indices, profile.ravel()))
         P.assemble()
         self.P = P
-        self.Ac = A.ptap(P)
+        self.Ac = galerkin_product(A, P, self.galerkin_algorithm)
         coarse = PETSc.KSP().create(comm)
         coarse.setOptionsPrefix(self.prefix)
         coarse.setOperators(self.Ac)
@@ -643,7 +676,7 @@ class ColumnMultigrid:
         P.multAdd(level.ec, y, y)
         A.mult(y, t)
         t.aypx(-1.0, r)
-        D.multAdd(t, y, y)
+        D.mult_add(t, y)
 
     def _destroy(self) -> None:
         for i, level in enumerate(self.levels):

@@ -9,7 +9,8 @@ are computed at once with numpy on affine tetrahedra into one array, in an order
 fixed at construction, and handed to PETSc's COO assembly (``MatSetPreallocationCOO``
 once, ``MatSetValuesCOO`` per refill: PETSc sums the repeated entries and sends those
 of other ranks' rows itself).  petsc4py 3.18 does not wrap the COO calls: they are
-called through ctypes on the PETSc library petsc4py loaded (:func:`_petsc_library`).
+called through ctypes on the PETSc library petsc4py loaded
+(:func:`fullmodel.solvers.petsc_library.petsc_library`).
 
 The terms are those of :func:`fullmodel.stokes.stokes_operator` with a constant
 viscosity η: for velocity test ψ e_c and trial φ e_d,
@@ -37,6 +38,8 @@ from dolfinx import cpp as _cpp
 from dolfinx import fem
 from petsc4py import PETSc
 
+from fullmodel.solvers.petsc_library import PetscLibraryNotFound, petsc_library
+
 # Degree-2 rule on the reference tetrahedron (4 points, weights 1/24): exact for the
 # products here.
 _A, _B = 0.5854101966249685, 0.1381966011250105
@@ -57,16 +60,10 @@ def _reference_tensors():
 
 
 def _petsc_library() -> ctypes.CDLL:
-    """The PETSc shared library this process's petsc4py uses (its handle, not a copy)."""
-    with open("/proc/self/maps") as maps:
-        paths = {line.split()[-1] for line in maps if "libpetsc" in line.split()[-1]}
-    if len(paths) != 1:
-        raise RefillNotApplicable(f"cannot tell which PETSc library is loaded: {paths}")
-    lib = ctypes.CDLL(paths.pop())
-    lib.MatSetPreallocationCOO.argtypes = [ctypes.c_void_p, ctypes.c_int64,
-                                           ctypes.c_void_p, ctypes.c_void_p]
-    lib.MatSetValuesCOO.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
-    return lib
+    try:
+        return petsc_library()
+    except PetscLibraryNotFound as error:
+        raise RefillNotApplicable(str(error)) from error
 
 
 _INSERT_VALUES = 1  # PETSc's InsertMode
