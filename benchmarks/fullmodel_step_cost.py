@@ -186,6 +186,9 @@ CONFIGS = {
     # 'iterative-warm' with the column multigrid cycle as the velocity block's
     # preconditioner (fullmodel/solvers/column_multigrid.py) instead of the component AMGs.
     "iterative-warm-columns": lambda chute: ITERATIVE_WARM | {"stokes_velocity_amg": "columns"},
+    # ... with the finest level's additive pre-smoothing (one fine product less a cycle).
+    "iterative-warm-columns-additive": lambda chute: ITERATIVE_WARM | {
+        "stokes_velocity_amg": "columns", "stokes_column_pre_smoothing": "additive"},
     # The tolerance lever alone: 'new' with Stokes and Newton tolerances 1e-8, not 1e-10.
     "new-rtol1e-8": lambda chute: NEW | SOLVE_TO_RTOL | {"rtol": 1e-8, "newton_rtol": 1e-8},
     # The kept factorization's rules before 2026-12-16 (iterations > 5, surface 5 % of h0).

@@ -21,7 +21,9 @@ by name also the levers of issue #11, ``LEVERS``) it records, in named timer reg
 ``mesh``, ``assemble`` (matrices), ``setup`` (preconditioner or factorization) and
 ``solve`` (the best of ``--repeats`` solves with the set-up reused), plus the
 iterations, the cost of the solve in units of one product with the full block
-operator, DOF/s, DOFs per rank and the peak resident memory per rank
+operator (in time, ``solve_matvec_units``; for the column multigrid also in PETSc's flop
+count, ``solve_flop_products``, which does not drift with the machine), DOF/s, DOFs
+per rank and the peak resident memory per rank
 (``VmHWM``, ``common.memory``; the peak is reset before each case through
 ``/proc/self/clear_refs``).  A warm-up of every method on a tiny mesh comes first
 and is not recorded.  MUMPS is skipped above ``--mumps-max-dofs`` (memory: 5.8 GB
@@ -196,6 +198,10 @@ LEVERS = {
     # solves, horizontal coarsening while the columns are closer than half the depth, and
     # a depth-integrated coarse space.
     "gmres_columns": ("gmres", {}, {"velocity_amg": "columns"}),
+    # ... with the finest level's coarse correction of the residual itself, added to the
+    # smoothing (pre_smoothing "additive"): one product with the fine operator less a cycle.
+    "gmres_columns_additive": ("gmres", {}, {
+        "velocity_amg": "columns", "column_options": {"pre_smoothing": "additive"}}),
     # ... with dolfinx's assembly instead of the refill: the memory of the solver alone.
     "gmres_columns_dolfinx_assembly": ("gmres", {}, {"velocity_amg": "columns",
                                                      "operator_assembly": "dolfinx"}),
@@ -269,13 +275,18 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
         warm = (warm, regions.times["warm_solve"], regions.times["update_operator"])
         solver.ksp.setInitialGuessNonzero(False)
         solver.timings = timings
-    records = []
+    records, flops = [], []
     for _ in range(repeats):
+        before = PETSc.Log.getFlops()
         with regions("solve"):
             records.append(solver.solve(u, p))
+        flops.append(comm.allreduce(PETSc.Log.getFlops() - before, op=MPI.SUM))
         records[-1] = (records[-1], regions.times["solve"])
     record, solve_time = min(records, key=lambda r: r[1])
     matvec = min(solver.matvec_time(10) for _ in range(3))
+    before = PETSc.Log.getFlops()
+    solver.matvec_time(1)  # a warm-up product and one timed
+    product_flops = comm.allreduce(PETSc.Log.getFlops() - before, op=MPI.SUM) / 2
     peak = comm.allreduce(peak_resident_mb(), op=MPI.MAX)
     n_local = (V.dofmap.index_map.size_local * V.dofmap.index_map_bs
                + Q.dofmap.index_map.size_local)
@@ -298,6 +309,10 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
         "time_total": assemble + setup + solve_time,
         "time_matvec": matvec,
         "solve_matvec_units": solve_time / matvec,
+        # PETSc's own flop count, which does not drift with the machine; hypre's and MUMPS's
+        # work is not in it, so only where PETSc does all but a small coarsest solve.
+        "solve_flop_products": (float(np.median(flops)) / product_flops
+                                if solver.velocity_amg == "columns" else None),
         "dofs_per_second_solve": solver.dofs / solve_time,
         "dofs_per_second_setup_and_solve": solver.dofs / (setup + solve_time),
         "peak_rss_mb_per_rank": peak,

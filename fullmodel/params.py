@@ -124,6 +124,12 @@ class Solver(Record):
                                      "2026-12-18: a quarter fewer iterations, 30-45 % fewer "
                                      "SpMV-equivalents from zero, README)",
                                      choices=("components", "nodal", "columns"))
+    stokes_column_pre_smoothing: str = param(
+        "multiplicative", "'columns': the finest level's smoothing before the coarse "
+        "correction: 'multiplicative' (the correction of the smoothed residual) or "
+        "'additive' (of the residual itself: one product with the fine operator less a "
+        "cycle, 2-3 more iterations; from zero 13-16 % fewer flops, in the time loop no "
+        "gain; README)", choices=("multiplicative", "additive"))
     stokes_block_preconditioner: str = param("upper", "'iterative': GMRES's block "
                                              "preconditioner: 'upper' (block upper-"
                                              "triangular, since the night of 2026-12-17) or "

@@ -10,13 +10,14 @@ import pytest
 import ufl
 from dolfinx import fem
 from mpi4py import MPI
+from petsc4py import PETSc
 
 from benchmarks.stokes_solver import chute_problem
 from fullmodel.case import Case
 from fullmodel.params import SOLVE_TO_RTOL
 from fullmodel.simulation import Simulation
 from fullmodel.solvers import StokesSolver
-from fullmodel.solvers.column_multigrid import ColumnGrid, _aij, _factor_blocks
+from fullmodel.solvers.column_multigrid import ColumnGrid, ColumnMultigrid, _aij, _factor_blocks
 from fullmodel.solvers.petsc_library import PTAP_ALGORITHMS, galerkin_product
 
 
@@ -130,13 +131,17 @@ def test_column_keys_group_the_nodes_at_one_position():
     assert owner.size == 4 and np.all(owner == 0)
 
 
-def _solve(comm, nz, aspect, velocity_amg, method="gmres", Lx=16.0, Ly=8.0):
+def _solve(comm, nz, aspect, velocity_amg, method="gmres", Lx=16.0, Ly=8.0,
+           column_options=None):
     _, V, Q, a, L, bcs, eta, _ = chute_problem(comm, nz, Lx, Ly, 1.0, aspect, "chute")
     options = {} if method == "mumps" else {"ksp_rtol": 1e-10}
     solver = StokesSolver(V, Q, a, L, bcs, eta, method=method, options=options,
-                          velocity_amg=velocity_amg, prefix=f"col_{velocity_amg}_{method}_")
+                          velocity_amg=velocity_amg, prefix=f"col_{velocity_amg}_{method}_",
+                          column_options=column_options)
     u, p = fem.Function(V), fem.Function(Q)
+    flops = PETSc.Log.getFlops()
     record = solver.solve(u, p)
+    record.info["flops"] = comm.allreduce(PETSc.Log.getFlops() - flops, op=MPI.SUM)
     l2 = [comm.allreduce(fem.assemble_scalar(fem.form(ufl.inner(f, f) * ufl.dx)), op=MPI.SUM)
           for f in (u, p)]
     stats = dict(solver._columns.stats) if solver._columns is not None else {}
@@ -182,6 +187,31 @@ def test_columns_converge_to_the_direct_solution_in_bounded_iterations(comm, reg
         assert abs(one.iterations - record.iterations) <= 2
         np.testing.assert_allclose(norms, norms_one, rtol=1e-8)
     assert max(iterations.values()) - min(iterations.values()) <= 3, iterations
+
+
+@pytest.mark.parametrize("regime", REGIMES)
+def test_additive_pre_smoothing_costs_less_where_the_grid_is_coarsened(regime):
+    """The finest level's additive pre-smoothing (its coarse correction of the residual
+    itself): the direct solution to 1e-8 and at most 3 more iterations than the
+    multiplicative cycle; with horizontal coarsening fewer PETSc flops (one product with
+    the fine operator less a cycle), without it (the depth integration alone, never
+    additive) the same solve."""
+    Lx, Ly, sizes = REGIMES[regime]
+    nz, aspect = sizes[-1]
+    runs = {mode: _solve(MPI.COMM_SELF, nz, aspect, "columns", Lx=Lx, Ly=Ly,
+                         column_options={"pre_smoothing": mode})
+            for mode in ("multiplicative", "additive")}
+    (mult, u_m, p_m, _, _), (add, u_a, p_a, _, stats) = runs.values()
+    assert stats["pre_smoothing"] == "additive" and add.converged
+    assert (u_a.vector - u_m.vector).norm() < 1e-8 * u_m.vector.norm()
+    assert (p_a.vector - p_m.vector).norm() < 1e-8 * p_m.vector.norm()
+    if regime == "wide cells":
+        assert add.iterations == mult.iterations and len(stats["levels"]) == 1
+    else:
+        assert mult.iterations <= add.iterations <= mult.iterations + 3
+        assert add.info["flops"] < mult.info["flops"], (add.info["flops"], mult.info["flops"])
+    with pytest.raises(ValueError, match="pre_smoothing"):
+        ColumnMultigrid(np.zeros((1, 3)), MPI.COMM_SELF, pre_smoothing="both")
 
 
 def test_columns_are_refused_by_minres_and_moot_for_a_factorization():

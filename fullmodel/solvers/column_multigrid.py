@@ -400,6 +400,9 @@ class _Level:
             obj.destroy()
 
 
+PRE_SMOOTHINGS = ("multiplicative", "additive")
+
+
 class ColumnMultigrid:
     """The cycle of the module docstring, as a petsc4py Python PC context.
 
@@ -425,6 +428,13 @@ class ColumnMultigrid:
     coarsen_below:
         Coarsen the column grid horizontally while its spacing is below this fraction of
         the layer's depth (0: never, the two-level cycle).
+    pre_smoothing:
+        The finest level's smoothing before the coarse correction, where the grid is
+        coarsened horizontally: ``"multiplicative"`` (the coarse correction of the
+        smoothed residual; always before the depth integration alone) or ``"additive"``
+        (of the residual itself, added to the smoothing: one product with the fine
+        operator less a cycle, two or three more iterations; from zero 13-16 % fewer
+        flops, in the time loop's warm solves no gain; README).
     galerkin_algorithm:
         PETSc's PtAP algorithm for the Galerkin operators (:data:`PTAP_ALGORITHMS`):
         ``"allatonce"`` for the least memory (the solver at the set-up's peak, 5.9e5
@@ -439,7 +449,7 @@ class ColumnMultigrid:
     def __init__(self, coordinates: np.ndarray, comm: MPI.Comm, bs: int = 3,
                  weight: float = 1.5, couple_components: bool = False,
                  profile_iterations: int = 4, coarsen_below: float = 0.5,
-                 galerkin_algorithm: str = "allatonce",
+                 pre_smoothing: str = "multiplicative", galerkin_algorithm: str = "allatonce",
                  coarse_options: Mapping[str, Any] | None = None,
                  prefix: str = "columns_coarse_"):
         if not 0.0 < weight < 2.0:
@@ -452,6 +462,9 @@ class ColumnMultigrid:
             raise ValueError(f"unknown galerkin_algorithm {galerkin_algorithm!r}; one of "
                              f"{PTAP_ALGORITHMS}")
         self.galerkin_algorithm = galerkin_algorithm
+        if pre_smoothing not in PRE_SMOOTHINGS:
+            raise ValueError(f"unknown pre_smoothing {pre_smoothing!r}; one of {PRE_SMOOTHINGS}")
+        self.pre_smoothing = pre_smoothing
         coordinates = np.asarray(coordinates, dtype=float)
         self.comm, self.bs = comm, int(bs)
         self.weight = float(weight)
@@ -564,6 +577,7 @@ class ColumnMultigrid:
         self.stats = {
             "columns": int(self.grid.owner.size),
             "galerkin_algorithm": self.galerkin_algorithm,
+            "pre_smoothing": self.pre_smoothing,
             "levels": level_stats,
             "lambda_max": level_stats[0]["lambda_max"],
             "block_size_max": level_stats[0]["block_size_max"],
@@ -654,21 +668,30 @@ class ColumnMultigrid:
         # Smoothing before the coarse correction on the finest level only: 24 iterations
         # either way, 5 % less work (without it on the finest level: 33).
         self._smoothed(self.levels[index], r, y, lambda rc, ec: self._cycle(index + 1, rc, ec),
-                       pre=index == 0)
+                       pre=self.pre_smoothing if index == 0 else None)
 
     def _bottom_cycle(self, r: PETSc.Vec, y: PETSc.Vec) -> None:
-        self._smoothed(self._bottom, r, y, self.coarse.solve, pre=not self.levels)
+        # The depth integration's correction overlaps the column solves' own (its basis is
+        # their response to a depth-uniform force): added to them it overshoots (195
+        # iterations where the multiplicative cycle took 22), so never additive.
+        self._smoothed(self._bottom, r, y, self.coarse.solve,
+                       pre=None if self.levels else "multiplicative")
 
     @staticmethod
-    def _smoothed(level: _Level, r, y, coarse, pre: bool = True) -> None:
-        """y = the symmetric two-grid cycle on ``r``: smooth, coarse correction, smooth
-        (without ``pre``: the coarse correction first)."""
+    def _smoothed(level: _Level, r, y, coarse, pre: str | None) -> None:
+        """y = the two-grid cycle on ``r``: smooth, coarse correction, smooth.  ``pre``
+        ``"multiplicative"``: the coarse correction of the smoothed residual;
+        ``"additive"``: of ``r`` itself, added to the smoothing (one product with ``A``
+        less); ``None``: the coarse correction first."""
         A, D, P, t = level.A, level.D, level.P, level.t
-        if pre:
+        if pre == "multiplicative":
             D.mult(r, y)  # D holds ω
             A.mult(y, t)
             t.aypx(-1.0, r)  # t = r - A y
             P.multTranspose(t, level.rc)
+        elif pre == "additive":
+            D.mult(r, y)
+            P.multTranspose(r, level.rc)
         else:
             y.set(0.0)
             P.multTranspose(r, level.rc)
