@@ -312,7 +312,8 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
         # PETSc's own flop count, which does not drift with the machine; hypre's and MUMPS's
         # work is not in it, so only where PETSc does all but a small coarsest solve.
         "solve_flop_products": (float(np.median(flops)) / product_flops
-                                if solver.velocity_amg == "columns" else None),
+                                if solver.velocity_amg == "columns" and method == "gmres"
+                                else None),
         "dofs_per_second_solve": solver.dofs / solve_time,
         "dofs_per_second_setup_and_solve": solver.dofs / (setup + solve_time),
         "peak_rss_mb_per_rank": peak,

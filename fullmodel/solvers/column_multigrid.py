@@ -172,6 +172,7 @@ class _ColumnSolves:
         for obj in (self.scatter, self.rhs, self.solution, self.factor):
             obj.destroy()
 
+
 # The coarsest operator is a 2D one on the column grid, nearly isotropic: BoomerAMG's 2D
 # strength threshold and scalar coarsening, and otherwise the velocity AMG's options.
 COARSE_AMG: dict[str, Any] = {"ksp_type": "preonly"} | {
@@ -355,7 +356,7 @@ def _block_smoother(A: PETSc.Mat, row_block: np.ndarray, row_owner: np.ndarray,
     return D, dirichlet, profile, level, largest
 
 
-def _lambda_max(A: PETSc.Mat, D: PETSc.Mat, iterations: int = 12) -> float:
+def _lambda_max(A: PETSc.Mat, D: _ColumnSolves, iterations: int = 12) -> float:
     """The largest eigenvalue of D⁻¹A (power iterations from a smooth-and-rough start;
     D⁻¹A is self-adjoint in the A inner product, so the Rayleigh quotient in it)."""
     x, ax, y = A.createVecLeft(), A.createVecLeft(), A.createVecLeft()
