@@ -11,7 +11,9 @@ other, and records per configuration:
 - the timer regions per step: ``stokes_setup`` (assembly + factorization or AMG set-up),
   ``stokes_solve``, ``newton``, ``other``; the set-up share of the Stokes time;
 - Stokes iterations and SpMV-equivalents per solve (solve seconds over the seconds of
-  one product with the block operator), factorizations, Newton iterations and
+  one product with the block operator, timed once after the window; and
+  ``spmv_equivalents_per_solve_interleaved``, each step's solve over the product timed
+  right after that step, outside its timing, the median), factorizations, Newton iterations and
   Jacobians per step;
 - the peak resident memory per rank (reset before each configuration);
 - the state after the last step against the first configuration's: max|Δh|/h0 and
@@ -286,7 +288,7 @@ def run_config(case: Case, solver: dict, steps: int, warmup: int, comm,
         r = sim.advance(1e30)
         first_setup += r.stokes_setup_time
     fact0, jac0 = sim.stokes.factorizations, sim.newton.jacobians
-    rows, guesses = [], []  # the step's last Stokes record's info
+    rows, guesses, units = [], [], []  # the step's last Stokes record's info
     for _ in range(steps):
         comm.Barrier()
         t = time.perf_counter()
@@ -294,6 +296,9 @@ def run_config(case: Case, solver: dict, steps: int, warmup: int, comm,
         comm.Barrier()
         rows.append((time.perf_counter() - t, r))
         guesses.append(sim.stokes_record.info)
+        # The unit after each step, outside its timing (the best of two windows of five
+        # products): the machine's product time drifts within the window's minutes.
+        units.append(min(sim.stokes.matvec_time(5) for _ in range(2)))
     spmv = min(sim.stokes.matvec_time(10) for _ in range(3))
     wall = np.array([w for w, _ in rows])
     rec = [r for _, r in rows]
@@ -320,6 +325,9 @@ def run_config(case: Case, solver: dict, steps: int, warmup: int, comm,
         "stokes_iterations_max": int(max(r.stokes_iterations for r in rec)),
         "spmv_seconds": spmv,
         "spmv_equivalents_per_solve": float(so.mean() / spmv),
+        # each step's solve in the unit timed right after it, the median over the steps
+        "spmv_equivalents_per_solve_interleaved": float(np.median(so / np.array(units))),
+        "spmv_seconds_after_each_step": units,
         "spmv_equivalents_per_step": float(wall.mean() / spmv),
         # ‖b - A x0‖ after / before the guess's projection (stokes_predictor "projection")
         "guess_residual_reduction": _median_or_none(

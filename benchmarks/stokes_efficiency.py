@@ -54,7 +54,7 @@ def run_benchmark(ranks: int, out: pathlib.Path, args) -> dict:
     cmd = ["mpirun", "-n", str(ranks), sys.executable,
            str(ROOT / "benchmarks" / "stokes_solver.py"), "--methods", args.method,
            "--sizes", *map(str, args.sizes), "--repeats", str(args.repeats),
-           "--aspect", str(args.aspect), "--output", str(out)]
+           "--aspect", str(args.aspect), "--partition", args.partition, "--output", str(out)]
     env = os.environ | {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     res = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if res.returncode != 0:
@@ -81,6 +81,10 @@ def pair_record(one: dict, two: dict) -> dict:
             "efficiency_setup_plus_solve": (c1["time_setup"] + c1["time_solve"])
             / (2 * (c2["time_setup"] + c2["time_solve"])),
         }
+        if "time_ksp_solve_all" in c1 and "time_ksp_solve_all" in c2:
+            # the Krylov solve alone (without the RHS assembly and the residual check)
+            sizes[str(c1["nz"])]["efficiency_ksp_solve"] = (
+                min(c1["time_ksp_solve_all"]) / (2 * min(c2["time_ksp_solve_all"])))
     return {"bandwidth_gb_per_s": [bw1, bw2], "bandwidth_ratio": bw2 / bw1, "sizes": sizes}
 
 
@@ -89,8 +93,10 @@ def summary(pairs: list[dict]) -> dict:
     for nz in pairs[0]["sizes"]:
         rows = [p["sizes"][nz] for p in pairs if nz in p["sizes"]]
         out[nz] = {"dofs": rows[0]["dofs"]}
-        for key in ("efficiency_solve", "efficiency_setup_plus_solve"):
-            values = [r[key] for r in rows]
+        for key in ("efficiency_solve", "efficiency_setup_plus_solve", "efficiency_ksp_solve"):
+            values = [r[key] for r in rows if key in r]
+            if not values:
+                continue
             out[nz][key] = {"median": statistics.median(values), "min": min(values),
                             "max": max(values)}
     ratios = [p["bandwidth_ratio"] for p in pairs]
@@ -111,6 +117,8 @@ def main(argv=None) -> int:
     ap.add_argument("--method", default="gmres", help="a stokes_solver.py variant")
     ap.add_argument("--repeats", type=int, default=3, help="timed solves per run (best kept)")
     ap.add_argument("--aspect", type=float, default=2.0)
+    ap.add_argument("--partition", choices=["graph", "columns"], default="graph",
+                    help="stokes_solver.py's --partition")
     ap.add_argument("--note", default="", help="what else ran on the machine (recorded)")
     ap.add_argument("--short", action="store_true", help="one pair, tiny sizes (CI)")
     args = ap.parse_args(argv)
@@ -141,9 +149,11 @@ def main(argv=None) -> int:
         "short": args.short,
         "method": args.method,
         "aspect": args.aspect,
+        "partition": args.partition,
         "repeats": args.repeats,
         "order": run_order(args.pairs),
-        "efficiency": "t_solve(1 rank) / (2 t_solve(2 ranks)), best of --repeats solves",
+        "efficiency": "t_solve(1 rank) / (2 t_solve(2 ranks)), best of --repeats solves "
+                      "(efficiency_ksp_solve: of the Krylov solve alone)",
         "pairs": pairs,
         "summary": summary(pairs),
         "runs": written,

@@ -21,8 +21,12 @@ by name also the levers of issue #11, ``LEVERS``) it records, in named timer reg
 ``mesh``, ``assemble`` (matrices), ``setup`` (preconditioner or factorization) and
 ``solve`` (the best of ``--repeats`` solves with the set-up reused), plus the
 iterations, the cost of the solve in units of one product with the full block
-operator (in time, ``solve_matvec_units``; for the column multigrid also in PETSc's flop
-count, ``solve_flop_products``, which does not drift with the machine), DOF/s, DOFs
+operator (in time: ``solve_matvec_units``, the best solve over the best product;
+``solve_matvec_units_interleaved``, each solve over the product timed just before and
+after it, the median; ``ksp_solve_matvec_units``, the same for the Krylov solve alone,
+without the region's right-hand-side assembly and residual check; for the column
+multigrid also in PETSc's flop count, ``solve_flop_products``, which does not drift with
+the machine), DOF/s, DOFs
 per rank and the peak resident memory per rank
 (``VmHWM``, ``common.memory``; the peak is reset before each case through
 ``/proc/self/clear_refs``).  A warm-up of every method on a tiny mesh comes first
@@ -92,14 +96,16 @@ class Regions:
             stage.pop()
 
 
-def chute_problem(comm, nz: int, Lx: float, Ly: float, h: float, aspect: float, mesh_kind: str):
-    """Mesh, spaces, block forms and conditions of the benchmark problem."""
+def chute_problem(comm, nz: int, Lx: float, Ly: float, h: float, aspect: float, mesh_kind: str,
+                  partition: str = "graph"):
+    """Mesh, spaces, block forms and conditions of the benchmark problem (``partition``:
+    :func:`geometry.build_chute`'s, for the chute mesh)."""
     nx = max(1, round(Lx * nz / (aspect * h)))
     ny = max(1, round(Ly * nz / (aspect * h)))
     if mesh_kind == "chute":
         from geometry import Tags, build_chute
 
-        chute = build_chute(Lx, Ly, h, nx, ny, nz, comm=comm)
+        chute = build_chute(Lx, Ly, h, nx, ny, nz, comm=comm, partition=partition)
         msh, facet_tags = chute.msh, chute.facet_tags
         bottom = facet_tags.indices[facet_tags.values == Tags.BOTTOM]
         sides = facet_tags.indices[np.isin(facet_tags.values, (Tags.SIDE_Y0, Tags.SIDE_Y1))]
@@ -275,14 +281,22 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
         warm = (warm, regions.times["warm_solve"], regions.times["update_operator"])
         solver.ksp.setInitialGuessNonzero(False)
         solver.timings = timings
-    records, flops = [], []
+    records, flops, units = [], [], []
     for _ in range(repeats):
+        # The unit just before and just after each solve, the best of four windows of
+        # five products: this machine's product time drifts by up to 50 % within an hour
+        # and jumps by more for seconds, so a ratio of figures minutes apart does not hold.
+        before_unit = min(solver.matvec_time(5) for _ in range(2))
         before = PETSc.Log.getFlops()
         with regions("solve"):
             records.append(solver.solve(u, p))
         flops.append(comm.allreduce(PETSc.Log.getFlops() - before, op=MPI.SUM))
         records[-1] = (records[-1], regions.times["solve"])
+        units.append(min([before_unit] + [solver.matvec_time(5) for _ in range(2)]))
     record, solve_time = min(records, key=lambda r: r[1])
+    # The Krylov solve alone (the slowest rank's): the region also assembles the
+    # right-hand side and checks the true residual, the same work for every method.
+    ksp_times = [comm.allreduce(r.solve_time, op=MPI.MAX) for r, _ in records]
     matvec = min(solver.matvec_time(10) for _ in range(3))
     before = PETSc.Log.getFlops()
     solver.matvec_time(1)  # a warm-up product and one timed
@@ -309,6 +323,15 @@ def run_case(comm, V, Q, a, L, bcs, eta, variant: str, repeats: int, regions: Re
         "time_total": assemble + setup + solve_time,
         "time_matvec": matvec,
         "solve_matvec_units": solve_time / matvec,
+        "time_ksp_solve_all": ksp_times,
+        "time_matvec_around_solve": units,
+        # Each solve in the unit measured around it, the median over the repeats (the
+        # range is in the two lists): of the region (RHS assembly, Krylov solve, residual
+        # check) and of the Krylov solve alone.
+        "solve_matvec_units_interleaved": float(np.median(
+            [t / unit for (_, t), unit in zip(records, units, strict=True)])),
+        "ksp_solve_matvec_units": float(np.median(
+            [t / unit for t, unit in zip(ksp_times, units, strict=True)])),
         # PETSc's own flop count, which does not drift with the machine; hypre's and MUMPS's
         # work is not in it, so only where PETSc does all but a small coarsest solve.
         "solve_flop_products": (float(np.median(flops)) / product_flops
@@ -364,6 +387,9 @@ def main(argv=None) -> int:
                          "size (aspect = this x nz): refinement in depth at a fixed "
                          "horizontal resolution")
     ap.add_argument("--mesh", choices=["chute", "box"], default="chute")
+    ap.add_argument("--partition", choices=["graph", "columns"], default="graph",
+                    help="the chute's cells over the ranks: dolfinx's graph partitioner, or "
+                         "every column of cells on one rank (geometry.build_chute)")
     args = ap.parse_args(argv)
     comm = MPI.COMM_WORLD
     if args.short:
@@ -371,7 +397,8 @@ def main(argv=None) -> int:
     out = args.output or ROOT / "benchmarks" / "results" / f"stokes_solver_np{comm.size}.json"
 
     # Warm-up (JIT, libraries, first touch): every method on a tiny mesh, not recorded.
-    warm = chute_problem(comm, 2, args.Lx, args.Ly, args.h, args.aspect, args.mesh)
+    warm = chute_problem(comm, 2, args.Lx, args.Ly, args.h, args.aspect, args.mesh,
+                         args.partition)
     for method in args.methods:
         run_case(comm, *warm[1:7], method, 1, Regions(comm))
     del warm
@@ -390,7 +417,7 @@ def main(argv=None) -> int:
             regions = Regions(comm)
             with regions("mesh"):
                 msh, V, Q, a, L, bcs, eta, cells = chute_problem(
-                    comm, nz, args.Lx, args.Ly, args.h, aspect, args.mesh)
+                    comm, nz, args.Lx, args.Ly, args.h, aspect, args.mesh, args.partition)
             with regions("forms"):
                 a = [[fem.form(b) if b is not None else None for b in row] for row in a]
                 L = [fem.form(b) for b in L]
@@ -426,6 +453,7 @@ def main(argv=None) -> int:
             "ranks": comm.size,
             "short": args.short,
             "mesh": args.mesh,
+            "partition": args.partition,
             "domain": {"Lx": args.Lx, "Ly": args.Ly, "h": args.h, "aspect": args.aspect,
                        "dx_over_h": args.dx_over_h},
             "petsc": ".".join(map(str, PETSc.Sys.getVersion())),

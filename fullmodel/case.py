@@ -6,7 +6,7 @@ wrong types and out-of-range values are rejected with one message listing every
 problem, before anything is computed or written.
 
     [mesh]      Lx, Ly, nx, ny, nz, grading, diagonal, ends ("inflow" | "walls" | "periodic"),
-                sides
+                sides, partition
     [physics]   G, Gn, eta, alpha_x, alpha_y, alpha_z, delta0, beta, closure
     [inlet]     J0, eps, seed, modes, correlation_time, forcing, forcing_mode, column_cells
     [initial]   h0, amplitude, mode_x, mode_y
@@ -63,6 +63,12 @@ class ChuteMesh(Record):
     sides: str = param("walls", "sides y = 0, Ly: 'walls', smooth walls (vy = 0, "
                        "∂yρ = ∂yh = 0); 'periodic', y = Ly identified with y = 0",
                        choices=("walls", "periodic"))
+    partition: str = param("graph", "how the cells are spread over the ranks: 'graph', "
+                           "dolfinx's partitioner; 'columns', every column of cells on one "
+                           "rank, in blocks of the nx × ny rectangles (for "
+                           "solver.stokes_velocity_amg = 'columns': the graph partitioner "
+                           "may cut flat cells between layers, README)",
+                           choices=("graph", "columns"))
 
 
 @dataclasses.dataclass(frozen=True)

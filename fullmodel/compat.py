@@ -6,7 +6,8 @@ anything fails in a less readable way.  This module does *not* hold the
 version-specific calls themselves: they are written where they are used, with the
 0.5.2 API, in
 
-- ``geometry/chute.py`` (``dolfinx.io.gmshio.model_to_mesh``,
+- ``geometry/chute.py`` (``dolfinx.io.gmshio.model_to_mesh`` and, for the column
+  partition, its module's ``create_mesh`` patched to pass a cell partitioner,
   ``msh.geometry.input_global_indices``, ``V.dofmap.list.array``) and
   ``geometry/cells.py`` (``msh.geometry.x``, ``msh.geometry.dofmap`` as an
   ``AdjacencyList``);

@@ -122,7 +122,8 @@ class Solver(Record):
                                      "column solves, horizontal coarsening and a "
                                      "depth-integrated coarse space; opt-in since "
                                      "2026-12-18: a quarter fewer iterations, 30-45 % fewer "
-                                     "SpMV-equivalents from zero, README)",
+                                     "SpMV-equivalents from zero, README; with flat cells "
+                                     "together with mesh.partition = 'columns')",
                                      choices=("components", "nodal", "columns"))
     stokes_column_pre_smoothing: str = param(
         "multiplicative", "'columns': the finest level's smoothing before the coarse "

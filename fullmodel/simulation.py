@@ -121,7 +121,8 @@ class Simulation:
                                             n=n_col).Jx for s in (1, -1))
             self.kinematic_speed0 = max((J_plus - J_minus) / (2 * dh), 0.0)
         self.chute = chute = build_chute(m.Lx, m.Ly, h0, m.nx, m.ny, m.nz, grading=m.grading,
-                                         comm=comm, diagonal=m.diagonal)
+                                         comm=comm, diagonal=m.diagonal,
+                                         partition=m.partition)
         msh = chute.msh
         periodic = m.sides == "periodic"
         periodic_x = m.ends == "periodic"

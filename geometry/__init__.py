@@ -19,7 +19,7 @@ Per-node arrays (``chute.zeta``, ``chute.layer``, ``chute.column``,
 """
 
 from geometry.cells import corner_jacobians, signed_volumes
-from geometry.chute import Chute, Tags, build_chute, layer_levels
+from geometry.chute import PARTITIONS, Chute, Tags, build_chute, column_blocks, layer_levels
 from geometry.motion import (
     MeshMotionError,
     Quality,
@@ -30,11 +30,13 @@ from geometry.motion import (
 )
 
 __all__ = [
+    "PARTITIONS",
     "Chute",
     "MeshMotionError",
     "Quality",
     "Tags",
     "build_chute",
+    "column_blocks",
     "check_quality",
     "corner_jacobians",
     "heights_at_nodes",

@@ -38,9 +38,13 @@ differently on every call (on 2 ranks: 23394/22956 cells, then 22956/23736, then
 the order of every parallel sum and MUMPS's ordering change: two runs of one case on
 2 ranks agreed only to round-off, and MUMPS's flop count for one matrix varied by 10 %.
 Importing this module sets ``SCOTCH_PTHREAD_NUMBER = 1`` (unless the environment
-already sets it): one thread, the same partition on every call and every run.  The dolfinx
+already sets it): one thread, the same partition on every call and every run.
+``partition="columns"`` replaces the graph partition by blocks of whole columns
+(:func:`column_blocks`), for the column multigrid of the Stokes solver.  The dolfinx
 0.5.2–specific calls of the package are ``dolfinx.io.gmshio.model_to_mesh(model, comm,
-rank, gdim)``, ``msh.geometry.input_global_indices`` and ``V.dofmap.list.array``
+rank, gdim)`` with its module's ``create_mesh`` patched to pass a cell partitioner
+(:func:`_partitioned_by`; the partitioner's signature and ``AdjacencyList_int32``),
+``msh.geometry.input_global_indices`` and ``V.dofmap.list.array``
 (here), and the geometry accessors ``_coordinates`` and ``_cell_nodes`` in
 :mod:`geometry.cells`.
 """
@@ -330,9 +334,115 @@ def _gmsh_model(gmsh, points, cells, facets):
         first += len(elements)
 
 
+PARTITIONS = ("graph", "columns")
+
+# A cell's facets as positions in dolfinx's vertex order (the partitioner sees the cells
+# after gmshio's permutation to it).
+_CELL_FACETS = {
+    4: np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]),
+    8: np.array([[0, 1, 2, 3], [0, 1, 4, 5], [0, 2, 4, 6], [1, 3, 5, 7], [2, 3, 6, 7],
+                 [4, 5, 6, 7]]),
+}
+
+
+def column_blocks(nx: int, ny: int, parts: int) -> np.ndarray:
+    """The rank of every rectangle ``(i, j)`` of the ``nx × ny`` grid, shape ``(nx, ny)``:
+    recursive bisection of the grid, always across its longer side, each half's share of
+    rectangles in proportion to its share of the ranks.  Raises ValueError if a rank
+    would get no rectangle."""
+    owner = np.full((nx, ny), -1, dtype=np.int32)
+
+    def split(i0, i1, j0, j1, r0, r1):
+        n = r1 - r0
+        if n == 1:
+            owner[i0:i1, j0:j1] = r0
+            return
+        half = n // 2
+        if i1 - i0 >= j1 - j0:
+            cut = min(max(i0 + round((i1 - i0) * half / n), i0 + 1), i1 - 1)
+            split(i0, cut, j0, j1, r0, r0 + half)
+            split(cut, i1, j0, j1, r0 + half, r1)
+        else:
+            cut = min(max(j0 + round((j1 - j0) * half / n), j0 + 1), j1 - 1)
+            split(i0, i1, j0, cut, r0, r0 + half)
+            split(i0, i1, cut, j1, r0 + half, r1)
+
+    if nx * ny < parts:
+        raise ValueError(f"a column partition of {nx}×{ny} rectangles over {parts} ranks "
+                         "leaves ranks without cells")
+    split(0, nx, 0, ny, 0, parts)
+    counts = np.bincount(owner.ravel(), minlength=parts)
+    if owner.min() < 0 or counts.min() == 0:
+        raise ValueError(f"a column partition of {nx}×{ny} rectangles over {parts} ranks "
+                         "leaves ranks without cells")
+    return owner
+
+
+def _column_partitioner(nx: int, ny: int, nz: int):
+    """A dolfinx cell partitioner that keeps every column on one rank: each cell goes to
+    the rank of its rectangle (:func:`column_blocks`), found from its vertices' input
+    indices (column ``i + (nx + 1) j`` times ``nz + 1`` plus the layer), and is ghosted
+    on the ranks of the cells it shares a facet with (as dolfinx's own partitioner does
+    for ``GhostMode.shared_facet``)."""
+    from dolfinx.cpp.graph import AdjacencyList_int32
+
+    def partition(comm, parts, tdim, cells, ghost_mode):
+        nodes = np.asarray(cells.array, dtype=np.int64)
+        count = cells.num_nodes
+        nodes = nodes.reshape(count, -1) if count else nodes.reshape(0, 4)
+        column = nodes // (nz + 1)
+        i = (column % (nx + 1)).min(axis=1, initial=nx)
+        j = (column // (nx + 1)).min(axis=1, initial=ny)
+        owner = column_blocks(nx, ny, parts)[np.minimum(i, nx - 1), np.minimum(j, ny - 1)]
+        if ghost_mode == dmesh.GhostMode.none or count == 0:
+            return AdjacencyList_int32(owner.astype(np.int32),
+                                       np.arange(count + 1, dtype=np.int32))
+        facets = _CELL_FACETS[nodes.shape[1]]
+        keys = np.sort(nodes[:, facets], axis=2).reshape(count * len(facets), -1)
+        cell_of = np.repeat(np.arange(count), len(facets))
+        order = np.lexsort(keys.T[::-1])
+        keys, cell_of = keys[order], cell_of[order]
+        shared = np.all(keys[1:] == keys[:-1], axis=1)
+        a, b = cell_of[:-1][shared], cell_of[1:][shared]
+        cross = owner[a] != owner[b]
+        ghost_cell = np.concatenate([a[cross], b[cross]])
+        ghost_rank = np.concatenate([owner[b[cross]], owner[a[cross]]])
+        # Per cell: its owner first, then each ghosting rank once.
+        pairs = np.unique(np.stack([ghost_cell, ghost_rank], axis=1), axis=0)
+        cell_all = np.concatenate([np.arange(count), pairs[:, 0]])
+        rank_all = np.concatenate([owner, pairs[:, 1]])
+        first = np.concatenate([np.zeros(count, bool), np.ones(len(pairs), bool)])
+        order = np.lexsort((first, cell_all))
+        offsets = np.zeros(count + 1, dtype=np.int32)
+        np.cumsum(np.bincount(cell_all, minlength=count), out=offsets[1:])
+        return AdjacencyList_int32(rank_all[order].astype(np.int32), offsets)
+
+    return partition
+
+
+@contextlib.contextmanager
+def _partitioned_by(gmshio, partitioner):
+    """gmshio.model_to_mesh with a cell partitioner: dolfinx 0.5.2's takes none, and
+    calls the module's ``create_mesh``, which does (the one version-specific patch)."""
+    if partitioner is None:
+        yield
+        return
+    create_mesh = gmshio.create_mesh
+
+    def create_mesh_partitioned(comm, cells, x, domain):
+        return create_mesh(comm, cells, x, domain, partitioner=partitioner)
+
+    gmshio.create_mesh = create_mesh_partitioned
+    try:
+        yield
+    finally:
+        gmshio.create_mesh = create_mesh
+
+
 def build_chute(Lx: float, Ly: float, surface: Surface, nx: int, ny: int, nz: int,
                 grading: float = 1.0, comm: MPI.Comm = MPI.COMM_WORLD,
-                diagonal: str = "alternating", cell: str = "tetrahedron") -> Chute:
+                diagonal: str = "alternating", cell: str = "tetrahedron",
+                partition: str = "graph") -> Chute:
     """Build the layered chute ``0 < z < h(x, y)`` on rank 0 and distribute it.
 
     ``surface`` is a vectorized ``h(x, y) -> array`` or a number (a flat layer).
@@ -341,12 +451,20 @@ def build_chute(Lx: float, Ly: float, surface: Surface, nx: int, ny: int, nz: in
     by ``diagonal`` ('left', 'right', 'alternating', 'alternating-left'), ``6 nx ny nz``
     tetrahedra; ``cell='hexahedron'``: ``nx ny nz`` trilinear hexahedra (``diagonal``
     unused), on which a flat layer's z-only states are discretized column-independently.
+    ``partition``: ``'graph'``, dolfinx's (PT-Scotch on the cells' dual graph), or
+    ``'columns'``, every column of cells on one rank (:func:`column_blocks`: blocks of
+    the ``nx × ny`` rectangles), so that a column's nodes are shared by the ranks of the
+    neighbouring blocks only (what the column multigrid's solves need; the graph
+    partitioner cuts a mesh of flat cells between layers: on 28 layers of cells 8 times
+    wider than high, every column on 2 ranks).
     Raises :class:`geometry.motion.MeshMotionError` if ``surface`` is not admissible.
     """
     if cell not in ("tetrahedron", "hexahedron"):
         raise ValueError(f"cell must be 'tetrahedron' or 'hexahedron', got {cell!r}")
     if diagonal not in _DIAGONALS:
         raise ValueError(f"diagonal must be one of {sorted(_DIAGONALS)}, got {diagonal!r}")
+    if partition not in PARTITIONS:
+        raise ValueError(f"partition must be one of {PARTITIONS}, got {partition!r}")
     for name, n in (("nx", nx), ("ny", ny), ("nz", nz)):
         if int(n) != n or n < 1:
             raise ValueError(f"{name} must be a positive integer, got {n}")
@@ -354,6 +472,10 @@ def build_chute(Lx: float, Ly: float, surface: Surface, nx: int, ny: int, nz: in
         raise ValueError(f"Lx and Ly must be positive, got {Lx}, {Ly}")
     Lx, Ly, nx, ny, nz = float(Lx), float(Ly), int(nx), int(ny), int(nz)
     levels = layer_levels(nz, grading)
+    partitioner = None
+    if partition == "columns":
+        column_blocks(nx, ny, comm.size)  # refuses too few rectangles before any work
+        partitioner = _column_partitioner(nx, ny, nz)
 
     gmshio = _import_gmshio()
     t0 = time.perf_counter()
@@ -366,14 +488,17 @@ def build_chute(Lx: float, Ly: float, surface: Surface, nx: int, ny: int, nz: in
             try:
                 _gmsh_model(gmsh, points, cells, facets)
                 t_gmsh = time.perf_counter() - t0
-                msh, cell_tags, facet_tags = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=3)
+                with _partitioned_by(gmshio, partitioner):
+                    msh, cell_tags, facet_tags = gmshio.model_to_mesh(gmsh.model, comm, 0,
+                                                                      gdim=3)
             finally:
                 gmsh.model.remove()
                 if previous is not None and previous in gmsh.model.list():
                     gmsh.model.setCurrent(previous)
     else:
         t_gmsh = 0.0
-        msh, cell_tags, facet_tags = gmshio.model_to_mesh(None, comm, 0, gdim=3)
+        with _partitioned_by(gmshio, partitioner):
+            msh, cell_tags, facet_tags = gmshio.model_to_mesh(None, comm, 0, gdim=3)
     t_dolfinx = time.perf_counter() - t0 - t_gmsh
 
     # Column and layer of every local node from its input (gmsh) index.

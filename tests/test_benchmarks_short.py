@@ -102,8 +102,10 @@ def test_fullmodel_step_cost_benchmark_short(tmp_path):
                     "stokes_iterations_mean", "spmv_equivalents_per_solve", "mean_dt",
                     "binding_limit", "newton_iterations_mean", "jacobians_per_step",
                     "peak_rss_MB_per_rank", "stokes_setup_share", "guess_residual_reduction",
-                    "guess_seconds_per_solve"):
+                    "guess_seconds_per_solve", "spmv_equivalents_per_solve_interleaved"):
             assert key in cfg, (name, key)
+        units = cfg["spmv_seconds_after_each_step"]
+        assert len(units) == 4 and min(units) > 0  # one unit per step (--short: 4 steps)
     # ... and a configuration run twice is the same run (one rank: bit for bit).
     assert (chute["state_difference"]["new"]["max_dh_over_h0"]
             == chute["state_difference"]["new (run 2)"]["max_dh_over_h0"])

@@ -19,7 +19,8 @@ CASE_KEYS = {
     "iterations", "true_relative_residual", "rtol", "time_mesh", "time_assemble", "time_setup",
     "time_solve", "time_total", "time_matvec", "solve_matvec_units", "dofs_per_second_solve",
     "dofs_per_second_setup_and_solve", "peak_rss_mb_per_rank", "kb_per_dof_total", "u_norm",
-    "p_norm", "options",
+    "p_norm", "options", "time_ksp_solve_all", "time_matvec_around_solve",
+    "solve_matvec_units_interleaved", "ksp_solve_matvec_units",
 }
 
 
@@ -45,6 +46,11 @@ def test_stokes_benchmark_short(tmp_path):
         assert case["converged"] and case["true_relative_residual"] < 1e-7
         assert case["dofs"] == sum(case["dofs_per_rank"])
         assert case["time_solve"] > 0 and case["solve_matvec_units"] > 0
+        # The Krylov solve is a part of the timed region, each repeat's own.
+        assert len(case["time_ksp_solve_all"]) == len(case["time_solve_all"])
+        for ksp, region in zip(case["time_ksp_solve_all"], case["time_solve_all"], strict=True):
+            assert 0 < ksp < region
+        assert 0 < case["ksp_solve_matvec_units"] < case["solve_matvec_units_interleaved"]
         if case["method"].startswith("factored"):  # factors of a 3 %-moved mesh: a few its
             assert 1 < case["iterations"] <= 10 and case["warm_iterations"] <= case["iterations"]
             assert case["warm_true_relative_residual"] < 1e-7
@@ -80,6 +86,8 @@ def test_stokes_efficiency_short(tmp_path):
     (size,) = pair["sizes"].values()
     one, two = (r["cases"][0] for r in runs)
     assert size["efficiency_solve"] == one["time_solve"] / (2 * two["time_solve"])
+    assert size["efficiency_ksp_solve"] == (min(one["time_ksp_solve_all"])
+                                            / (2 * min(two["time_ksp_solve_all"])))
     assert size["iterations"] == [one["iterations"], two["iterations"]]
     assert abs(one["iterations"] - two["iterations"]) <= 2
     assert pair["bandwidth_ratio"] > 0

@@ -265,6 +265,36 @@ def test_the_time_loop_with_columns_is_the_run_with_the_component_amg(sides, mes
 
 
 @pytest.mark.parallel
+def test_the_column_partition_is_the_same_run_with_whole_columns(comm):
+    """The iterative time loop with the column preconditioner on the graph partition and
+    on the column partition (``mesh.partition = "columns"``): the same run to solver
+    tolerance; on the column partition only the columns on the blocks' common line have
+    nodes on two ranks, and each rank solves its block's columns."""
+    mesh, t_end = MESHES["wide cells"]
+    runs = {}
+    for partition in ("graph", "columns"):
+        sim = Simulation(_case("columns", "walls", mesh | {"partition": partition}, 1.5),
+                         comm=comm)
+        sim.run()
+        runs[partition] = sim
+    a, b = runs["graph"], runs["columns"]
+    assert a.step_count == b.step_count
+    assert np.max(np.abs(a.surface.h - b.surface.h)) < 1e-8 * a.h0
+    ka, ra = a.rho_by_key()
+    kb, rb = b.rho_by_key()
+    np.testing.assert_array_equal(ka, kb)
+    assert np.max(np.abs(ra - rb)) < 1e-8
+    stats = b.stokes._columns.stats
+    columns = (2 * mesh["nx"] + 1) * (2 * mesh["ny"] + 1)  # P2 nodes' columns
+    assert stats["columns"] == columns
+    # 2 ranks: the blocks meet on one grid line, across the longer side
+    shared_line = {1: 0, 2: 2 * min(mesh["nx"], mesh["ny"]) + 1}.get(comm.size, columns)
+    assert round(stats["split_columns"] * columns) <= shared_line
+    rows = stats["finest_rows_solved_per_rank"]
+    assert len(rows) == comm.size and min(rows) > 0
+
+
+@pytest.mark.parallel
 def test_the_galerkin_product_is_the_triple_product_by_every_algorithm(comm):
     """PᵀAP by each of PETSc's algorithms, with the product's kept data freed, is the
     dense triple product of the same matrices (a random sparse A and P, split by rows)."""

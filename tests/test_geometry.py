@@ -8,15 +8,18 @@ full period of a cosine, so these are exact to rounding); the free-surface area
 
 import numpy as np
 import pytest
+import ufl
 from dolfinx import cpp, fem
 from mpi4py import MPI
 from scipy import integrate
 
 from geometry import (
+    PARTITIONS,
     Chute,
     MeshMotionError,
     Tags,
     build_chute,
+    column_blocks,
     layer_levels,
     move_to_surface,
     quality,
@@ -84,11 +87,12 @@ CELLS = ["tetrahedron", "hexahedron"]
 
 
 @pytest.mark.parallel
+@pytest.mark.parametrize("partition", PARTITIONS)
 @pytest.mark.parametrize("cell, diagonal", MESHES)
-def test_counts_tags_and_columns(comm, cell, diagonal):
+def test_counts_tags_and_columns(comm, cell, diagonal, partition):
     nx, ny, nz = 5, 3, 4
     chute = build_chute(LX, LY, wavy, nx, ny, nz, grading=3.0, comm=comm, diagonal=diagonal,
-                        cell=cell)
+                        cell=cell, partition=partition)
     msh = chute.msh
     assert msh.topology.index_map(3).size_local > 0  # every rank holds a part
     assert msh.topology.cell_type.name == chute.cell == cell
@@ -358,7 +362,61 @@ def test_gmsh_session_is_left_as_found():
     assert signal.getsignal(signal.SIGINT) is ctrl_c
 
 
+def test_column_blocks_split_the_rectangles_evenly():
+    """The column partition's blocks: each rank one rectangle of the grid, in proportion
+    (sizes within one grid line of each other), every rectangle owned once."""
+    for nx, ny, parts in [(5, 3, 1), (5, 3, 2), (56, 28, 2), (28, 14, 3), (64, 20, 4),
+                          (7, 7, 5), (3, 1, 3)]:
+        owner = column_blocks(nx, ny, parts)
+        counts = np.bincount(owner.ravel(), minlength=parts)
+        assert owner.shape == (nx, ny) and counts.sum() == nx * ny and counts.min() > 0
+        for rank in range(parts):  # a block: the bounding box of its rectangles, full
+            i, j = np.nonzero(owner == rank)
+            assert counts[rank] == (np.ptp(i) + 1) * (np.ptp(j) + 1), (nx, ny, parts, rank)
+        assert counts.max() - counts.min() <= max(nx, ny), (nx, ny, parts, counts)
+    with pytest.raises(ValueError, match="without cells"):
+        column_blocks(1, 1, 2)
+
+
+@pytest.mark.parallel
+@pytest.mark.parametrize("cell", ["tetrahedron", "hexahedron"])
+def test_the_column_partition_keeps_every_column_on_one_rank(comm, cell):
+    """Cells 8 times wider than high, 12 layers: dolfinx's graph partitioner cuts between
+    layers (on 2 ranks every column has nodes on both), the column partition keeps each
+    rectangle's cells on one rank, the block's, and the mesh is the same mesh: volume,
+    areas and the interior facets' area (with the ghost cells that ∫ dS needs)."""
+    nx, ny, nz = 12, 6, 12
+    Lx, Ly = 8.0 * nx / nz, 8.0 * ny / nz
+    found = {}
+    for partition in PARTITIONS:
+        chute = build_chute(Lx, Ly, flat_wave, nx, ny, nz, comm=comm, cell=cell,
+                            partition=partition)
+        msh = chute.msh
+        cells = msh.topology.index_map(3).size_local
+        m = 4 if cell == "tetrahedron" else 8
+        col = chute.column[msh.geometry.dofmap.array.reshape(-1, m)[:cells]]
+        rectangle = (col % (nx + 1)).min(axis=1) * ny + (col // (nx + 1)).min(axis=1)
+        mine = np.unique(rectangle)
+        everyone = comm.allgather(mine)
+        shared = sum(np.isin(mine, other).sum() for r, other in enumerate(everyone)
+                     if r != comm.rank)
+        interior = msh.comm.allreduce(fem.assemble_scalar(fem.form(
+            1.0 * ufl.dS(domain=msh))), op=MPI.SUM)
+        found[partition] = (comm.allreduce(int(shared)), measures(chute), interior)
+        if partition == "columns":
+            owner = column_blocks(nx, ny, comm.size).ravel()
+            assert np.all(owner[mine] == comm.rank)
+    assert found["columns"][0] == 0  # no rectangle on two ranks
+    if comm.size > 1 and cell == "tetrahedron":
+        assert found["graph"][0] > 0  # what the column partition is for
+    for key, value in found["graph"][1].items():
+        assert found["columns"][1][key] == pytest.approx(value, rel=1e-13, abs=1e-13), key
+    assert found["columns"][2] == pytest.approx(found["graph"][2], rel=1e-12)
+
+
 def test_rejects_bad_arguments(comm):
+    with pytest.raises(ValueError, match="partition"):
+        build_chute(LX, LY, 1.0, 2, 2, 2, comm=comm, partition="metis")
     with pytest.raises(ValueError, match="diagonal"):
         build_chute(LX, LY, 1.0, 2, 2, 2, comm=comm, diagonal="crossed")
     with pytest.raises(ValueError, match="cell"):

@@ -143,6 +143,11 @@ class _ColumnSolves:
         self.scatter = PETSc.Scatter().create(template, where, self.rhs, None)
         where.destroy()
 
+    @property
+    def rows(self) -> int:
+        """The rows this rank's factors solve (its owned columns')."""
+        return self.rhs.getSize()
+
     def scale(self, weight: float) -> None:
         self.weight *= weight
 
@@ -587,7 +592,17 @@ class ColumnMultigrid:
             "block_factor_entries": sum(lv.D.entries(comm) for lv in self.levels)
             + self._bottom_D.entries(comm),
             "operator_entries": level_stats[0]["entries"],
+            # columns with nodes on more than one rank (each solved by its lowest rank)
+            "split_columns": float(self.grid.split.mean()) if self.grid.split.size else 0.0,
+            "finest_rows_solved_per_rank": comm.allgather(
+                (self.levels[0].D if self.levels else self._bottom_D).rows),
         }
+        if self.stats["split_columns"] > SPLIT_WARNING and comm.rank == 0:
+            log.warning("column multigrid: %.0f %% of the columns have nodes on more than one "
+                        "rank, and each is solved by its lowest rank (rows solved per rank: "
+                        "%s); a partition by columns keeps them whole (mesh.partition = "
+                        "'columns', geometry.build_chute)", 100 * self.stats["split_columns"],
+                        self.stats["finest_rows_solved_per_rank"])
         log.info("column multigrid: %d column level(s) (%s rows; column spacing %s of the "
                  "depth %.3g), depth-integrated coarse operator of %d rows",
                  len(level_stats), "/".join(str(lv["rows"]) for lv in level_stats),
@@ -722,3 +737,6 @@ class ColumnMultigrid:
 
 
 INFO = PETSc.Mat.InfoType.GLOBAL_SUM
+# Above this fraction of split columns the set-up warns (the graph partition of flat cells
+# split every column at 28 layers of aspect 8: one rank did every column solve).
+SPLIT_WARNING = 0.25
