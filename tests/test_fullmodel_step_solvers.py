@@ -497,6 +497,9 @@ _SCRIPT = textwrap.dedent("""
 """)
 
 
+COLUMNS = {"stokes": "iterative", "stokes_velocity_amg": "columns"} | SOLVE_TO_RTOL
+
+
 @pytest.mark.serial  # launches its own mpirun
 # The defaults (factored, with the step tolerances: kept factors give the same iterates on
 # every rank count while they are refactorized at the same steps, which this short run's
@@ -504,14 +507,14 @@ _SCRIPT = textwrap.dedent("""
 # at rtol alone (AMG differs with the rank count,
 # so with the step tolerance its solves stop at different iterates: 3e-7 of h apart).
 # The iterative solver with the column multigrid too (the owner ranks' column blocks and
-# the coarse levels' owners change with the rank count).
-@pytest.mark.parametrize("solver", [{}, {"stokes": "iterative"} | SOLVE_TO_RTOL,
-                                    {"stokes": "iterative", "stokes_velocity_amg": "columns"}
-                                    | SOLVE_TO_RTOL],
-                         ids=["factored", "iterative", "columns"])
+# the coarse levels' owners change with the rank count), also on the column partition.
+@pytest.mark.parametrize("solver, mesh", [({}, {}),
+                                          ({"stokes": "iterative"} | SOLVE_TO_RTOL, {}),
+                                          (COLUMNS, {}), (COLUMNS, {"partition": "columns"})],
+                         ids=["factored", "iterative", "columns", "columns-partition"])
 @pytest.mark.slow  # 6-50 s: out of the quick subset
-def test_three_and_four_ranks_give_the_one_rank_results(tmp_path, solver):
-    case = _case(solver, time={"t_end": 1.5}).to_dict()
+def test_three_and_four_ranks_give_the_one_rank_results(tmp_path, solver, mesh):
+    case = _case(solver, time={"t_end": 1.5}, mesh=mesh).to_dict()
     script = tmp_path / "run.py"
     script.write_text(_SCRIPT)
     # Oversubscribed on 2 cores: idle ranks yield instead of busy-polling.
