@@ -9,6 +9,8 @@ that a slow drift does not favour either count, and records per pair and size
 
 - the efficiency ``t_solve(1) / (2 t_solve(2))`` of the solve and of set-up + solve,
 - the iterations on 1 and 2 ranks,
+- the efficiency of one product with the operator (``efficiency_matvec``: what a solve
+  made of such products would reach on the machine in that pair),
 - the VecAXPY bandwidth each run measured, and their ratio (the speed-up a purely
   bandwidth-bound code could reach in that pair),
 
@@ -81,6 +83,8 @@ def pair_record(one: dict, two: dict) -> dict:
             "efficiency_setup_plus_solve": (c1["time_setup"] + c1["time_solve"])
             / (2 * (c2["time_setup"] + c2["time_solve"])),
         }
+        # The operator product's own efficiency: the ceiling of a solve made of products
+        sizes[str(c1["nz"])]["efficiency_matvec"] = c1["time_matvec"] / (2 * c2["time_matvec"])
         if "time_ksp_solve_all" in c1 and "time_ksp_solve_all" in c2:
             # the Krylov solve alone (without the RHS assembly and the residual check)
             sizes[str(c1["nz"])]["efficiency_ksp_solve"] = (
@@ -93,7 +97,8 @@ def summary(pairs: list[dict]) -> dict:
     for nz in pairs[0]["sizes"]:
         rows = [p["sizes"][nz] for p in pairs if nz in p["sizes"]]
         out[nz] = {"dofs": rows[0]["dofs"]}
-        for key in ("efficiency_solve", "efficiency_setup_plus_solve", "efficiency_ksp_solve"):
+        for key in ("efficiency_solve", "efficiency_setup_plus_solve", "efficiency_ksp_solve",
+                    "efficiency_matvec"):
             values = [r[key] for r in rows if key in r]
             if not values:
                 continue

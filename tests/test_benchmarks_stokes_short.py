@@ -88,6 +88,7 @@ def test_stokes_efficiency_short(tmp_path):
     assert size["efficiency_solve"] == one["time_solve"] / (2 * two["time_solve"])
     assert size["efficiency_ksp_solve"] == (min(one["time_ksp_solve_all"])
                                             / (2 * min(two["time_ksp_solve_all"])))
+    assert size["efficiency_matvec"] == one["time_matvec"] / (2 * two["time_matvec"])
     assert size["iterations"] == [one["iterations"], two["iterations"]]
     assert abs(one["iterations"] - two["iterations"]) <= 2
     assert pair["bandwidth_ratio"] > 0

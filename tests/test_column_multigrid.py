@@ -270,7 +270,7 @@ def test_the_column_partition_is_the_same_run_with_whole_columns(comm):
     on the column partition (``mesh.partition = "columns"``): the same run to solver
     tolerance; on the column partition only the columns on the blocks' common line have
     nodes on two ranks, and each rank solves its block's columns."""
-    mesh, t_end = MESHES["wide cells"]
+    mesh = MESHES["wide cells"][0]
     runs = {}
     for partition in ("graph", "columns"):
         sim = Simulation(_case("columns", "walls", mesh | {"partition": partition}, 1.5),

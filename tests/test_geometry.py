@@ -363,8 +363,9 @@ def test_gmsh_session_is_left_as_found():
 
 
 def test_column_blocks_split_the_rectangles_evenly():
-    """The column partition's blocks: each rank one rectangle of the grid, in proportion
-    (sizes within one grid line of each other), every rectangle owned once."""
+    """The column partition's blocks: each rank one block (a full rectangle of the grid's
+    rectangles), the blocks' sizes within one grid line of each other, every rectangle
+    owned once."""
     for nx, ny, parts in [(5, 3, 1), (5, 3, 2), (56, 28, 2), (28, 14, 3), (64, 20, 4),
                           (7, 7, 5), (3, 1, 3)]:
         owner = column_blocks(nx, ny, parts)
@@ -381,10 +382,11 @@ def test_column_blocks_split_the_rectangles_evenly():
 @pytest.mark.parallel
 @pytest.mark.parametrize("cell", ["tetrahedron", "hexahedron"])
 def test_the_column_partition_keeps_every_column_on_one_rank(comm, cell):
-    """Cells 8 times wider than high, 12 layers: dolfinx's graph partitioner cuts between
-    layers (on 2 ranks every column has nodes on both), the column partition keeps each
-    rectangle's cells on one rank, the block's, and the mesh is the same mesh: volume,
-    areas and the interior facets' area (with the ghost cells that ∫ dS needs)."""
+    """Cells 8 times wider than high, 12 layers: dolfinx's graph partitioner puts cells of
+    one rectangle on two ranks (at 28 layers it cut between layers, every column on both),
+    the column partition keeps each rectangle's cells on one rank, the block's, and the
+    mesh is the same mesh: volume, areas and the interior facets' area (with the ghost
+    cells that ∫ dS needs)."""
     nx, ny, nz = 12, 6, 12
     Lx, Ly = 8.0 * nx / nz, 8.0 * ny / nz
     found = {}
