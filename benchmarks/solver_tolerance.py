@@ -126,6 +126,11 @@ VARIANTS = {
                                "stokes_predictor": "projection", "stokes_predictor_depth": 3,
                                "stokes_inlet_responses": True}, {}),
 }
+# The additive column multigrid on the mesh partitioned by columns (the configuration that
+# meets or touches every Stokes goal but the efficiency one, README): its mesh keys.
+VARIANTS["iterative-columns-additive-partition"] = (
+    VARIANTS["iterative-columns"][0] | {"stokes_column_pre_smoothing": "additive"}, {})
+MESH_KEYS = {"iterative-columns-additive-partition": {"partition": "columns"}}
 DEFAULT_VARIANTS = ("rtol1e-10", "step_rtol1e-4", "newton_step_rtol1e-4", "predictor",
                     "half_dt")
 SHORT = {"mesh": {"Lx": 16.0, "Ly": 6.0, "nx": 8, "ny": 4, "nz": 3},
@@ -138,6 +143,7 @@ def case_for(name: str, folder: pathlib.Path, short: bool) -> Case:
     solver, time_keys = VARIANTS[name]
     d["solver"] |= solver
     d["time"] |= time_keys
+    d["mesh"] |= MESH_KEYS.get(name, {})
     d["output"]["xdmf_interval"] = 0.0  # the series holds what is compared
     if short:
         for table, keys in SHORT.items():
@@ -209,7 +215,8 @@ def main(argv=None) -> int:
     record = {"benchmark": "solver_tolerance", "short": args.short, "note": args.note,
               "ranks": comm.size, "from_runs": args.from_runs,
               "load_average_at_start": [round(v, 2) for v in os.getloadavg()],
-              "variants": {n: {"solver": VARIANTS[n][0], "time": VARIANTS[n][1]}
+              "variants": {n: {"solver": VARIANTS[n][0], "time": VARIANTS[n][1],
+                               "mesh": MESH_KEYS.get(n, {})}
                            for n in args.variants}, "runs": []}
     t0 = time.perf_counter()
     if args.from_runs:  # every folder <variant> or <variant>_<k> there
