@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import statistics
 import subprocess
 import sys
 
@@ -97,3 +98,53 @@ def test_stokes_efficiency_short(tmp_path):
                          cwd=ROOT, env=env, timeout=60, capture_output=True, text=True)
     assert bad.returncode == 2 and "--pairs" in bad.stderr
     assert not (tmp_path / "bad.json").exists() and not (tmp_path / "bad_runs").exists()
+
+
+@pytest.mark.serial  # launches mpirun -n 2 itself
+def test_stokes_efficiency_same_process_short(tmp_path):
+    """Both counts and both methods in one run: the 1-rank problem is the whole 2-rank one,
+    both counts solve it in about the same iterations (hypre's coarsening depends on the
+    ranks), the methods take turns in every round and share its products, and each
+    efficiency is recomputed from its round's own times."""
+    out = tmp_path / "same.json"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_COMM_WORLD", "PMIX"))}
+    env |= {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
+            "OMPI_MCA_rmaps_base_oversubscribe": "1"}
+    script = str(ROOT / "benchmarks" / "stokes_efficiency_same_process.py")
+    subprocess.run(["mpirun", "-n", "2", sys.executable, script, "--short", "--operator-assembly",
+                    "dolfinx", "--output", str(out)],
+                   check=True, cwd=ROOT, env=env, timeout=300, capture_output=True)
+    doc = json.loads(out.read_text())
+    assert doc["schema"] == "stokes_efficiency_same_process/1" and doc["short"]
+    methods = ["gmres_columns_additive", "gmres"]
+    assert [c["method"] for c in doc["cases"]] == methods
+    columns, amg = doc["cases"]
+    for one, other in zip(columns["rounds"], amg["rounds"], strict=True):
+        assert one["product_s"] == other["product_s"]
+        assert one["own_rows_product_s"] == other["own_rows_product_s"]
+    assert [r["methods_order"] for r in columns["rounds"]] == [methods, methods[::-1]]
+    assert amg["summary"]["ksp_solve_efficiency_over_first_method"]["median"] == \
+        statistics.median(a["efficiency_ksp_solve"] / c["efficiency_ksp_solve"]
+                          for a, c in zip(amg["rounds"], columns["rounds"], strict=True))
+    for case in doc["cases"]:
+        assert case["operator_assembly"] == "dolfinx"
+        assert sum(case["rows_per_rank"]) == case["rows_one_rank"] == case["dofs"]
+        assert case["operator_type"] == "nest"  # the ceiling's AIJ copy left it as it was
+        assert len(case["rounds"]) == 2
+        assert [r["order"] for r in case["rounds"]] == [[1, 2], [2, 1]]
+        for r in case["rounds"]:
+            assert abs(r["iterations"][0] - r["iterations"][1]) <= 2
+            for key, times in (("efficiency_solve", "solve_s"),
+                               ("efficiency_ksp_solve", "ksp_solve_s"),
+                               ("efficiency_product", "product_s"),
+                               ("efficiency_ceiling", "own_rows_product_s")):
+                assert r[key] == r[times][0] / (2 * r[times][1])
+            assert 0 < r["ksp_solve_s"][0] < r["solve_s"][0]
+            assert 0 < r["ksp_solve_s"][1] < r["solve_s"][1]
+        summary = case["summary"]["efficiency_solve"]
+        values = [r["efficiency_solve"] for r in case["rounds"]]
+        assert summary["min"] == min(values) and summary["max"] == max(values)
+    bad = subprocess.run([sys.executable, script, "--short", "--output", str(tmp_path / "b.json")],
+                         cwd=ROOT, env=env, timeout=120, capture_output=True, text=True)
+    assert bad.returncode == 2 and "exactly 2 ranks" in bad.stderr
+    assert not (tmp_path / "b.json").exists()
