@@ -22,7 +22,8 @@ medians, minima and maxima.  With several ``--methods`` every method has its sol
 the same mesh and they take turns in each round (their order rotated round by round),
 sharing the round's products, so that two solvers' efficiencies compare in the same
 minutes (``ksp_solve_efficiency_over_first_method``); ``--operator-assembly dolfinx``
-then keeps the memory of four solvers at 5.9e5 DOFs to about 8 GB.
+then keeps four solvers at 5.9e5 DOFs to about 9 GB (with the refill's 11 kB per DOF
+they would not fit in 24 GB).
 
     mpirun -n 2 python benchmarks/stokes_efficiency_same_process.py \
         --methods gmres_columns_additive gmres --sizes 10 14 --partition columns \
