@@ -267,6 +267,8 @@ def main(argv=None) -> int:
         ap.error(f"runs on exactly 2 ranks (mpirun -n 2), not {comm.size}")
     if args.rounds < 1:
         ap.error(f"--rounds must be >= 1, got {args.rounds}")
+    if len(set(args.methods)) != len(args.methods):
+        ap.error(f"--methods names a method twice: {args.methods}")
     if args.short:
         args.sizes, args.rounds = [3], 2
     t0 = time.perf_counter()

@@ -147,4 +147,8 @@ def test_stokes_efficiency_same_process_short(tmp_path):
     bad = subprocess.run([sys.executable, script, "--short", "--output", str(tmp_path / "b.json")],
                          cwd=ROOT, env=env, timeout=120, capture_output=True, text=True)
     assert bad.returncode == 2 and "exactly 2 ranks" in bad.stderr
+    twice = subprocess.run(["mpirun", "-n", "2", sys.executable, script, "--methods", "gmres",
+                            "gmres", "--output", str(tmp_path / "b.json")],
+                           cwd=ROOT, env=env, timeout=120, capture_output=True, text=True)
+    assert twice.returncode != 0 and "names a method twice" in twice.stderr
     assert not (tmp_path / "b.json").exists()
