@@ -44,7 +44,6 @@ import statistics
 import sys
 import time
 
-import numpy as np
 from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
@@ -56,6 +55,7 @@ from common.cli import add_output_option  # noqa: E402
 from common.logs import get_logger  # noqa: E402
 from common.memory import release_memory  # noqa: E402
 from fullmodel.solvers import StokesSolver  # noqa: E402
+from fullmodel.solvers.stokes_solver import product_seconds  # noqa: E402
 
 log = get_logger("benchmarks.stokes_efficiency_same_process")
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -72,21 +72,11 @@ def on_rank_zero_alone(comm: MPI.Comm, work):
     return result
 
 
-def product_seconds(comm, A: PETSc.Mat, windows: int = 3, products: int = 5) -> float:
-    """The best window's seconds per product ``A x`` (the slowest rank's)."""
-    x, y = A.createVecRight(), A.createVecLeft()
-    x.set(1.0)
-    A.mult(x, y)
-    best = np.inf
-    for _ in range(windows):
-        comm.Barrier()
-        t0 = time.perf_counter()
-        for _ in range(products):
-            A.mult(x, y)
-        best = min(best, comm.allreduce(time.perf_counter() - t0, op=MPI.MAX) / products)
-    x.destroy()
-    y.destroy()
-    return best
+def best_product_seconds(comm, A: PETSc.Mat, windows: int = 3, products: int = 5) -> float:
+    """The best of ``windows`` windows of ``products`` products ``A x``: seconds per product,
+    the slowest rank's (:func:`fullmodel.solvers.stokes_solver.product_seconds`, the
+    solver's own unit)."""
+    return min(product_seconds(A, comm, products) for _ in range(windows))
 
 
 def timed_solve(comm, solver: StokesSolver, u, p) -> tuple[float, float, int]:
@@ -144,7 +134,8 @@ class Problem:
 
     def products(self) -> tuple[float, float]:
         """Seconds of one product with the operator, and with this rank's own rows."""
-        return product_seconds(self.comm, self.A), product_seconds(self.comm, self.own)
+        return (best_product_seconds(self.comm, self.A),
+                best_product_seconds(self.comm, self.own))
 
     def destroy(self):
         self.aij.destroy()

@@ -137,6 +137,7 @@ __all__ = [
     "block_low_rank_options",
     "mumps_factor_cost",
     "default_options",
+    "product_seconds",
     "rigid_body_modes",
     "VELOCITY_AMGS",
     "velocity_amg_options",
@@ -453,6 +454,25 @@ def default_options(method: str, velocity_amg: str = "components",
     if method == "gmres":
         options["pc_fieldsplit_off_diag_use_amat"] = block_preconditioner == "upper"
     return options
+
+
+def product_seconds(A: PETSc.Mat, comm: MPI.Comm, repeats: int = 10) -> float:
+    """Seconds of one product ``A x``, the mean of ``repeats`` after a warm-up one, between
+    barriers on ``comm`` (the slowest rank's; ``A`` may be a sequential matrix of each
+    rank, timed on all at once)."""
+    x = A.createVecRight()
+    y = A.createVecLeft()
+    x.set(1.0)
+    A.mult(x, y)  # warm-up
+    comm.Barrier()
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        A.mult(x, y)
+    comm.Barrier()
+    elapsed = (time.perf_counter() - t0) / repeats
+    x.destroy()
+    y.destroy()
+    return elapsed
 
 
 def rigid_body_modes(V: fem.FunctionSpace, periodic=None) -> PETSc.NullSpace:
@@ -1459,19 +1479,7 @@ class StokesSolver:
 
     def matvec_time(self, repeats: int = 10) -> float:
         """Seconds of one product with the full block operator (the cost unit of a solve)."""
-        x = self.A.createVecRight()
-        y = self.A.createVecLeft()
-        x.set(1.0)
-        self.A.mult(x, y)  # warm-up
-        self.comm.Barrier()
-        t0 = time.perf_counter()
-        for _ in range(repeats):
-            self.A.mult(x, y)
-        self.comm.Barrier()
-        elapsed = (time.perf_counter() - t0) / repeats
-        x.destroy()
-        y.destroy()
-        return elapsed
+        return product_seconds(self.A, self.comm, repeats)
 
     def destroy(self) -> None:
         """Free every PETSc object of the solver now (collective).  Python's collection
