@@ -191,6 +191,13 @@ CONFIGS = {
     # ... with the finest level's additive pre-smoothing (one fine product less a cycle).
     "iterative-warm-columns-additive": lambda chute: ITERATIVE_WARM | {
         "stokes_velocity_amg": "columns", "stokes_column_pre_smoothing": "additive"},
+    # ... both with the velocity block's products in BAIJ storage (a copy refilled every
+    # step, fullmodel/solvers/blocked_copy.py).
+    "iterative-warm-columns-blocked": lambda chute: ITERATIVE_WARM | {
+        "stokes_velocity_amg": "columns", "stokes_velocity_matrix": "blocked"},
+    "iterative-warm-columns-additive-blocked": lambda chute: ITERATIVE_WARM | {
+        "stokes_velocity_amg": "columns", "stokes_column_pre_smoothing": "additive",
+        "stokes_velocity_matrix": "blocked"},
     # The tolerance lever alone: 'new' with Stokes and Newton tolerances 1e-8, not 1e-10.
     "new-rtol1e-8": lambda chute: NEW | SOLVE_TO_RTOL | {"rtol": 1e-8, "newton_rtol": 1e-8},
     # The kept factorization's rules before 2026-12-16 (iterations > 5, surface 5 % of h0).

@@ -211,6 +211,16 @@ LEVERS = {
     # ... with dolfinx's assembly instead of the refill: the memory of the solver alone.
     "gmres_columns_dolfinx_assembly": ("gmres", {}, {"velocity_amg": "columns",
                                                      "operator_assembly": "dolfinx"}),
+    # ... and both with the velocity block's products in BAIJ storage (a copy refilled
+    # from the AIJ matrix, fullmodel/solvers/blocked_copy.py).
+    "gmres_columns_additive_blocked": ("gmres", {}, {
+        "velocity_amg": "columns", "column_options": {"pre_smoothing": "additive"},
+        "velocity_matrix": "blocked"}),
+    "gmres_blocked": ("gmres", {}, {"velocity_matrix": "blocked"}),
+    # ... and the column multigrid's memory with the copy (dolfinx's assembly: no refill).
+    "gmres_columns_blocked_dolfinx_assembly": ("gmres", {}, {
+        "velocity_amg": "columns", "operator_assembly": "dolfinx",
+        "velocity_matrix": "blocked"}),
     # The velocity block solved exactly (MUMPS): the iterations that are the Schur
     # complement approximation's alone.
     "gmres_exact_velocity": ("gmres", {"fieldsplit_u_pc_type": "lu",

@@ -189,6 +189,10 @@ class Case(Record):
                                     "(mesh.sides = 'periodic' needs an even m)")
             if self.mesh.ny < 2:
                 problems.append("mesh.sides = 'periodic' needs mesh.ny ≥ 2")
+        if (self.solver.stokes_velocity_matrix == "blocked" and self.solver.stokes == "iterative"
+                and "periodic" in (self.mesh.sides, self.mesh.ends)):
+            problems.append("solver.stokes_velocity_matrix = 'blocked' is not implemented "
+                            "with periodic sides or ends (mesh.sides, mesh.ends)")
         t = self.time
         if not t.dt_min <= t.dt_initial <= t.dt_max:
             problems.append(f"time: need dt_min ≤ dt_initial ≤ dt_max, got {t.dt_min}, "

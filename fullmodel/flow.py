@@ -60,6 +60,7 @@ def solver_settings(solver: Solver) -> dict:
             "step_rtol": solver.step_rtol,
             "velocity_amg": solver.stokes_velocity_amg,
             "column_options": {"pre_smoothing": solver.stokes_column_pre_smoothing},
+            "velocity_matrix": solver.stokes_velocity_matrix,
             "block_preconditioner": solver.stokes_block_preconditioner,
             "krylov": solver.stokes_krylov}
 

@@ -131,6 +131,12 @@ class Solver(Record):
         "'additive' (of the residual itself: one product with the fine operator less a "
         "cycle, 2-3 more iterations; from zero 13-16 % fewer flops, in the time loop no "
         "gain; README)", choices=("multiplicative", "additive"))
+    stokes_velocity_matrix: str = param(
+        "aij", "'iterative': the velocity block in the Krylov solve's products: 'aij' (the "
+        "assembled matrix) or 'blocked' (a BAIJ copy with 3 × 3 blocks refilled from it "
+        "after every assembly, since 2026-12-18: its product 1.5-1.7x faster, the column "
+        "multigrid's solve from zero 1.3x, no gain in the time loop's warm solves; about 1 "
+        "kB more per DOF; not with periodic sides or ends; README)", choices=("aij", "blocked"))
     stokes_block_preconditioner: str = param("upper", "'iterative': GMRES's block "
                                              "preconditioner: 'upper' (block upper-"
                                              "triangular, since the night of 2026-12-17) or "

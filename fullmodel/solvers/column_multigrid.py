@@ -395,8 +395,11 @@ class _Level:
     """One level of the hierarchy: its operator, ω D⁻¹, and the interpolation from the
     next (coarser) level; work vectors for the cycle."""
 
-    def __init__(self, A, D, P):
+    def __init__(self, A, D, P, product=None):
         self.A, self.D, self.P = A, D, P
+        # The cycle's products: A, or the same operator in faster storage (the finest level
+        # with StokesSolver's velocity_matrix = "blocked"; the caller's).
+        self.product = A if product is None else product
         self.t = A.createVecLeft()
         self.rc, self.ec = P.createVecRight(), P.createVecRight()
 
@@ -488,11 +491,19 @@ class ColumnMultigrid:
         self._bottom: _Level | None = None
         self.P = self.Ac = self.coarse = None
         self.stats: dict[str, Any] = {}
+        # The finest level's products in the cycle: the operator, or this matrix with the
+        # same values in faster storage (StokesSolver's velocity_matrix = "blocked").
+        self.fine_product: PETSc.Mat | None = None
 
     # -- set-up ------------------------------------------------------------------------------
     def setUp(self, pc: PETSc.PC) -> None:
         self._destroy()
         A = pc.getOperators()[1]
+        product = self.fine_product
+        if product is not None and product.getSizes() != A.getSizes():
+            raise ValueError(f"the finest level's product matrix has sizes "
+                             f"{product.getSizes()}, the operator {A.getSizes()}")
+        self._fine_product = A if product is None else product
         comm, bs = self.comm, self.bs
         n = A.getLocalSize()[0]
         if n != self.grid.column.size * bs:
@@ -555,7 +566,8 @@ class ColumnMultigrid:
             dof = target * stride + level[rows] * bs + component[rows]
             keep = w > 0
             P = _aij(comm, n, my_columns * stride, rows[keep], dof[keep], w[keep])
-            self.levels.append(_Level(A, D, P))
+            self.levels.append(_Level(A, D, P, self._fine_product if not self.levels
+                                      else None))
             A = galerkin_product(A, P, self.galerkin_algorithm)
             # The coarse level's rows: its owned columns, levels, components, in order.
             first = comm.exscan(my_columns) or 0
@@ -671,7 +683,8 @@ class ColumnMultigrid:
         if self._bottom is not None:
             for v in (self._bottom.t, self._bottom.rc, self._bottom.ec):
                 v.destroy()
-        self._bottom = _Level(A, self._bottom_D, P)
+        self._bottom = _Level(A, self._bottom_D, P,
+                              None if self.levels else self._fine_product)
 
     # -- application -------------------------------------------------------------------------
     def apply(self, pc: PETSc.PC, r: PETSc.Vec, y: PETSc.Vec) -> None:
@@ -699,7 +712,7 @@ class ColumnMultigrid:
         ``"multiplicative"``: the coarse correction of the smoothed residual;
         ``"additive"``: of ``r`` itself, added to the smoothing (one product with ``A``
         less); ``None``: the coarse correction first."""
-        A, D, P, t = level.A, level.D, level.P, level.t
+        A, D, P, t = level.product, level.D, level.P, level.t
         if pre == "multiplicative":
             D.mult(r, y)  # D holds ω
             A.mult(y, t)

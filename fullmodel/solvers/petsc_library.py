@@ -1,7 +1,8 @@
 """PETSc 3.18 functions that petsc4py 3.18 does not wrap, called through ctypes on the
 library this process's petsc4py loaded (its handle, not a copy): the COO assembly of
-:mod:`fullmodel.solvers.stokes_refill` and ``MatProductClear`` for
-:func:`galerkin_product`."""
+:mod:`fullmodel.solvers.stokes_refill`, ``MatProductClear`` for
+:func:`galerkin_product`; :mod:`fullmodel.solvers.blocked_copy` declares its own (the
+parts and value arrays of AIJ and BAIJ matrices) on the same library."""
 
 from __future__ import annotations
 

@@ -117,6 +117,7 @@ from fullmodel.params import (
     LDLT_FACTOR_FLOP_RATE,
     SOLVE_TO_FACTOR_FLOP_RATE,
 )
+from fullmodel.solvers.blocked_copy import BlockedCopy
 from fullmodel.solvers.boomeramg import BOOMERAMG as _BOOMERAMG
 from fullmodel.solvers.column_multigrid import ColumnMultigrid
 from fullmodel.solvers.records import SolveRecord, check, record_from_ksp
@@ -150,6 +151,9 @@ METHODS = ("gmres", "minres", "mumps", "factored")
 KRYLOV_METHODS = ("fgmres", "gmres")
 REBUILD_RULES = ("amortized", "amortized_seconds", "iterations")
 OPERATOR_ASSEMBLIES = ("vectorized", "dolfinx")
+# The velocity block of the Krylov methods' products: the assembled AIJ matrix, or a BAIJ
+# copy refilled from it (fullmodel.solvers.blocked_copy).
+VELOCITY_MATRICES = ("aij", "blocked")
 # dolfinx's assembly of each operator layout (the refill's reference and fall-back).
 _DOLFINX_ASSEMBLY = {"block": fem_petsc.assemble_matrix_block,
                      "nest": fem_petsc.assemble_matrix_nest}
@@ -625,6 +629,13 @@ class StokesSolver:
         so) unless they agree to ``REFILL_TOLERANCE``.  ``"gmres"``, ``"minres"`` with
         walls (since 2026-12-17): the same for their nest of blocks [[A, Bᵀ], [B, 0]].
         ``"dolfinx"``: always dolfinx's.
+    velocity_matrix:
+        ``"gmres"``, ``"minres"`` (no periodic sides; moot for the factorizations): the
+        velocity block in the Krylov solve's products (the operator's, the column
+        multigrid's finest level's): ``"aij"``, the assembled matrix, or ``"blocked"``, a
+        BAIJ copy (block size 3) refilled from it after every assembly
+        (:mod:`fullmodel.solvers.blocked_copy`: a faster product for more memory;
+        README).  The preconditioners are built on the AIJ matrix either way.
     periodic:
         ``(map_V, map_Q)``, the :class:`~fullmodel.solvers.periodic.PeriodicMap` of
         each space for periodic sides: every block is reduced to Pᵢᵀ Aᵢⱼ Pⱼ, the
@@ -662,6 +673,7 @@ class StokesSolver:
         operator_assembly: str = "vectorized",
         step_rtol: float = 0.0,
         column_options: Mapping[str, Any] | None = None,
+        velocity_matrix: str = "aij",
     ):
         if method not in METHODS:
             raise ValueError(f"unknown Stokes method {method!r}; expected one of {METHODS}")
@@ -683,6 +695,13 @@ class StokesSolver:
         if operator_assembly not in OPERATOR_ASSEMBLIES:
             raise ValueError(f"unknown operator assembly {operator_assembly!r}; expected one "
                              f"of {OPERATOR_ASSEMBLIES}")
+        if velocity_matrix not in VELOCITY_MATRICES:
+            raise ValueError(f"unknown velocity matrix {velocity_matrix!r}; expected one of "
+                             f"{VELOCITY_MATRICES}")
+        if velocity_matrix == "blocked" and periodic and method in ("gmres", "minres"):
+            # (the factorizations' monolithic matrix has no velocity block: moot there)
+            raise ValueError("velocity_matrix 'blocked' is not implemented with periodic "
+                             "sides (their reduced blocks PᵀAP)")
         if not 0.0 <= step_rtol < 1.0:
             raise ValueError(f"step_rtol must be in [0, 1), got {step_rtol!r}")
         if rebuild_rule not in REBUILD_RULES:
@@ -765,6 +784,9 @@ class StokesSolver:
         # 'vectorized': decided at the first monolithic assembly (None until then)
         self.operator_assembly = operator_assembly
         self._refill: OperatorRefill | None = None
+        self.velocity_matrix = velocity_matrix
+        self._blocked: BlockedCopy | None = None  # velocity_matrix "blocked": A00's copy
+        self._krylov_A: PETSc.Mat | None = None  # ... and the nest of blocks holding it
         self.refill_difference: float | None = None  # its check against dolfinx's
 
     # -- operator -------------------------------------------------------------------------
@@ -809,6 +831,8 @@ class StokesSolver:
             self.P = PETSc.Mat().createNest([[P00, None], [None, M]], comm=self.comm)
             self.P.assemble()
             self._pc_blocks = (P00, M)
+            if self.velocity_matrix == "blocked":  # (moot for the factorizations)
+                self._make_blocked()
         t1 = time.perf_counter()
         self._make_ksp()
         t2 = time.perf_counter()
@@ -834,6 +858,27 @@ class StokesSolver:
             assemble(A, self.a, bcs=self.bcs)
         A.assemble()
         return A
+
+    def _make_blocked(self) -> None:
+        """``velocity_matrix = "blocked"``: the Krylov operator, the nest of ``self.A``'s
+        blocks with a BAIJ copy of the velocity block (kept with the refill's matrix,
+        which keeps its pattern; made anew for dolfinx's new matrices).  A copy whose
+        products differ from the block's by more than ``REFILL_TOLERANCE`` is an error."""
+        if self._blocked is not None and self._refill is not None:
+            self._blocked.refill()
+        else:
+            if self._blocked is not None:
+                self._blocked.destroy()
+            self._blocked = BlockedCopy(self.A.getNestSubMatrix(0, 0))
+            difference = self._blocked.difference()
+            if not difference <= REFILL_TOLERANCE:
+                raise RuntimeError(f"the velocity block's BAIJ copy differs from it by "
+                                   f"{difference:.2e} (relative) in a product")
+        blocks = [[self._blocked.matrix if (i, j) == (0, 0) else self.A.getNestSubMatrix(i, j)
+                   for j in range(2)] for i in range(2)]
+        blocks = [[b if b is not None and b.handle else None for b in row] for row in blocks]
+        self._krylov_A = PETSc.Mat().createNest(blocks, comm=self.comm)
+        self._krylov_A.assemble()
 
     def _start_refill(self, layout: str = "block") -> None:
         """Build the vectorized refill and check it against dolfinx's assembly of ``a``
@@ -983,7 +1028,7 @@ class StokesSolver:
     def _make_guarded_ksp(self, guard: tuple[int, str] | None) -> None:
         ksp = PETSc.KSP().create(self.comm)
         ksp.setOptionsPrefix(self.prefix)
-        ksp.setOperators(self.A, self.P)
+        ksp.setOperators(self.krylov_operator, self.P)
         pc = ksp.getPC()
         opts = PETSc.Options()
         options = dict(self.options)
@@ -1082,6 +1127,10 @@ class StokesSolver:
                                            bs=self.V.dofmap.index_map_bs,
                                            **self.column_options,
                                            prefix=f"{self.prefix}columns_coarse_")
+        # velocity_matrix "blocked": the cycle's finest products with the BAIJ copy (the
+        # split's own operator is the preconditioning matrix's AIJ block).
+        self._columns.fine_product = self._blocked.matrix if self._blocked is not None \
+            else None
         pc.setType(PETSc.PC.Type.PYTHON)
         pc.setPythonContext(self._columns)
 
@@ -1117,6 +1166,8 @@ class StokesSolver:
             self._assemble_operator("block", self.A)
         else:
             self._assemble_operator("nest", self.A)
+            if self._blocked is not None:
+                self._blocked.refill()
         t1 = time.perf_counter()
         self.timings = {"assemble": t1 - t0, "setup": 0.0}
         self.setup_time = t1 - t0
@@ -1477,9 +1528,16 @@ class StokesSolver:
         r.destroy()
         return float(norm)
 
+    @property
+    def krylov_operator(self) -> PETSc.Mat | None:
+        """The Krylov solve's operator: ``A``, or with ``velocity_matrix = "blocked"`` the
+        nest of its blocks with the velocity block's BAIJ copy (the same values)."""
+        return self._krylov_A if self._krylov_A is not None else self.A
+
     def matvec_time(self, repeats: int = 10) -> float:
-        """Seconds of one product with the full block operator (the cost unit of a solve)."""
-        return product_seconds(self.A, self.comm, repeats)
+        """Seconds of one product with the Krylov solve's operator (the cost unit of a
+        solve; :attr:`krylov_operator`)."""
+        return product_seconds(self.krylov_operator, self.comm, repeats)
 
     def destroy(self) -> None:
         """Free every PETSc object of the solver now (collective).  Python's collection
@@ -1488,6 +1546,9 @@ class StokesSolver:
         simulation left 12–94 MB behind, the refill's matrix among them: see
         :meth:`fullmodel.simulation.Simulation.close`)."""
         self._destroy()
+        if self._blocked is not None:
+            self._blocked.destroy()
+            self._blocked = None
         if self._refill is not None:
             self._refill.destroy()
             self._refill = None
@@ -1502,6 +1563,9 @@ class StokesSolver:
         if self.ksp is not None:
             self.ksp.destroy()
             self.ksp = None
+        if self._krylov_A is not None:
+            self._krylov_A.destroy()  # the nest only: its blocks are A's and the copy's
+            self._krylov_A = None
         kept = self._refill.matrix if self._refill is not None else None
         if self.P is not None and self.P is not self.A and self.P is not kept:
             self.P.destroy()
