@@ -185,7 +185,7 @@ class BlockedCopy:
         self._places, self._sizes = [], []
         for part, ((a_indptr, indices), handle) in enumerate(zip(patterns, targets, strict=True)):
             b_indptr, b_indices = _pattern(handle, blocked=True)
-            places = np.empty(indices.size, np.int32 if 9 * b_indices.size < 2**31
+            places = np.empty(indices.size, np.int32 if bs * bs * b_indices.size < 2**31
                               else np.int64)
             for R0, R1 in block_chunks(a_indptr):
                 lo, hi = a_indptr[bs * R0], a_indptr[bs * R1]
