@@ -152,8 +152,9 @@ class BlockedCopy:
                 lo, hi = indptr[bs * R0], indptr[bs * R1]
                 rows = np.repeat(np.arange(bs * R0, bs * R1) // bs - R0,
                                  np.diff(indptr[bs * R0:bs * R1 + 1]))
-                width = int(block_columns(part, indices[lo:hi]).max(initial=0)) + 1
-                keys = np.unique(rows * width + block_columns(part, indices[lo:hi]))
+                C = block_columns(part, indices[lo:hi])
+                width = int(C.max(initial=0)) + 1
+                keys = np.unique(rows * width + C)
                 counts[R0:R1] = np.bincount(keys // width, minlength=R1 - R0)
                 columns.append(keys % width)
             part_rows.append(counts)

@@ -499,11 +499,9 @@ class ColumnMultigrid:
     def setUp(self, pc: PETSc.PC) -> None:
         self._destroy()
         A = pc.getOperators()[1]
-        product = self.fine_product
-        if product is not None and product.getSizes() != A.getSizes():
+        if self.fine_product is not None and self.fine_product.getSizes() != A.getSizes():
             raise ValueError(f"the finest level's product matrix has sizes "
-                             f"{product.getSizes()}, the operator {A.getSizes()}")
-        self._fine_product = A if product is None else product
+                             f"{self.fine_product.getSizes()}, the operator {A.getSizes()}")
         comm, bs = self.comm, self.bs
         n = A.getLocalSize()[0]
         if n != self.grid.column.size * bs:
@@ -566,7 +564,7 @@ class ColumnMultigrid:
             dof = target * stride + level[rows] * bs + component[rows]
             keep = w > 0
             P = _aij(comm, n, my_columns * stride, rows[keep], dof[keep], w[keep])
-            self.levels.append(_Level(A, D, P, self._fine_product if not self.levels
+            self.levels.append(_Level(A, D, P, self.fine_product if not self.levels
                                       else None))
             A = galerkin_product(A, P, self.galerkin_algorithm)
             # The coarse level's rows: its owned columns, levels, components, in order.
@@ -684,7 +682,7 @@ class ColumnMultigrid:
             for v in (self._bottom.t, self._bottom.rc, self._bottom.ec):
                 v.destroy()
         self._bottom = _Level(A, self._bottom_D, P,
-                              None if self.levels else self._fine_product)
+                              None if self.levels else self.fine_product)
 
     # -- application -------------------------------------------------------------------------
     def apply(self, pc: PETSc.PC, r: PETSc.Vec, y: PETSc.Vec) -> None:
